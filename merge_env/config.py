@@ -1,0 +1,355 @@
+"""Frozen, validated configuration: the environment, its scenarios, and the YAML loader.
+
+Every dataclass validates its own ranges in ``__post_init__``; :func:`from_dict` builds nested
+dataclasses from plain mappings, rejects unknown keys and wrong types, and prefixes every error
+with the dotted path of the offending field (``scenario.traffic.sigma_x2: ...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from merge_env.dynamics import VehicleParams
+
+T = TypeVar("T")
+
+
+def config_dir() -> Path:
+    """``configs/`` of the repository (override with the MERGE_ENV_CONFIGS variable)."""
+    env = os.environ.get("MERGE_ENV_CONFIGS")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "configs"
+
+
+def _require(ok: bool, name: str, allowed: str, value: Any) -> None:
+    if not ok:
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+def _finite(name: str, value: float, lo: float = -math.inf, hi: float = math.inf,
+            lo_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and (
+        (value > lo) if lo_open else (value >= lo)) and value <= hi
+    bounds = f"{'(' if lo_open else '['}{lo}, {hi}]"
+    _require(ok, name, f"a finite number in {bounds}", value)
+
+
+def _range_pair(name: str, pair: tuple[float, float], lo: float = -math.inf,
+                hi: float = math.inf) -> None:
+    _require(len(pair) == 2 and pair[0] <= pair[1], name, "a pair [low, high] with low <= high",
+             pair)
+    for v in pair:
+        _finite(name, v, lo, hi)
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """One target on road gamma: its initial centre x [m] and nominal speed [m/s]."""
+
+    x: float
+    speed: float = 15.0
+
+    def __post_init__(self) -> None:
+        _finite("x", self.x, -2000.0, 2000.0)
+        _finite("speed", self.speed, 0.0, 40.0)
+
+
+@dataclass(frozen=True)
+class EgoRandomization:
+    """Uniform ranges [low, high] for the ego's start (replacing the fixed values)."""
+
+    x: tuple[float, float] = (-0.3, 0.3)  # [m] offset from the road-zeta centre line
+    y: tuple[float, float] = (-25.0, -10.0)  # [m] distance before C1 (negative)
+    v_l: tuple[float, float] = (6.0, 12.0)  # [m/s]
+
+    def __post_init__(self) -> None:
+        _range_pair("x", self.x, -1.0, 1.0)
+        _range_pair("y", self.y, -100.0, -3.0)
+        _range_pair("v_l", self.v_l, 0.0, 20.0)
+
+
+@dataclass(frozen=True)
+class EgoStart:
+    """The ego's initial state on road zeta (heading north, along the lane)."""
+
+    x: float = 0.3  # [m] paper: 0.3 m off the centre line
+    y: float = -15.5  # [m] paper: 22.5 m from the intersection centre (0, 7)
+    v_l: float = 9.3  # [m/s]
+    v_c: float = 0.01  # [m/s]
+    randomize: EgoRandomization | None = None
+
+    def __post_init__(self) -> None:
+        _finite("x", self.x, -1.0, 1.0)
+        _finite("y", self.y, -100.0, -3.0)
+        _finite("v_l", self.v_l, 0.0, 20.0)
+        _finite("v_c", self.v_c, -2.0, 2.0)
+
+
+@dataclass(frozen=True)
+class IdmParams:
+    """Intelligent Driver Model (Treiber et al. 2000) for ``behaviour: idm`` targets."""
+
+    a_max: float = 1.5  # [m/s^2] maximum acceleration
+    b_comf: float = 3.0  # [m/s^2] comfortable deceleration
+    headway: float = 1.2  # [s] desired time headway
+    s0: float = 2.0  # [m] jam distance
+    delta: float = 4.0  # acceleration exponent
+
+    def __post_init__(self) -> None:
+        for name in ("a_max", "b_comf", "headway", "delta"):
+            _finite(name, getattr(self, name), 0.0, 100.0, lo_open=True)
+        _finite("s0", self.s0, 0.0, 50.0)
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """Target behaviour and noise (SPEC section 3)."""
+
+    behaviour: str = "paper"  # "paper" (constant mean speed) or "idm" (reacts to the car ahead)
+    sigma_x2: float = 3.0  # [m^2/s^2] longitudinal velocity variance sigma_x^2 (paper)
+    sigma_y2: float = 0.707  # [m^2/s^2] lateral velocity variance sigma_y^2 (paper)
+    lane_keeping_gain: float = 1.0  # [1/s] k_lat: mean lateral velocity -k_lat * e_y
+    half_length: float = 2.5  # [m] target d_sl
+    half_width: float = 1.0  # [m] target d_sc
+    max_decel: float = 12.6  # [m/s^2] a_j,max, as the ego's 2 |F_min| / m (same class of car)
+    idm: IdmParams = field(default_factory=IdmParams)
+
+    def __post_init__(self) -> None:
+        _require(self.behaviour in ("paper", "idm"), "behaviour", "one of ['idm', 'paper']",
+                 self.behaviour)
+        _finite("sigma_x2", self.sigma_x2, 0.0, 100.0)
+        _finite("sigma_y2", self.sigma_y2, 0.0, 100.0)
+        _finite("lane_keeping_gain", self.lane_keeping_gain, 0.0, 10.0)
+        _finite("half_length", self.half_length, 0.0, 20.0, lo_open=True)
+        _finite("half_width", self.half_width, 0.0, 5.0, lo_open=True)
+        _finite("max_decel", self.max_decel, 0.0, 50.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class RandomTraffic:
+    """A seeded stream of targets: the first at x ~ U(first_x), then gaps ~ U(gap) upstream."""
+
+    count: int = 8
+    first_x: tuple[float, float] = (-70.0, -15.0)  # [m]
+    gap: tuple[float, float] = (12.0, 70.0)  # [m] centre-to-centre
+    speed: tuple[float, float] = (10.0, 15.0)  # [m/s] nominal speeds
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.count, int) and 0 <= self.count <= 64, "count",
+                 "an integer in [0, 64]", self.count)
+        _range_pair("first_x", self.first_x, -1000.0, 100.0)
+        _range_pair("gap", self.gap, 6.0, 1000.0)
+        _range_pair("speed", self.speed, 0.0, 40.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Initial conditions and traffic of one episode family."""
+
+    name: str = "custom"
+    description: str = ""
+    ego: EgoStart = field(default_factory=EgoStart)
+    targets: tuple[TargetSpec, ...] = ()
+    random_traffic: RandomTraffic | None = None
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+    time_limit: float = 20.0  # [s] the episode is truncated after this
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.name, str) and self.name != "", "name", "a non-empty string",
+                 self.name)
+        _finite("time_limit", self.time_limit, 0.0, 600.0, lo_open=True)
+        _require(len(self.targets) <= 64, "targets", "at most 64 targets", len(self.targets))
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed, e.g. ``targets=(...)``; validated again."""
+        return dataclasses.replace(self, **changes)
+
+    def with_target(self, index: int, **changes: Any) -> Scenario:
+        """A copy with target ``index`` changed, e.g. ``with_target(1, x=-70.0)``."""
+        targets = list(self.targets)
+        targets[index] = dataclasses.replace(targets[index], **changes)
+        return self.replace(targets=tuple(targets))
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the named reward terms (docs/reward.md); the reward is their sum."""
+
+    progress: float = 0.1  # per metre of route progress
+    speed: float = 0.0  # per step, times -(|v - v_cap| / v_limit)
+    lateral: float = 0.05  # per step, times -(D / (lane_width / 2))^2
+    comfort: float = 0.05  # per step, times -max(0, |a_c| - alpha) / alpha
+    safety: float = 0.1  # per step, times -max(0, 1 - min_eta)
+    effort: float = 0.0  # per step, times -|action|^2 / 2
+    time: float = 0.01  # per step, a constant -1
+    collision: float = 10.0  # once, on collision
+    offroad: float = 10.0  # once, on leaving the road
+    success: float = 10.0  # once, on reaching the goal
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _finite(f.name, getattr(self, f.name), 0.0, 1e4)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Simulation, sensing, map and reward settings of RightTurn-v0."""
+
+    dt: float = 0.1  # [s] one env step: the controller runs at 10 Hz (Sec. IV)
+    substep: float = 0.005  # [s] integration step T of eq (9)
+    integrator: str = "rk4"  # "rk4" (default plant) or "euler" (the paper's eq (9))
+    n_target_slots: int = 6  # target slots in the observation, nearest first
+    sensing_radius: float = 35.0  # [m] (Sec. IV)
+    speed_limit: float = 15.0  # [m/s] v_limit, eq (17)
+    comfort_accel: float = 3.0  # [m/s^2] alpha, eq (17)
+    x_goal: float = 45.0  # [m] goal: on road gamma with x >= x_goal
+    offroad_margin: float = 0.5  # [m] off road when |D| > lane_width/2 + margin
+    reaction_time: float = 0.7  # [s] t_r (Sec. IV)
+    lateral_braking_space: float = 0.5  # [m] d_bc (Sec. IV)
+    prediction_samples: int = 16  # samples of 0.1 s for collision_probability (1.6 s)
+    ttc_horizon: float = 10.0  # [s]
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        _finite("dt", self.dt, 0.0, 1.0, lo_open=True)
+        _finite("substep", self.substep, 0.0, self.dt, lo_open=True)
+        ratio = self.dt / self.substep
+        _require(abs(ratio - round(ratio)) < 1e-9, "substep", "a divisor of dt", self.substep)
+        _require(self.integrator in ("euler", "rk4"), "integrator", "one of ['euler', 'rk4']",
+                 self.integrator)
+        _require(isinstance(self.n_target_slots, int) and 1 <= self.n_target_slots <= 32,
+                 "n_target_slots", "an integer in [1, 32]", self.n_target_slots)
+        _finite("sensing_radius", self.sensing_radius, 0.0, 500.0, lo_open=True)
+        _finite("speed_limit", self.speed_limit, 0.0, 40.0, lo_open=True)
+        _finite("comfort_accel", self.comfort_accel, 0.0, 20.0, lo_open=True)
+        _finite("x_goal", self.x_goal, 9.0, 110.0)
+        _finite("offroad_margin", self.offroad_margin, 0.0, 10.0)
+        _finite("reaction_time", self.reaction_time, 0.0, 5.0)
+        _finite("lateral_braking_space", self.lateral_braking_space, 0.0, 10.0)
+        _require(isinstance(self.prediction_samples, int) and 1 <= self.prediction_samples <= 100,
+                 "prediction_samples", "an integer in [1, 100]", self.prediction_samples)
+        _finite("ttc_horizon", self.ttc_horizon, 0.0, 100.0, lo_open=True)
+
+    @property
+    def substeps_per_step(self) -> int:
+        return int(round(self.dt / self.substep))
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _strip_optional(tp: Any) -> tuple[Any, bool]:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0], True
+    return tp, False
+
+
+def _convert(tp: Any, value: Any, path: str) -> Any:
+    tp, optional = _strip_optional(tp)
+    if value is None:
+        if optional:
+            return None
+        raise ValueError(f"{path}: must not be empty")
+    if dataclasses.is_dataclass(tp):
+        if dataclasses.is_dataclass(value) and isinstance(value, tp):
+            return value
+        return from_dict(tp, value, path)
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{path}: must be a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ValueError(f"{path}: must be a list of {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{path}: must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{path}: must be an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{path}: must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{path}: must be a string, got {value!r}")
+        return value
+    raise TypeError(f"{path}: unsupported config type {tp!r}")
+
+
+def from_dict(cls: type[T], data: Any, path: str = "") -> T:
+    """Build dataclass ``cls`` from a mapping; unknown keys and bad values raise ValueError."""
+    name = path or cls.__name__
+    if not isinstance(data, dict):
+        raise ValueError(f"{name}: must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"{name}: unknown key(s) {unknown} (allowed: {sorted(fields)})")
+    kwargs = {k: _convert(hints[k], v, f"{name}.{k}" if path else k) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(f"{path}.{msg}" if path else msg) from None
+    except TypeError as exc:  # missing required fields
+        raise ValueError(f"{name}: {exc}") from None
+
+
+def load_yaml(cls: type[T], path: str | Path, prefix: str = "") -> T:
+    with open(path, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh) or {}
+    return from_dict(cls, data, prefix)
+
+
+def scenario_names() -> list[str]:
+    return sorted(p.stem for p in (config_dir() / "scenarios").glob("*.yaml"))
+
+
+def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
+    """A scenario by registered name (``configs/scenarios/NAME.yaml``), YAML path, mapping or
+    object."""
+    if isinstance(spec, Scenario):
+        return spec
+    if isinstance(spec, dict):
+        return from_dict(Scenario, spec, "scenario")
+    text = str(spec)
+    path = Path(text)
+    if not (text.endswith((".yaml", ".yml")) and path.exists()):
+        path = config_dir() / "scenarios" / f"{text}.yaml"
+        if not path.exists():
+            raise ValueError(
+                f"scenario must be one of {scenario_names()} or a YAML file, got {text!r}")
+    return load_yaml(Scenario, path, "scenario")
+
+
+def load_env_config(spec: str | Path | EnvConfig | dict | None) -> EnvConfig:
+    if spec is None:
+        return EnvConfig()
+    if isinstance(spec, EnvConfig):
+        return spec
+    if isinstance(spec, dict):
+        return from_dict(EnvConfig, spec, "env_config")
+    return load_yaml(EnvConfig, spec, "env_config")

@@ -1,0 +1,333 @@
+"""RightTurn-v0: the Huang & Panagou (ACC 2017) right-turn and merge as a Gymnasium env."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from merge_env import geometry as geo
+from merge_env import metrics as met
+from merge_env.config import EnvConfig, Scenario, load_env_config, load_scenario
+from merge_env.dynamics import N_STATE, integrate, integrator_code
+from merge_env.observation import (
+    build_observation,
+    observation_bounds,
+    observation_table,
+)
+from merge_env.reward import reward_terms
+from merge_env.traffic import (
+    BEHAVIOURS,
+    N_TARGET_COLS,
+    T_HEADING,
+    T_V0,
+    T_VMEAN,
+    T_WX,
+    T_X,
+    T_Y,
+    traffic_step,
+)
+
+
+class RightTurnEnv(gym.Env):
+    """
+    ## Description
+
+    An ego car on road ζ (travelling north along x = 0) turns right through a quarter-ellipse
+    arc from C1 = (0, 0) to C2 = (9, 7) and merges into road γ (y = 7, travelling east), where
+    target cars drive through the intersection from far upstream. The ego is the nonlinear
+    dynamic bicycle of Huang & Panagou (ACC 2017), eqs (2)–(7), with the CLS 63 AMG
+    parameters, integrated in 0.005 s substeps (RK4 by default; Euler, the paper's eq (9),
+    selectable). Targets keep their lane and follow the paper's Gaussian velocity model,
+    seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See SPEC.md and ``docs/``.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``, mapped linearly onto the input bounds:
+
+    | index | input | physical range |
+    |---|---|---|
+    | 0 | F_lf, front longitudinal force per tyre | [-14000, 8000] N |
+    | 1 | δ_f, front steering angle | [-π/3, π/3] rad |
+
+    Values outside [-1, 1] act exactly like the bound they exceed (``info["input_clipped"]``);
+    NaN or inf raises ``ValueError``.
+
+    ## Observation Space
+
+    ``Box(float32)`` of size ``6 + 8 + 8 · n_target_slots`` (62 with the default 6 slots):
+
+    {observation_table}
+
+    Target slots hold the targets inside the sensing radius (35 m), nearest first; empty slots
+    are all zeros. Target velocity is the tracker's estimate of the target's mean velocity W′
+    (lane-aligned), heading the lane tangent. ``merge_env.decode_observation`` names the fields.
+
+    ## Rewards
+
+    The sum of the named terms of ``info["reward_terms"]``: ``progress`` (+ per metre along the
+    route), ``speed``, ``lateral``, ``comfort``, ``safety`` (1 − min η when below 1),
+    ``effort``, ``time``, and the one-off ``collision``, ``offroad`` and ``success``. Weights
+    are ``EnvConfig.reward`` (docs/reward.md).
+
+    ## Starting State
+
+    From the scenario (``configs/scenarios``): ``paper-1``, ``paper-2``, ``paper-1-empty`` fix
+    the paper's initial conditions (ego at (0.3, −15.5), 9.3 m/s); ``random`` draws the ego's
+    start (x ∈ [−0.3, 0.3] m, y ∈ [−25, −10] m, v_l ∈ [6, 12] m/s) and a stream of 8 targets
+    (gaps 12–70 m, speeds 10–15 m/s) from the seed.
+
+    ## Episode End
+
+    Terminated on a collision (the two rectangles overlap), on leaving the road
+    (|lateral offset| > 1.5 m + ``offroad_margin``), or on success (on road γ with
+    x ≥ ``x_goal`` = 45 m inside the lane). Truncated at the scenario's ``time_limit``.
+
+    ## Info
+
+    ``collision``, ``offroad``, ``success``, ``eta`` (per target), ``min_eta``,
+    ``collision_probability``, ``ttc`` [s] (inf if none within 10 s), ``lateral_offset`` [m],
+    ``lateral_accel`` [m/s²] (ω·|v|, the paper's a_c), ``speed`` [m/s], ``region``,
+    ``input_clipped``, ``input`` (F_lf [N], δ_f [rad] applied), ``targets_ahead``, ``time`` [s],
+    ``route_s`` [m], ``reward_terms``.
+
+    ## Arguments
+
+    ``gym.make("merge_env/RightTurn-v0", scenario="paper-1", render_mode=None,
+    env_config=None)``: ``scenario`` is a name, a YAML path, a mapping or a ``Scenario``;
+    ``env_config`` an ``EnvConfig``, mapping or YAML path. ``reset(options={"scenario": ...})``
+    switches scenario.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: str | Scenario | dict = "paper-1",
+        render_mode: str | None = None,
+        env_config: EnvConfig | dict | str | None = None,
+    ) -> None:
+        super().__init__()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = load_env_config(env_config)
+        self.scenario = load_scenario(scenario)
+        cfg = self.config
+        veh = cfg.vehicle
+        self._params = veh.as_array()
+        self._u_low, self._u_high = veh.input_low, veh.input_high
+        self._method = integrator_code(cfg.integrator)
+        self._n_sub = cfg.substeps_per_step
+        self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
+        self._s_goal = geo.ARC_LENGTH + (cfg.x_goal - geo.C2[0])
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self._ego = np.zeros(N_STATE)
+        self._targets = np.zeros((0, N_TARGET_COLS))
+        self._time = 0.0
+        self._steps = 0
+        self._route_s = 0.0
+        self._renderer = None
+        self.overlay: dict[str, np.ndarray] = {}  # extra paths to draw (e.g. an MPC plan)
+        self._configure_scenario()
+
+    # ------------------------------------------------------------------ scenario
+
+    def _configure_scenario(self) -> None:
+        sc, cfg = self.scenario, self.config
+        tr = sc.traffic
+        self._behaviour = BEHAVIOURS[tr.behaviour]
+        self._sigma = (math.sqrt(tr.sigma_x2), math.sqrt(tr.sigma_y2))
+        i = tr.idm
+        self._idm = np.array([i.a_max, i.b_comf, i.headway, i.s0, i.delta, tr.max_decel])
+        mp = np.zeros(met.N_METRIC_PARAMS)
+        mp[met.M_EGO_L], mp[met.M_EGO_W] = cfg.vehicle.half_length, cfg.vehicle.half_width
+        mp[met.M_T_L], mp[met.M_T_W] = tr.half_length, tr.half_width
+        mp[met.M_TR], mp[met.M_DBC] = cfg.reaction_time, cfg.lateral_braking_space
+        mp[met.M_A_EGO], mp[met.M_A_T] = cfg.vehicle.max_decel, tr.max_decel
+        mp[met.M_SX2], mp[met.M_SY2] = tr.sigma_x2, tr.sigma_y2
+        mp[met.M_DT], mp[met.M_NPRED] = cfg.dt, cfg.prediction_samples
+        mp[met.M_TTC_H] = cfg.ttc_horizon
+        self._metric_params = mp
+        self._max_steps = int(round(sc.time_limit / cfg.dt))
+
+    def _initial_targets(self) -> np.ndarray:
+        sc, rng = self.scenario, self.np_random
+        specs = [(t.x, t.speed) for t in sc.targets]
+        rt = sc.random_traffic
+        if rt is not None and rt.count > 0:
+            x = rng.uniform(*rt.first_x)
+            for _ in range(rt.count):
+                specs.append((x, rng.uniform(*rt.speed)))
+                x -= rng.uniform(*rt.gap)
+        targets = np.zeros((len(specs), N_TARGET_COLS))
+        for j, (x, v) in enumerate(specs):
+            targets[j, T_X], targets[j, T_Y], targets[j, T_HEADING] = x, geo.GAMMA_Y, 0.0
+            targets[j, T_VMEAN] = targets[j, T_V0] = targets[j, T_WX] = v
+        return targets
+
+    def _initial_ego(self) -> np.ndarray:
+        e = self.scenario.ego
+        x, y, v_l = e.x, e.y, e.v_l
+        if e.randomize is not None:
+            r, rng = e.randomize, self.np_random
+            x, y, v_l = rng.uniform(*r.x), rng.uniform(*r.y), rng.uniform(*r.v_l)
+        return np.array([v_l, e.v_c, 0.0, x, y, 0.5 * math.pi])
+
+    # ------------------------------------------------------------------ gym API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"scenario"}
+        if unknown:
+            raise ValueError(f"reset options: unknown key(s) {sorted(unknown)} "
+                             "(allowed: ['scenario'])")
+        if "scenario" in options:
+            self.scenario = load_scenario(options["scenario"])
+            self._configure_scenario()
+        self._ego = self._initial_ego()
+        self._targets = self._initial_targets()
+        self._time, self._steps = 0.0, 0
+        self._route_s = geo.route_features(self._ego[3], self._ego[4])[4]
+        self.overlay = {}
+        obs = self._observation()
+        info = self._info(self._metrics(), np.zeros(2), False, {}, False, False, False)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite (NaN/inf are rejected), got {a.tolist()}")
+        clipped = np.minimum(np.maximum(a, -1.0), 1.0)
+        input_clipped = bool(np.any(clipped != a))
+        u = self._u_low + 0.5 * (clipped + 1.0) * (self._u_high - self._u_low)
+        cfg = self.config
+
+        self._ego = integrate(self._ego, u, self._params, cfg.substep, self._n_sub, self._method)
+        ego = self._ego
+        if self._targets.shape[0]:
+            noise = self.np_random.standard_normal((self._targets.shape[0], 2))
+            speed = math.hypot(ego[0], ego[1])
+            in_lane = ego[3] > -geo.LANE_WIDTH and abs(ego[4] - geo.GAMMA_Y) < geo.LANE_WIDTH
+            traffic_step(self._targets, noise, cfg.dt, self._sigma[0], self._sigma[1],
+                         geo.GAMMA_Y, self.scenario.traffic.lane_keeping_gain, self._behaviour,
+                         self._idm, ego[3], ego[4], speed, in_lane,
+                         self.scenario.traffic.half_length + cfg.vehicle.half_length)
+        self._time += cfg.dt
+        self._steps += 1
+
+        m = self._metrics()
+        offset = m["lateral_offset"]
+        collision = m["collision"]
+        offroad = abs(offset) > 0.5 * geo.LANE_WIDTH + cfg.offroad_margin
+        success = (m["region"] == geo.REGION_TARGET_ROAD and ego[3] >= cfg.x_goal
+                   and abs(offset) <= 0.5 * geo.LANE_WIDTH)
+        progress = m["route_s"] - self._route_s
+        self._route_s = m["route_s"]
+        terms = reward_terms(
+            cfg.reward, progress_m=progress, speed=m["speed"], v_cap=m["v_cap"],
+            speed_limit=cfg.speed_limit, lateral_offset=offset, half_lane=0.5 * geo.LANE_WIDTH,
+            lateral_accel=m["lateral_accel"], comfort_accel=cfg.comfort_accel,
+            min_eta=m["min_eta"], action_sq=float(clipped @ clipped), collision=collision,
+            offroad=offroad, success=success)
+        reward = float(sum(terms.values()))
+        terminated = bool(collision or offroad or success)
+        truncated = bool(not terminated and self._steps >= self._max_steps)
+        info = self._info(m, u, input_clipped, terms, collision, offroad, success)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ internals
+
+    def _observation(self) -> np.ndarray:
+        cfg = self.config
+        return build_observation(self._ego, self._targets, cfg.n_target_slots,
+                                 cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high)
+
+    def _metrics(self) -> dict[str, Any]:
+        ego, cfg = self._ego, self.config
+        offset, _, _, kappa, s, region = geo.route_features(ego[3], ego[4])
+        speed = math.hypot(ego[0], ego[1])
+        if self._targets.shape[0]:
+            etas, collision, p_col, ttc, ahead = met.safety_metrics(
+                ego, self._targets, self._metric_params)
+            min_eta = float(etas.min())
+        else:
+            etas, collision, p_col, ttc, ahead = np.zeros(0), False, 0.0, math.inf, 0
+            min_eta = math.inf
+        return {
+            "collision": bool(collision), "eta": etas, "min_eta": min_eta,
+            "collision_probability": float(p_col), "ttc": float(ttc),
+            "lateral_offset": float(offset), "lateral_accel": float(ego[2] * speed),
+            "speed": float(speed), "region": int(region), "targets_ahead": int(ahead),
+            "route_s": float(s),
+            "v_cap": float(geo.v_cap(kappa, region, cfg.comfort_accel, cfg.speed_limit)),
+        }
+
+    def _info(self, m: dict[str, Any], u: np.ndarray, input_clipped: bool,
+              terms: dict[str, float], collision: bool, offroad: bool, success: bool) -> dict:
+        info = dict(m)
+        info.update(collision=bool(collision), offroad=bool(offroad), success=bool(success),
+                    input_clipped=input_clipped, input=np.asarray(u, dtype=np.float64).copy(),
+                    time=round(self._time, 10), reward_terms=terms)
+        return info
+
+    # ------------------------------------------------------------------ access for tools
+
+    @property
+    def ego_state(self) -> np.ndarray:
+        """Simulator state of the ego (for plots and tests; policies use the observation)."""
+        return self._ego.copy()
+
+    @property
+    def target_states(self) -> np.ndarray:
+        """Simulator state of the targets, columns ``merge_env.traffic.T_*``."""
+        return self._targets.copy()
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    # ------------------------------------------------------------------ rendering
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        if self._renderer is None:
+            from merge_env.rendering import Renderer
+
+            self._renderer = Renderer(self, human=self.render_mode == "human")
+        frame = self._renderer.draw()
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # pygame surfaces do not pickle; rebuilt on demand
+        return state
+
+
+if RightTurnEnv.__doc__:
+    RightTurnEnv.__doc__ = RightTurnEnv.__doc__.replace(
+        "{observation_table}", observation_table(6).replace("\n", "\n    "))
