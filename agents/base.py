@@ -1,0 +1,85 @@
+"""One policy contract for every agent: stable-baselines3's ``predict``.
+
+``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)`` takes
+one observation (shape (n_obs,)) or a batch (shape (n_envs, n_obs)), as
+``stable_baselines3.common.evaluation.evaluate_policy`` passes it, and returns normalised
+actions in [-1, 1] of the matching shape. Subclasses implement :meth:`act` for a single
+observation and :meth:`reset` for the start of an episode; per-environment internal state
+(e.g. an MPC's warm start) is kept per batch index, and ``episode_start`` resets it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from merge_env.road_map import RoadMap
+
+
+class Policy(ABC):
+    """Base class: batching, episode starts and the SB3 signature."""
+
+    name = "policy"
+
+    def __init__(self, road_map: RoadMap | None = None) -> None:
+        self.road_map = road_map or RoadMap()
+        self._slots: dict[int, Any] = {}
+
+    @abstractmethod
+    def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        """Normalised action in [-1, 1]^2 for one observation; ``slot`` is this env's state."""
+
+    def new_slot(self) -> Any:
+        """Fresh per-environment state at an episode start (None for stateless policies)."""
+        return None
+
+    def reset(self) -> None:
+        """Forget every environment's internal state."""
+        self._slots.clear()
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs[None, :] if single else obs
+        starts = (np.ones(len(batch), dtype=bool) if episode_start is None and not self._slots
+                  else np.zeros(len(batch), dtype=bool) if episode_start is None
+                  else np.atleast_1d(np.asarray(episode_start, dtype=bool)))
+        actions = np.empty((len(batch), 2), dtype=np.float32)
+        for i, o in enumerate(batch):
+            if starts[i] or i not in self._slots:
+                self._slots[i] = self.new_slot()
+            a = np.asarray(self.act(o, self._slots[i]), dtype=np.float64)
+            if a.shape != (2,) or not np.all(np.isfinite(a)):
+                raise RuntimeError(f"{self.name} produced an invalid action {a!r}")
+            actions[i] = np.clip(a, -1.0, 1.0)
+        return (actions[0] if single else actions), state
+
+
+class IdlePolicy(Policy):
+    """Zero action: no force, straight wheels (the car coasts)."""
+
+    name = "idle"
+
+    def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        return np.zeros(2)
+
+
+class RandomPolicy(Policy):
+    """Uniform random actions from an explicit, seeded generator."""
+
+    name = "random"
+
+    def __init__(self, road_map: RoadMap | None = None, seed: int | None = 0) -> None:
+        super().__init__(road_map)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, size=2)
