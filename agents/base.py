@@ -3,7 +3,8 @@
 ``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)`` takes
 one observation (shape (n_obs,)) or a batch (shape (n_envs, n_obs)), as
 ``stable_baselines3.common.evaluation.evaluate_policy`` passes it, and returns normalised
-actions in [-1, 1] of the matching shape. Subclasses implement :meth:`act` for a single
+actions (in [-1, 1] for a well-behaved policy; the env clips and reports anything outside) of the
+matching shape. Subclasses implement :meth:`act` for a single
 observation and :meth:`reset` for the start of an episode; per-environment internal state
 (e.g. an MPC's warm start) is kept per batch index, and ``episode_start`` resets it.
 """
@@ -49,8 +50,7 @@ class Policy(ABC):
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         batch = obs[None, :] if single else obs
-        starts = (np.ones(len(batch), dtype=bool) if episode_start is None and not self._slots
-                  else np.zeros(len(batch), dtype=bool) if episode_start is None
+        starts = (np.zeros(len(batch), dtype=bool) if episode_start is None
                   else np.atleast_1d(np.asarray(episode_start, dtype=bool)))
         actions = np.empty((len(batch), 2), dtype=np.float32)
         for i, o in enumerate(batch):
@@ -59,7 +59,8 @@ class Policy(ABC):
             a = np.asarray(self.act(o, self._slots[i]), dtype=np.float64)
             if a.shape != (2,) or not np.all(np.isfinite(a)):
                 raise RuntimeError(f"{self.name} produced an invalid action {a!r}")
-            actions[i] = np.clip(a, -1.0, 1.0)
+            # Not clipped here: the env clips and counts it (input_bound_violations).
+            actions[i] = a
         return (actions[0] if single else actions), state
 
 

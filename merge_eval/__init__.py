@@ -1,0 +1,1 @@
+"""Evaluation, benchmarks, training and the ``merge-env`` command (the top layer)."""

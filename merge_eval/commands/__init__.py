@@ -1,0 +1,1 @@
+"""Subcommands of ``merge-env`` (one module each)."""

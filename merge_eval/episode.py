@@ -1,0 +1,147 @@
+"""Run one episode of any policy and reduce it to the shared per-episode metrics."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from merge_env import geometry as geo
+
+# Fields of an episode record, in the order they are written (docs/evaluation.md).
+EPISODE_FIELDS = (
+    "seed", "success", "collision", "offroad", "timeout", "min_eta", "targets_ahead_at_merge",
+    "input_bound_violations", "final_speed_mps", "min_distance_m", "max_collision_probability",
+    "time_to_goal_s", "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
+    "steps", "solve_time_ms", "policy_time_s", "env_time_s",
+)
+
+
+@dataclass
+class Trace:
+    """Per-step record of an episode, for plots and videos."""
+
+    time: list[float] = field(default_factory=list)
+    ego: list[np.ndarray] = field(default_factory=list)  # simulator state [v_l, v_c, w, x, y, th]
+    targets: list[np.ndarray] = field(default_factory=list)  # (n, 2) positions
+    action: list[np.ndarray] = field(default_factory=list)  # normalised, as returned
+    inputs: list[np.ndarray] = field(default_factory=list)  # physical, as applied [N, rad]
+    eta: list[np.ndarray] = field(default_factory=list)
+    speed: list[float] = field(default_factory=list)
+    lateral_offset: list[float] = field(default_factory=list)
+    lateral_accel: list[float] = field(default_factory=list)
+    plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+def _plan_of(policy: Any) -> np.ndarray | None:
+    solve = getattr(policy, "last_solve", None)
+    plan = getattr(solve, "predicted_trajectory", None) if solve is not None else None
+    if plan is None:
+        return None
+    plan = np.asarray(plan, dtype=float)
+    return plan[:, 3:5] if plan.ndim == 2 and plan.shape[1] >= 5 else plan
+
+
+def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
+    if not times_s:
+        return {"median": 0.0, "p95": 0.0, "max": 0.0}
+    a = np.asarray(times_s) * 1e3
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "max": float(a.max())}
+
+
+def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
+                frames: bool = False) -> tuple[dict[str, Any], Trace | None]:
+    """Roll ``policy`` (SB3 ``predict`` contract) out in ``env`` from ``reset(seed=seed)``.
+
+    Returns the episode's metrics (:data:`EPISODE_FIELDS`) and, if asked, its :class:`Trace`.
+    ``policy_time_s`` is the wall time spent inside ``predict``; ``env_time_s`` all the rest.
+    """
+    t_start = time.perf_counter()
+    base = env.unwrapped
+    dt = base.config.dt
+    comfort = base.config.comfort_accel
+    obs, info = env.reset(seed=seed)
+    tr = Trace() if (trace or frames) else None
+    episode_start = np.ones(1, dtype=bool)
+    compute: list[float] = []
+    min_eta, min_dist, max_pcol, max_alat = math.inf, math.inf, 0.0, 0.0
+    violations, comfort_steps, steps = 0, 0, 0
+    offsets_sq: list[float] = []
+    ahead_at_merge: int | None = None
+    terminated = truncated = False
+    reward_sum = 0.0
+    if tr is not None and frames:
+        tr.frames.append(env.render())
+    while not (terminated or truncated):
+        t0 = time.perf_counter()
+        action, _ = policy.predict(obs, state=None, episode_start=episode_start,
+                                   deterministic=True)
+        compute.append(time.perf_counter() - t0)
+        episode_start = np.zeros(1, dtype=bool)
+        action = np.asarray(action, dtype=np.float32).reshape(-1)
+        if tr is not None:
+            tr.plans.append(_plan_of(policy))
+            if frames:
+                base.overlay = {"plan": tr.plans[-1]} if tr.plans[-1] is not None else {}
+        obs, reward, terminated, truncated, info = env.step(action)
+        reward_sum += float(reward)
+        steps += 1
+        violations += int(info["input_clipped"])
+        min_eta = min(min_eta, info["min_eta"])
+        max_pcol = max(max_pcol, info["collision_probability"])
+        max_alat = max(max_alat, abs(info["lateral_accel"]))
+        comfort_steps += int(abs(info["lateral_accel"]) > comfort)
+        offsets_sq.append(info["lateral_offset"] ** 2)
+        ego = base.ego_state
+        tpos = base.target_states[:, :2]
+        if len(tpos):
+            min_dist = min(min_dist, float(np.min(np.hypot(tpos[:, 0] - ego[3],
+                                                           tpos[:, 1] - ego[4]))))
+        if ahead_at_merge is None and info["region"] == geo.REGION_TARGET_ROAD:
+            ahead_at_merge = int(info["targets_ahead"])
+        if tr is not None:
+            tr.time.append(info["time"])
+            tr.ego.append(ego)
+            tr.targets.append(tpos.copy())
+            tr.action.append(action.copy())
+            tr.inputs.append(np.asarray(info["input"]).copy())
+            tr.eta.append(np.asarray(info["eta"]).copy())
+            tr.speed.append(info["speed"])
+            tr.lateral_offset.append(info["lateral_offset"])
+            tr.lateral_accel.append(info["lateral_accel"])
+            if frames:
+                tr.frames.append(env.render())
+    wall = time.perf_counter() - t_start
+    policy_time = float(sum(compute))
+
+    def finite(v: float) -> float | None:
+        return float(v) if math.isfinite(v) else None
+
+    record = {
+        "seed": int(seed),
+        "success": bool(info["success"]),
+        "collision": bool(info["collision"]),
+        "offroad": bool(info["offroad"]),
+        "timeout": bool(truncated and not terminated),
+        "min_eta": finite(min_eta),
+        "targets_ahead_at_merge": ahead_at_merge,
+        "input_bound_violations": int(violations),
+        "final_speed_mps": float(info["speed"]),
+        "min_distance_m": finite(min_dist),
+        "max_collision_probability": float(max_pcol),
+        "time_to_goal_s": float(info["time"]) if info["success"] else None,
+        "rms_lateral_offset_m": float(math.sqrt(np.mean(offsets_sq))) if offsets_sq else 0.0,
+        "max_lateral_accel_mps2": float(max_alat),
+        "comfort_violation_s": float(comfort_steps * dt),
+        "steps": int(steps),
+        "return": float(reward_sum),
+        "solve_time_ms": _percentiles_ms(compute),
+        "policy_time_s": policy_time,
+        "env_time_s": float(wall - policy_time),
+    }
+    return record, tr
