@@ -143,18 +143,21 @@ def build_road_network(
     speed_limit: float = 15.0,
 ) -> RoadNetwork:
     """The SPEC section 1 layout as a highway-env ``RoadNetwork``."""
+    # line_types are [right, left] of the direction of travel (highway-env's side 0, 1).
     c, s, n = LineType.CONTINUOUS, LineType.STRIPED, LineType.NONE
     w = geo.LANE_WIDTH
     net = RoadNetwork()
     net.add_lane("zeta_in", "C1", StraightLane(
         [0.0, -approach_length], [0.0, 0.0], width=w, line_types=[c, c], speed_limit=speed_limit))
-    net.add_lane("C1", "C2", EllipticArcLane(speed_limit=speed_limit, line_types=[n, c]))
+    # highway-env draws lane lines as 4.33 m chords, too coarse for a 12.6 m arc: the renderer
+    # draws the arc's kerb itself, so its line types are NONE here.
+    net.add_lane("C1", "C2", EllipticArcLane(speed_limit=speed_limit, line_types=[n, n]))
     net.add_lane("C2", "gamma_out", StraightLane(
         [geo.C2[0], geo.GAMMA_Y], [geo.C2[0] + gamma_downstream, geo.GAMMA_Y], width=w,
-        line_types=[s, c], speed_limit=speed_limit))
+        line_types=[c, s], speed_limit=speed_limit))
     # Road gamma upstream of the exit, where the targets come from (through the intersection).
     net.add_lane("gamma_in", "C2", StraightLane(
-        [-gamma_upstream, geo.GAMMA_Y], [geo.C2[0], geo.GAMMA_Y], width=w, line_types=[s, c],
+        [-gamma_upstream, geo.GAMMA_Y], [geo.C2[0], geo.GAMMA_Y], width=w, line_types=[n, s],
         speed_limit=speed_limit))
     # The opposite lane of road gamma, drawn for context (no traffic uses it).
     net.add_lane("gamma_back_in", "gamma_back_out", StraightLane(
