@@ -1,0 +1,76 @@
+"""Env throughput: merge_env RightTurn-v0 vs highway-env's intersection-v0, same process.
+
+Both run random actions from a seeded generator, resetting on episode end; the figure of merit
+is simulated seconds per wall second (our step is 0.1 s; highway-env's step is
+1 / policy_frequency s of simulation).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+import merge_env  # noqa: F401  (registers the ids)
+
+HIGHWAY_ID = "intersection-v0"
+
+
+def _time_env(env: gym.Env, steps: int, seed: int, warmup: int) -> tuple[float, float]:
+    """Return (steps_per_s, sim_seconds_per_s) over ``steps`` timed steps."""
+    rng = np.random.default_rng(seed)
+    space = env.action_space
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+
+    def sample() -> np.ndarray:
+        if isinstance(space, gym.spaces.Box):
+            return rng.uniform(space.low, space.high).astype(space.dtype)
+        return space.sample()
+
+    episode = 0
+    for _ in range(warmup):  # compile / warm caches before timing
+        _, _, term, trunc, _ = env.step(sample())
+        if term or trunc:
+            episode += 1
+            env.reset(seed=seed + episode)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(sample())
+        if term or trunc:
+            episode += 1
+            env.reset(seed=seed + episode)
+    wall = time.perf_counter() - t0
+    return steps / wall, wall
+
+
+def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | None = None
+                      ) -> dict:
+    ours = gym.make(merge_env.ENV_IDS[0], scenario="random")
+    dt = ours.unwrapped.config.dt
+    sps, _ = _time_env(ours, steps, seed, warmup=min(500, steps))
+    ours.close()
+
+    import highway_env  # noqa: F401  (registers intersection-v0)
+
+    with warnings.catch_warnings():  # "intersection-v0 is out of date": v0 is the reference
+        warnings.simplefilter("ignore", DeprecationWarning)
+        hw = gym.make(HIGHWAY_ID)
+    hw_dt = 1.0 / hw.unwrapped.config["policy_frequency"]
+    # highway-env is ~100x slower per step: time fewer steps, enough for a stable rate.
+    n_hw = highway_steps or max(200, steps // 50)
+    hw_sps, _ = _time_env(hw, n_hw, seed, warmup=20)
+    hw.close()
+    result = {
+        "merge_env": {"id": merge_env.ENV_IDS[0], "scenario": "random", "steps": steps,
+                      "step_s": dt, "steps_per_s": sps, "sim_seconds_per_s": sps * dt},
+        "highway_env": {"id": HIGHWAY_ID, "steps": n_hw, "step_s": hw_dt,
+                        "steps_per_s": hw_sps, "sim_seconds_per_s": hw_sps * hw_dt},
+        "machine": {"python": platform.python_version(), "processor": platform.machine()},
+    }
+    result["ratio_sim_seconds"] = (result["merge_env"]["sim_seconds_per_s"]
+                                   / result["highway_env"]["sim_seconds_per_s"])
+    return result
