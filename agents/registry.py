@@ -1,0 +1,62 @@
+"""Build any policy from a short spec: ``mpc``, ``rule``, ``idle``, ``random`` or a model path.
+
+Heavy back ends (the MPC's solver, torch for RL) are imported only when asked for, so the
+evaluation tools start fast and work before those agents are installed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from agents.base import Policy
+from merge_env.road_map import RoadMap
+
+POLICY_NAMES = ("mpc", "rule", "idle", "random")
+
+
+def is_model_path(spec: str) -> bool:
+    """True if ``spec`` names a file rather than a built-in policy."""
+    return spec not in POLICY_NAMES and (
+        "/" in spec or "\\" in spec or spec.endswith((".zip", ".pt", ".pth")) or Path(spec).exists()
+    )
+
+
+def check_policy_spec(spec: str) -> None:
+    """Raise ValueError naming ``spec`` if it is neither a known policy nor an existing file."""
+    if spec in POLICY_NAMES:
+        return
+    if is_model_path(spec):
+        if not Path(spec).exists():
+            raise ValueError(f"policy model file not found: {spec}")
+        return
+    raise ValueError(f"unknown policy {spec!r} (allowed: {', '.join(POLICY_NAMES)} "
+                     "or a path to a trained RL model)")
+
+
+def make_policy(spec: str, road_map: RoadMap, seed: int = 0) -> Policy:
+    """A fresh policy for ``spec``; ``seed`` seeds stochastic policies (``random``)."""
+    check_policy_spec(spec)
+    if spec == "rule":
+        from agents.rule import RulePolicy
+
+        return RulePolicy(road_map)
+    if spec == "idle":
+        from agents.base import IdlePolicy
+
+        return IdlePolicy(road_map)
+    if spec == "random":
+        from agents.base import RandomPolicy
+
+        return RandomPolicy(road_map, seed=seed)
+    if spec == "mpc":
+        from agents.mpc import MPCPolicy
+
+        return MPCPolicy(road_map=road_map)
+    from agents.rl import load_rl_policy
+
+    return load_rl_policy(spec)
+
+
+def policy_label(spec: str) -> str:
+    """Short name for tables and legends (a model path becomes its file stem)."""
+    return spec if spec in POLICY_NAMES else Path(spec).stem

@@ -1,0 +1,226 @@
+"""``rule``: a classical gap-acceptance baseline (the honest floor for the MPC and RL).
+
+It acts from the observation and the static map only, like every policy here:
+
+* **Steering**: pure pursuit of the centre line (Coulter 1992) from the rear axle, plus the
+  linear bicycle's understeer feed-forward ``K_us v^2 kappa`` so that the dynamic bicycle holds
+  the pursuit arc instead of drifting wide.
+* **Speed**: the eq (17) cap, ``sqrt(alpha / |k|)`` in the turn and ``v_limit`` elsewhere, scaled
+  by ``speed_margin`` and previewed along the route with a comfortable deceleration, so the car
+  is already slow when it reaches the curvature jump at C1. A P-controller on speed gives an
+  acceleration, mapped to the per-tyre force ``F_lf = m a / 2`` (two driven front tyres).
+* **Gap acceptance at C1**: until it commits (crosses the stop line), the ego checks every sensed
+  target that has not yet cleared the conflict zone. The *time gap* of a target is the time its
+  front needs to reach the near edge of the ego's crossing path at its current speed. The ego
+  goes only if every such gap exceeds ``gap_time`` plus the ego's own time to the stop line;
+  otherwise it follows a stopping profile that ends at the stop line and waits there.
+* **Following**: once in (or entering) road gamma, an IDM term keeps a safe headway to the
+  nearest target ahead in the lane.
+
+Parameters are documented on :class:`RuleConfig` and in docs/rule-baseline.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from agents.base import Policy
+from merge_env import geometry as geo
+from merge_env.dynamics import VehicleParams
+from merge_env.observation import N_EGO, N_ROUTE, N_TARGET
+from merge_env.road_map import RoadMap
+
+# Observation indices (merge_env.observation layout).
+_VL, _VC, _X, _Y, _TH = 0, 1, 3, 4, 5
+_DIST_C1 = N_EGO + 5  # route.dist_to_c1 = -s
+_T0 = N_EGO + N_ROUTE
+_T_PRESENT, _T_X, _T_Y, _T_VX = 0, 3, 4, 5
+
+
+@dataclass(frozen=True)
+class RuleConfig:
+    """Tunable constants of :class:`RulePolicy` (defaults are the documented baseline)."""
+
+    gap_time: float = 3.0  # [s] accepted time gap to the next target reaching the conflict zone
+    stop_s: float = 0.0  # [m] stop line: the ego centre waits at C1 (its front 3 m short of road
+    # gamma's lane edge)
+    commit_s: float = 2.0  # [m] past this route coordinate the ego no longer stops: its front is
+    # about to enter the lane. Between stop_s and commit_s it keeps checking the gap, because a
+    # target can come into sensing range (35 m) after the ego has started.
+    conflict_x: float = -1.0  # [m] near edge of the ego's crossing path on road gamma (x)
+    clear_x: float = 2.0  # [m] a target whose rear is beyond this x has cleared the crossing
+    lookahead_min: float = 3.0  # [m] pure-pursuit look-ahead at standstill
+    lookahead_gain: float = 0.4  # [s] look-ahead grows with speed
+    lookahead_max: float = 10.0  # [m]
+    speed_margin: float = 0.92  # fraction of v_cap aimed for (keeps a_c under alpha)
+    preview_decel: float = 2.0  # [m/s^2] deceleration used to preview slow-downs along s
+    stop_decel: float = 3.0  # [m/s^2] comfortable stopping deceleration at the stop line
+    max_brake: float = 6.0  # [m/s^2] hardest braking used to decide "can still stop"
+    speed_gain: float = 1.5  # [1/s] P gain: a = gain * (v_ref - v)
+    accel_max: float = 3.0  # [m/s^2]
+    decel_max: float = 8.0  # [m/s^2]
+    follow_headway: float = 1.2  # [s] IDM desired time headway to a target ahead
+    follow_s0: float = 3.0  # [m] IDM jam gap (bumper to bumper)
+    follow_b: float = 3.0  # [m/s^2] IDM comfortable deceleration
+    lane_tolerance: float = 2.0  # [m] |y - y_gamma| under which a target is in road gamma's lane
+    target_half_length: float = 2.5  # [m] assumed half length of a sensed target
+
+    def __post_init__(self) -> None:
+        for name in ("gap_time", "lookahead_min", "lookahead_max", "speed_margin",
+                     "preview_decel", "stop_decel", "max_brake", "speed_gain", "accel_max",
+                     "decel_max", "follow_headway", "follow_b"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"rule.{name} must be a finite number > 0, got {v!r}")
+        if self.lookahead_max < self.lookahead_min:
+            raise ValueError("rule.lookahead_max must be >= lookahead_min")
+
+
+@dataclass
+class _Slot:
+    committed: bool = False  # past the stop line with the gap accepted: never stop in the zone
+    waiting: bool = False  # last decision (for inspection / plots)
+    gap_s: float = math.inf  # smallest time gap seen at the last decision
+
+
+class RulePolicy(Policy):
+    """Pure pursuit + v_cap speed profile + gap acceptance at C1 (see the module docstring)."""
+
+    name = "rule"
+
+    def __init__(self, road_map: RoadMap | None = None, config: RuleConfig | None = None,
+                 vehicle: VehicleParams | None = None, **overrides: Any) -> None:
+        super().__init__(road_map)
+        cfg = config or RuleConfig()
+        self.config = replace(cfg, **overrides) if overrides else cfg
+        # The policy's knowledge of its own car (not of the simulator state).
+        self.vehicle = vehicle or VehicleParams()
+        self._wheelbase = self.vehicle.wheelbase
+        self.last_decision: _Slot | None = None
+
+    def new_slot(self) -> _Slot:
+        return _Slot()
+
+    # ------------------------------------------------------------------ pieces
+
+    def _steer(self, x: float, y: float, theta: float, s: float, speed: float) -> float:
+        cfg, veh = self.config, self.vehicle
+        # Pure pursuit is exact on a circle when measured from the rear axle.
+        rx, ry = x - veh.b * math.cos(theta), y - veh.b * math.sin(theta)
+        ld = min(max(cfg.lookahead_min + cfg.lookahead_gain * speed, cfg.lookahead_min),
+                 cfg.lookahead_max)
+        s_rear = geo.route_features(rx, ry)[4]
+        px, py, _ = geo.point_at_s(s_rear + ld)
+        dx, dy = px - rx, py - ry
+        alpha = math.atan2(dy, dx) - theta
+        dist = max(math.hypot(dx, dy), 1e-3)
+        kappa = 2.0 * math.sin(alpha) / dist
+        delta = math.atan(self._wheelbase * kappa) + veh.understeer_gradient * speed**2 * kappa
+        return min(max(delta, -veh.steer_max), veh.steer_max)
+
+    def _speed_profile(self, s: float) -> float:
+        """Previewed v_cap: the highest speed from which every later cap is reachable."""
+        cfg, rm = self.config, self.road_map
+        v_best = rm.speed_limit
+        # Sampling the arc every 0.5 m is enough: v_cap changes smoothly inside the turn.
+        for ds in np.arange(0.0, 40.0, 0.5):
+            sp = s + float(ds)
+            kappa = geo.curvature_at_s(sp)
+            if kappa == 0.0:
+                cap = rm.speed_limit
+            else:
+                cap = min(math.sqrt(rm.comfort_accel / abs(kappa)), rm.speed_limit)
+            cap *= cfg.speed_margin if kappa != 0.0 else 1.0
+            v_best = min(v_best, math.sqrt(cap * cap + 2.0 * cfg.preview_decel * ds))
+        return v_best
+
+    def _targets(self, obs: np.ndarray) -> list[tuple[float, float, float]]:
+        out = []
+        n_slots = (obs.size - _T0) // N_TARGET
+        for k in range(n_slots):
+            b = _T0 + N_TARGET * k
+            if obs[b + _T_PRESENT] > 0.5:
+                out.append((float(obs[b + _T_X]), float(obs[b + _T_Y]), float(obs[b + _T_VX])))
+        return out
+
+    def _min_gap(self, targets: list[tuple[float, float, float]]) -> float:
+        """Smallest time [s] until a not-yet-clear target's front reaches the conflict zone."""
+        cfg = self.config
+        gap = math.inf
+        for tx, ty, vx in targets:
+            if abs(ty - geo.GAMMA_Y) > cfg.lane_tolerance:
+                continue
+            if tx - cfg.target_half_length > cfg.clear_x:
+                continue  # already past the crossing: the following term handles it
+            dist = cfg.conflict_x - (tx + cfg.target_half_length)
+            g = 0.0 if dist <= 0.0 else dist / max(vx, 0.1)
+            gap = min(gap, g)
+        return gap
+
+    def _follow_accel(self, x: float, speed: float, v_des: float,
+                      targets: list[tuple[float, float, float]]) -> float:
+        """IDM acceleration behind the nearest target ahead in road gamma's lane."""
+        cfg = self.config
+        lead = None
+        for tx, ty, vx in targets:
+            if abs(ty - geo.GAMMA_Y) <= cfg.lane_tolerance and tx > x:
+                if lead is None or tx < lead[0]:
+                    lead = (tx, vx)
+        free = cfg.accel_max * (1.0 - (speed / max(v_des, 0.5)) ** 4)
+        if lead is None:
+            return free
+        gap = max(lead[0] - x - 2.0 * cfg.target_half_length, 0.1)
+        s_star = cfg.follow_s0 + max(0.0, speed * cfg.follow_headway + speed * (speed - lead[1])
+                                     / (2.0 * math.sqrt(cfg.accel_max * cfg.follow_b)))
+        return free - cfg.accel_max * (s_star / gap) ** 2
+
+    # ------------------------------------------------------------------ policy
+
+    def act(self, obs: np.ndarray, slot: _Slot) -> np.ndarray:
+        cfg, veh = self.config, self.vehicle
+        v_l, v_c = float(obs[_VL]), float(obs[_VC])
+        x, y, theta = float(obs[_X]), float(obs[_Y]), float(obs[_TH])
+        s = -float(obs[_DIST_C1])
+        speed = math.hypot(v_l, v_c)
+        targets = self._targets(obs)
+
+        v_ref = self._speed_profile(s)
+        if not slot.committed:
+            # Stop at the line, or (once past it but not committed) where the ego is.
+            stop_at = cfg.stop_s if s <= cfg.stop_s + 0.05 else cfg.commit_s - 0.3
+            to_line = stop_at - s
+            gap = self._min_gap(targets)
+            eta_line = max(to_line, 0.0) / max(speed, 1.0)
+            accept = gap >= cfg.gap_time + eta_line
+            can_stop = speed * speed / (2.0 * cfg.max_brake) < max(to_line, 0.0) + 0.5
+            slot.gap_s, slot.waiting = gap, not accept
+            if accept or not can_stop:
+                if s >= cfg.commit_s or (not accept and not can_stop):
+                    slot.committed = True
+            else:
+                # Stopping profile ending at the stop line; hold there (a small creep is cut).
+                v_ref = min(v_ref, math.sqrt(2.0 * cfg.stop_decel * max(to_line, 0.0)))
+        self.last_decision = slot
+
+        accel = cfg.speed_gain * (v_ref - speed)
+        if slot.waiting and not slot.committed:
+            # A P-loop lags a stopping profile; add the kinematic deceleration v^2 / (2 d) that
+            # stops the car exactly at the line.
+            accel = min(accel, -speed * speed / (2.0 * max(to_line, 0.05)))
+        if y > geo.GAMMA_Y - 4.0:
+            # Car following only once the ego nears road gamma's lane: earlier, a target that
+            # has just cleared the crossing is far ahead by the time the ego gets there.
+            accel = min(accel, self._follow_accel(x, speed, v_ref, targets))
+        if slot.waiting and not slot.committed and v_ref < 0.05:
+            accel = -cfg.decel_max  # hold the car still at the line
+        accel = min(max(accel, -cfg.decel_max), cfg.accel_max)
+        force = 0.5 * veh.mass * accel
+        force = min(max(force, veh.force_min), veh.force_max)
+        delta = self._steer(x, y, theta, s, speed)
+        lo, hi = veh.input_low, veh.input_high
+        return np.array([2.0 * (force - lo[0]) / (hi[0] - lo[0]) - 1.0,
+                         2.0 * (delta - lo[1]) / (hi[1] - lo[1]) - 1.0])
