@@ -277,7 +277,8 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ValueError(f"{path}: must be a list of {len(args)} values, got {len(value)}")
-        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in pairs)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{path}: must be a number, got {value!r}")
@@ -304,18 +305,21 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
         raise ValueError(f"{name}: must be a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted((k for k in data if k not in fields), key=str)
     if unknown:
-        raise ValueError(
-            f"{name}: unknown key(s) {unknown} (allowed: {sorted(fields)})")
+        keys = ", ".join(f"{path}.{k}" if path else str(k) for k in unknown)
+        raise ValueError(f"{keys}: unknown key(s) in {name} (allowed: {sorted(fields)})")
+    missing = [k for k, f in fields.items() if k not in data and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        keys = ", ".join(f"{path}.{k}" if path else k for k in missing)
+        raise ValueError(f"{keys}: required key(s) missing in {name}")
     kwargs = {k: _convert(hints[k], v, f"{name}.{k}" if path else k) for k, v in data.items()}
     try:
         return cls(**kwargs)
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(f"{path}.{msg}" if path else msg) from None
-    except TypeError as exc:  # missing required fields
-        raise ValueError(f"{name}: {exc}") from None
 
 
 def load_yaml(cls: type[T], path: str | Path, prefix: str = "") -> T:
