@@ -55,7 +55,8 @@ def traffic_step(
     """
     n = targets.shape[0]
     if behaviour == BEHAVIOUR_IDM:
-        a_max, b_comf, headway, s0, delta, max_decel = idm[0], idm[1], idm[2], idm[3], idm[4], idm[5]
+        a_max, b_comf, headway, s0, delta = idm[0], idm[1], idm[2], idm[3], idm[4]
+        max_decel = idm[5]
         new_v = np.empty(n)
         for j in range(n):
             xj, v = targets[j, T_X], targets[j, T_VMEAN]
@@ -71,7 +72,8 @@ def traffic_step(
                     gap, v_lead = g, ego_speed
             v0 = targets[j, T_V0]
             free = 1.0 - (v / v0) ** delta if v0 > 0.0 else -1.0
-            s_star = s0 + max(0.0, v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b_comf)))
+            s_star = s0 + max(
+                0.0, v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b_comf)))
             gap = max(gap, 0.1)
             acc = a_max * (free - (s_star / gap) ** 2)
             acc = max(acc, -max_decel)

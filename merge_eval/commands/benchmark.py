@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     env.set_defaults(func=_run_env)
     mpc = which.add_parser("mpc", help="closed-loop MPC solve times on paper-1 and paper-2")
     mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
-    mpc.add_argument("--config", default=None, help="MPC config YAML (default configs/mpc/paper.yaml)")
+    mpc.add_argument("--config", default=None,
+                     help="MPC config YAML (default configs/mpc/paper.yaml)")
     mpc.set_defaults(func=_run_mpc)
 
 
@@ -30,8 +31,8 @@ def _emit(result: dict, path: str | None) -> int:
 
 
 def _run_env(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
     from merge_eval.bench_env import run_env_benchmark
+    from merge_eval.cli import CliError
 
     if args.steps < 100:
         raise CliError(f"--steps must be >= 100, got {args.steps}")
