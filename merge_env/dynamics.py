@@ -151,12 +151,23 @@ def euler_step(x: np.ndarray, u: np.ndarray, p: np.ndarray, dt: float) -> np.nda
 
 
 @nb.njit(cache=True)
+def _forward(x: np.ndarray) -> np.ndarray:
+    """``x`` with v_l clamped to >= 0, in place: a car does not reverse under these inputs."""
+    if x[VL] < 0.0:
+        x[VL] = 0.0
+    return x
+
+
+@nb.njit(cache=True)
 def rk4_step(x: np.ndarray, u: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
     """Classical 4th-order Runge-Kutta step (the plant's default integrator)."""
+    # Each stage state is clamped to v_l >= 0 like the result: an unclamped stage at a standstill
+    # (braking, or the drag of a steered, side-slipping front axle) would move the car backwards
+    # within the step.
     k1 = derivatives(x, u, p)
-    k2 = derivatives(x + 0.5 * dt * k1, u, p)
-    k3 = derivatives(x + 0.5 * dt * k2, u, p)
-    k4 = derivatives(x + dt * k3, u, p)
+    k2 = derivatives(_forward(x + 0.5 * dt * k1), u, p)
+    k3 = derivatives(_forward(x + 0.5 * dt * k2), u, p)
+    k4 = derivatives(_forward(x + dt * k3), u, p)
     x_next = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     if x_next[VL] < 0.0:
         x_next[VL] = 0.0

@@ -135,7 +135,9 @@ class EllipticArcLane(AbstractLane):
 
 # Node names of the network: the ego's route is "zeta_in" -> "C1" -> "C2" -> "gamma_out".
 ROUTE = [("zeta_in", "C1", 0), ("C1", "C2", 0), ("C2", "gamma_out", 0)]
-TARGET_LANE = ("gamma_in", "gamma_out", 0)
+# The targets' route along road gamma: upstream to C2, then shared with the ego's last lane.
+TARGET_ROUTE = [("gamma_in", "C2", 0), ("C2", "gamma_out", 0)]
+TARGET_LANE = TARGET_ROUTE[0]  # road gamma upstream of the exit, where the targets come from
 
 
 def build_road_network(
