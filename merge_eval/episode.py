@@ -11,13 +11,18 @@ import numpy as np
 
 from merge_env import geometry as geo
 
-# Fields of an episode record, in the order they are written (docs/evaluation.md).
+# Deterministic fields of an episode record, in the order they are written: a function of the
+# policy, the scenario and the seed only (docs/evaluation.md).
 EPISODE_FIELDS = (
     "seed", "success", "collision", "offroad", "timeout", "min_eta", "targets_ahead_at_merge",
     "input_bound_violations", "final_speed_mps", "min_distance_m", "max_collision_probability",
     "time_to_goal_s", "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
-    "steps", "solve_time_ms", "policy_time_s", "env_time_s",
+    "steps", "return",
 )
+# Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
+# apart from the episode list so that list is byte-identical for any number of workers.
+TIMING_FIELDS = ("solve_time_ms", "policy_time_s", "env_step_time_s", "harness_time_s",
+                 "wall_time_s")
 
 
 @dataclass
@@ -27,12 +32,15 @@ class Trace:
     time: list[float] = field(default_factory=list)
     ego: list[np.ndarray] = field(default_factory=list)  # simulator state [v_l, v_c, w, x, y, th]
     targets: list[np.ndarray] = field(default_factory=list)  # (n, 2) positions
+    target_states: list[np.ndarray] = field(default_factory=list)  # (n, 7) merge_env.traffic.T_*
     action: list[np.ndarray] = field(default_factory=list)  # normalised, as returned
     inputs: list[np.ndarray] = field(default_factory=list)  # physical, as applied [N, rad]
     eta: list[np.ndarray] = field(default_factory=list)
     speed: list[float] = field(default_factory=list)
     lateral_offset: list[float] = field(default_factory=list)
     lateral_accel: list[float] = field(default_factory=list)
+    v_cap: list[float] = field(default_factory=list)  # eq (17) at the ego's position [m/s]
+    region: list[int] = field(default_factory=list)
     plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
     frames: list[np.ndarray] = field(default_factory=list)
 
@@ -55,17 +63,23 @@ def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
 
 
 def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
-                frames: bool = False) -> tuple[dict[str, Any], Trace | None]:
+                frames: bool = False, step_times: bool = False
+                ) -> tuple[dict[str, Any], Trace | None]:
     """Roll ``policy`` (SB3 ``predict`` contract) out in ``env`` from ``reset(seed=seed)``.
 
     Returns the episode's metrics (:data:`EPISODE_FIELDS`) and, if asked, its :class:`Trace`.
-    ``policy_time_s`` is the wall time spent inside ``predict``; ``env_time_s`` all the rest.
+    Timing (:data:`TIMING_FIELDS`): ``policy_time_s`` is the wall time inside ``predict``,
+    ``env_step_time_s`` inside ``reset``/``step``, ``harness_time_s`` the rest of the episode's
+    wall time (metric bookkeeping, tracing, rendering). With ``step_times``, the record also
+    carries ``step_times_s`` (every per-step policy time) so callers can pool percentiles.
     """
     t_start = time.perf_counter()
     base = env.unwrapped
     dt = base.config.dt
     comfort = base.config.comfort_accel
+    t_env = time.perf_counter()
     obs, info = env.reset(seed=seed)
+    env_time = time.perf_counter() - t_env
     tr = Trace() if (trace or frames) else None
     episode_start = np.ones(1, dtype=bool)
     compute: list[float] = []
@@ -88,7 +102,9 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.plans.append(_plan_of(policy))
             if frames:
                 base.overlay = {"plan": tr.plans[-1]} if tr.plans[-1] is not None else {}
+        t_env = time.perf_counter()
         obs, reward, terminated, truncated, info = env.step(action)
+        env_time += time.perf_counter() - t_env
         reward_sum += float(reward)
         steps += 1
         violations += int(info["input_clipped"])
@@ -108,12 +124,15 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.time.append(info["time"])
             tr.ego.append(ego)
             tr.targets.append(tpos.copy())
+            tr.target_states.append(base.target_states)
             tr.action.append(action.copy())
             tr.inputs.append(np.asarray(info["input"]).copy())
             tr.eta.append(np.asarray(info["eta"]).copy())
             tr.speed.append(info["speed"])
             tr.lateral_offset.append(info["lateral_offset"])
             tr.lateral_accel.append(info["lateral_accel"])
+            tr.v_cap.append(info["v_cap"])
+            tr.region.append(int(info["region"]))
             if frames:
                 tr.frames.append(env.render())
     wall = time.perf_counter() - t_start
@@ -142,6 +161,10 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "return": float(reward_sum),
         "solve_time_ms": _percentiles_ms(compute),
         "policy_time_s": policy_time,
-        "env_time_s": float(wall - policy_time),
+        "env_step_time_s": float(env_time),
+        "harness_time_s": float(max(wall - policy_time - env_time, 0.0)),
+        "wall_time_s": float(wall),
     }
+    if step_times:
+        record["step_times_s"] = compute
     return record, tr

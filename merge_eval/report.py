@@ -1,0 +1,67 @@
+"""One-row-per-policy metrics tables, as aligned text (terminal) or Markdown."""
+
+from __future__ import annotations
+
+from typing import Any
+
+COLUMNS = (
+    "policy", "scenario", "episodes", "success", "collision", "offroad", "timeout",
+    "min_eta (worst)", "ahead_at_merge", "bound_viol", "time_to_goal_s", "comfort_violation_s",
+    "max_lat_accel", "rms_offset_m",
+    "compute_ms median/p95", "overhead",
+)
+
+
+def _pct(rate: dict[str, Any]) -> str:
+    lo, hi = rate["ci95"]
+    return f"{100 * rate['rate']:.0f}% [{100 * lo:.0f}-{100 * hi:.0f}]"
+
+
+def _mean(m: dict[str, Any], fmt: str = ".2f") -> str:
+    if m["mean"] is None:
+        return "-"
+    if m["ci95"] is None:
+        return f"{m['mean']:{fmt}}"
+    half = (m["ci95"][1] - m["ci95"][0]) / 2
+    return f"{m['mean']:{fmt}}±{half:{fmt}}"
+
+
+def summary_row(result: dict[str, Any]) -> dict[str, str]:
+    """The table row of one ``evaluate`` result."""
+    s, t = result["summary"], result["timing"]["summary"]
+    rates, means = s["rates"], s["means"]
+    eta = means["min_eta"]
+    eta_txt = "-" if eta["mean"] is None else f"{eta['mean']:.2f} ({eta['min']:.2f})"
+    st = t["solve_time_ms"]
+    return {
+        "policy": result["policy"], "scenario": result["scenario"],
+        "episodes": str(s["episodes"]),
+        "success": _pct(rates["success"]), "collision": _pct(rates["collision"]),
+        "offroad": _pct(rates["offroad"]), "timeout": _pct(rates["timeout"]),
+        "min_eta (worst)": eta_txt,
+        "ahead_at_merge": _mean(means["targets_ahead_at_merge"], ".1f"),
+        "bound_viol": _mean(means["input_bound_violations"], ".1f"),
+        "time_to_goal_s": _mean(means["time_to_goal_s"], ".1f"),
+        "comfort_violation_s": _mean(means["comfort_violation_s"], ".2f"),
+        "max_lat_accel": _mean(means["max_lateral_accel_mps2"], ".2f"),
+        "rms_offset_m": _mean(means["rms_lateral_offset_m"], ".2f"),
+        "compute_ms median/p95": f"{st['median']:.2f}/{st['p95']:.2f}",
+        "overhead": f"{100 * t['overhead_fraction']:.0f}%",
+    }
+
+
+def text_table(rows: list[dict[str, str]]) -> str:
+    widths = {c: max(len(c), *(len(r[c]) for r in rows)) for c in COLUMNS}
+    lines = ["  ".join(c.ljust(widths[c]) for c in COLUMNS),
+             "  ".join("-" * widths[c] for c in COLUMNS)]
+    lines += ["  ".join(r[c].ljust(widths[c]) for c in COLUMNS) for r in rows]
+    return "\n".join(lines)
+
+
+def markdown_table(rows: list[dict[str, str]]) -> str:
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(r[c] for c in COLUMNS) + " |" for r in rows]
+    note = ("\nRates: value [95 % Wilson interval]. Means: value ± half-width of the 95 % t "
+            "interval. min_eta: mean (worst episode). overhead: wall time not spent in the "
+            "policy (docs/evaluation.md).\n")
+    return "\n".join(lines) + "\n" + note
