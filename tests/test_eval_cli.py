@@ -1,0 +1,120 @@
+"""``merge-env evaluate/compare/demo``: one-line errors with exit code 2, atomic results."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from merge_eval import cli
+
+
+def _main(argv: list[str]) -> int:
+    try:
+        return cli.main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        return int(exc.code)
+
+
+def _one_line_error(capsys: pytest.CaptureFixture, argv: list[str], needle: str) -> None:
+    code = _main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("merge-env: error:") and needle in err, err
+
+
+BASE = ["--scenario", "paper-1", "--episodes", "1", "--json"]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "--policy", "nosuch", *BASE, "x.json"], "nosuch"),
+    (["evaluate", "--policy", "models/missing.zip", *BASE, "x.json"], "models/missing.zip"),
+    (["evaluate", "--policy", "rule", "--scenario", "nowhere", "--episodes", "1", "--json",
+      "x.json"], "nowhere"),
+    (["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "0", "--json",
+      "x.json"], "--episodes"),
+    (["evaluate", "--policy", "rule", *BASE, "x.json", "--workers", "0"], "--workers"),
+    (["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "two", "--json",
+      "x.json"], "--episodes"),
+    (["evaluate", "--policy", "rule", *BASE, "x.json", "--bogus"], "--bogus"),
+    (["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "1"], "--json"),
+    (["compare", "--policies", "rule,nosuch", *BASE, "x.json"], "nosuch"),
+    (["demo", "--policy", "nosuch"], "nosuch"),
+])
+def test_bad_input_is_one_line_exit_2(capsys, tmp_path, monkeypatch, argv, needle) -> None:
+    monkeypatch.chdir(tmp_path)
+    _one_line_error(capsys, argv, needle)
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_evaluate_writes_json_and_figures(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "res.json"
+    code = _main(["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "2",
+                  "--seed", "3", "--json", str(out), "--plots", str(tmp_path / "plots")])
+    assert code == 0
+    res = json.loads(out.read_text())
+    assert res["policy"] == "rule" and res["scenario"] == "paper-1"
+    assert [e["seed"] for e in res["episodes"]] == [3, 4]
+    assert "overhead" in capsys.readouterr().out
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 4
+
+
+def test_interrupted_run_leaves_old_file_intact(tmp_path: Path, monkeypatch, capsys) -> None:
+    import merge_eval.evaluation as evaluation
+
+    out = tmp_path / "res.json"
+    out.write_text('{"old": true}\n')
+    real = evaluation.run_episode
+    calls = {"n": 0}
+
+    def interrupted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "run_episode", interrupted)
+    code = _main(["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "3",
+                  "--json", str(out)])
+    assert code == 130
+    assert out.read_text() == '{"old": true}\n'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.json"]  # no temp file left
+    # And with no previous file, nothing at all is written.
+    out.unlink()
+    calls["n"] = 0
+    assert _main(["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "3",
+                  "--json", str(out)]) == 130
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_compare_one_row_per_policy_same_seeds(tmp_path: Path, capsys) -> None:
+    out, md = tmp_path / "cmp.json", tmp_path / "cmp.md"
+    code = _main(["compare", "--policies", "rule,idle", "--scenario", "paper-1", "--episodes",
+                  "2", "--json", str(out), "--markdown", str(md), "--plots", str(tmp_path)])
+    assert code == 0
+    res = json.loads(out.read_text())
+    assert res["policies"] == ["rule", "idle"]
+    seeds = [[e["seed"] for e in r["episodes"]] for r in res["results"]]
+    assert seeds[0] == seeds[1] == [0, 1]
+    table = md.read_text()
+    assert sum(line.startswith("| rule ") or line.startswith("| idle ")
+               for line in table.splitlines()) == 2
+    printed = capsys.readouterr().out.splitlines()
+    assert sum(line.startswith(("rule ", "idle ")) for line in printed) == 2
+    assert list(tmp_path.glob("overlay-*.png"))
+
+
+def test_demo_writes_table_figures_and_video(tmp_path: Path, capsys) -> None:
+    # The rule policy stands in for the MPC here to keep the suite fast; the MPC's own demo is
+    # exercised by the MPC's tests and the README.
+    code = _main(["demo", "--policy", "rule", "--out", str(tmp_path)])
+    assert code == 0
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"metrics.json", "metrics.md", "rule-paper-1.gif", "rule-paper-2.gif"} <= names
+    for sc in ("paper-1", "paper-2"):
+        for kind in ("snapshots", "speed", "eta", "inputs"):
+            assert f"rule-{sc}-{kind}.png" in names
+    out = capsys.readouterr().out
+    assert "paper-1" in out and "paper-2" in out

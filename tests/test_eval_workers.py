@@ -1,0 +1,39 @@
+"""Episode k uses seed S0 + k, so results do not depend on the number of worker processes."""
+
+from __future__ import annotations
+
+import json
+
+from merge_eval.evaluation import evaluate
+
+
+def test_one_and_two_workers_give_byte_identical_episode_lists() -> None:
+    # The random policy is the hard case: its generator must be re-seeded per episode, or the
+    # actions would depend on which worker ran which episodes before.
+    one = evaluate("random", "random", episodes=4, seed=7, workers=1, progress=False)
+    two = evaluate("random", "random", episodes=4, seed=7, workers=2, progress=False)
+    assert json.dumps(one["episodes"]) == json.dumps(two["episodes"])
+    assert [e["seed"] for e in one["episodes"]] == [7, 8, 9, 10]
+    assert json.dumps(one["summary"]) == json.dumps(two["summary"])
+    assert two["timing"]["summary"]["workers"] == 2
+
+
+def test_result_layout_and_timing_section() -> None:
+    res = evaluate("rule", "paper-1", episodes=2, seed=0, workers=1, progress=False)
+    assert {"policy", "scenario", "episodes", "summary"} <= set(res)
+    ep = res["episodes"][0]
+    for field in ("success", "collision", "min_eta", "targets_ahead_at_merge",
+                  "input_bound_violations", "final_speed_mps", "offroad", "timeout",
+                  "min_distance_m", "max_collision_probability", "time_to_goal_s",
+                  "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s"):
+        assert field in ep
+    # Measurements live apart from the deterministic episode list.
+    assert "solve_time_ms" not in ep
+    t_ep = res["timing"]["episodes"][0]
+    assert set(t_ep["solve_time_ms"]) == {"median", "p95", "max"}
+    t = res["timing"]["summary"]
+    assert t["policy_compute_s"] > 0 and t["wall_s"] > 0
+    assert 0.0 <= t["overhead_fraction"] <= 1.0
+    assert res["summary"]["rates"]["success"]["rate"] == 1.0
+    lo, hi = res["summary"]["rates"]["collision"]["ci95"]
+    assert lo == 0.0 and 0.0 < hi < 1.0
