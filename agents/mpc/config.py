@@ -1,0 +1,149 @@
+"""MPC parameters (SPEC section 4): frozen, validated, loaded from YAML.
+
+Every field is documented in ``configs/mpc/paper.yaml``; the loader is the project's
+``merge_env.config.from_dict`` (unknown keys and bad types raise ``ValueError`` naming the
+field), and ``__post_init__`` checks ranges, so a bad value names the field and its range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from merge_env.config import config_dir, from_dict, load_yaml
+
+
+def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+          and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi)
+    if not ok:
+        bounds = f"{'(' if lo_open else '['}{lo}, {hi}]"
+        raise ValueError(f"{name} must be a finite number in {bounds}, got {value!r}")
+
+
+def _check_int(name: str, value: int, lo: int, hi: int) -> None:
+    if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Move-blocking NMPC of Huang & Panagou (2017), Sec. III."""
+
+    # Horizon and move blocking, eqs (9)-(13).
+    dt: float = 0.005  # [s] Euler step T
+    n_steps: int = 320  # N
+    n_blocks: int = 8  # M (r = N / M steps per block)
+    n_samples: int = 16  # K (one sample every N / K steps)
+    control_period: float = 0.1  # [s] re-solve period (10 Hz)
+    # Cost weights, eqs (15)-(18), (23).
+    w_force: float = 1.0e-3  # w1, on (F_lf / 1 kN)^2
+    w_steer: float = 1.0  # w2, on (delta_i - delta_{i-1})^2 [rad^2]
+    steer_cost: str = "change"  # "change" (text of Sec. III-B.1) or "absolute" (printed (15))
+    w_dist: float = 10.0  # w3, on D^2 [m^2]
+    w_curv: float = 100.0  # w4, on (k_v - k_c)^2 [1/m^2]
+    w_speed: float = 1.0  # w5, on (|v| - v_cap)^2 [m^2/s^2]
+    w_col: float = 1.0  # w6, on the barrier h(eta)
+    w_comfort: float = 10.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
+    approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
+    curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
+    # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
+    barrier_p: float = 1000.0
+    barrier_c: float = 0.5
+    barrier_d: float = 0.1
+    col_weight_floor: float = 0.5  # w_n falls linearly from 1 to this over the second half
+    # Safe region (Fig. 4) and target model (19)-(21).
+    reaction_time: float = 0.7  # [s] t_r
+    ego_max_decel: float = 12.6  # [m/s^2] a_e,max = 2 |F_min| / m
+    target_max_decel: float = 12.6  # [m/s^2] a_j,max
+    lateral_braking_space: float = 0.5  # [m] d_bc
+    target_half_length: float = 2.5  # [m] d_sl of the targets
+    target_half_width: float = 1.0  # [m] d_sc of the targets
+    ego_half_length: float = 2.5  # [m] d_sl of the ego
+    sigma_x2: float = 3.0  # [m^2/s^2] sigma_x^2 of the target velocity model
+    sigma_y2: float = 0.707  # [m^2/s^2] sigma_y^2
+    covariance_dt: float = 0.1  # [s] T of eq (20) per sample (the simulator redraws W at 10 Hz)
+    # Solver on the normalised inputs, exact adjoint gradient (docs/mpc-solver.md).
+    solver: str = "projected-bfgs"  # or "scipy-lbfgsb"
+    max_iterations: int = 60
+    ftol: float = 1.0e-9
+    gtol: float = 1.0e-6
+    time_budget: float = 0.08  # [s] a solve slower than this is discarded (fallback)
+    # Failure handling.
+    max_failures: int = 3  # consecutive failures before braking
+    brake_force: float = -7000.0  # [N] F_lf of the braking action
+
+    def __post_init__(self) -> None:
+        _check("dt", self.dt, 0.0, 0.1, lo_open=True)
+        _check_int("n_steps", self.n_steps, 1, 10000)
+        _check_int("n_blocks", self.n_blocks, 1, self.n_steps)
+        _check_int("n_samples", self.n_samples, 1, self.n_steps)
+        if self.n_steps % self.n_blocks:
+            raise ValueError(f"n_blocks must divide n_steps={self.n_steps}, got {self.n_blocks}")
+        if self.n_steps % self.n_samples:
+            raise ValueError(
+                f"n_samples must divide n_steps={self.n_steps}, got {self.n_samples}")
+        _check("control_period", self.control_period, 0.0, self.n_steps * self.dt,
+               lo_open=True)
+        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort"):
+            _check(name, getattr(self, name), 0.0, 1.0e9)
+        if self.steer_cost not in ("change", "absolute"):
+            raise ValueError(
+                f"steer_cost must be one of ['absolute', 'change'], got {self.steer_cost!r}")
+        _check("approach_decel", self.approach_decel, 0.0, 20.0)
+        _check("curvature_speed_eps", self.curvature_speed_eps, 0.0, 10.0, lo_open=True)
+        _check("barrier_p", self.barrier_p, 0.0, 1.0e12, lo_open=True)
+        _check("barrier_c", self.barrier_c, 0.0, 10.0)
+        _check("barrier_d", self.barrier_d, 0.0, 1.0e6, lo_open=True)
+        _check("col_weight_floor", self.col_weight_floor, 0.0, 1.0)
+        _check("reaction_time", self.reaction_time, 0.0, 5.0)
+        _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
+        _check("target_max_decel", self.target_max_decel, 0.0, 50.0, lo_open=True)
+        _check("lateral_braking_space", self.lateral_braking_space, 0.0, 10.0)
+        for name in ("target_half_length", "target_half_width", "ego_half_length"):
+            _check(name, getattr(self, name), 0.0, 20.0, lo_open=True)
+        _check("sigma_x2", self.sigma_x2, 0.0, 100.0)
+        _check("sigma_y2", self.sigma_y2, 0.0, 100.0)
+        _check("covariance_dt", self.covariance_dt, 0.0, 1.0, lo_open=True)
+        if self.solver not in ("projected-bfgs", "scipy-lbfgsb"):
+            raise ValueError("solver must be one of ['projected-bfgs', 'scipy-lbfgsb'], "
+                             f"got {self.solver!r}")
+        _check_int("max_iterations", self.max_iterations, 1, 100000)
+        _check("ftol", self.ftol, 0.0, 1.0, lo_open=True)
+        _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)
+        _check("time_budget", self.time_budget, 0.0, 10.0, lo_open=True)
+        _check_int("max_failures", self.max_failures, 1, 1000)
+        _check("brake_force", self.brake_force, -14000.0, 0.0)
+
+    @property
+    def block_length(self) -> int:
+        """r = N / M steps per block."""
+        return self.n_steps // self.n_blocks
+
+    @property
+    def sample_every(self) -> int:
+        """N / K steps between trajectory samples."""
+        return self.n_steps // self.n_samples
+
+    @property
+    def steps_per_period(self) -> int:
+        """Euler steps in one control period (20 at 10 Hz, T = 0.005 s)."""
+        return int(round(self.control_period / self.dt))
+
+
+def default_config_path() -> Path:
+    return config_dir() / "mpc" / "paper.yaml"
+
+
+def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCConfig:
+    """An ``MPCConfig`` from an object, a mapping, a YAML path, or (None) the paper defaults
+    in ``configs/mpc/paper.yaml``."""
+    if isinstance(spec, MPCConfig):
+        return spec
+    if isinstance(spec, dict):
+        return from_dict(MPCConfig, spec, "mpc")
+    path = default_config_path() if spec is None else Path(spec)
+    if not path.exists():
+        raise ValueError(f"mpc config file not found: {str(path)!r}")
+    return load_yaml(MPCConfig, path, "mpc")

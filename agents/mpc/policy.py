@@ -1,0 +1,288 @@
+"""MPCPolicy: the move-blocking NMPC as an SB3-style policy (agents.base.Policy).
+
+It sees only the observation (decoded with merge_env.decode_observation) and the static
+RoadMap; each call predicts the sensed targets with eqs (19)-(21), solves for the 2M block
+inputs warm-started from the shifted previous plan, and applies the first 0.1 s of the plan.
+Failures fall back to the previous plan, then to braking (see :meth:`MPCPolicy._fallback`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.base import Policy
+from agents.mpc.config import MPCConfig, load_mpc_config
+from agents.mpc.cost import (
+    C_AE,
+    C_ALPHA,
+    C_APREV,
+    C_AT,
+    C_C,
+    C_D,
+    C_DBC,
+    C_EL,
+    C_EPS,
+    C_P,
+    C_STEER_CHANGE,
+    C_TL,
+    C_TR,
+    C_TW,
+    C_VC1,
+    C_VLIM,
+    C_W1,
+    C_W2,
+    C_W3,
+    C_W4,
+    C_W5,
+    C_W6,
+    C_W7,
+    C_WFLOOR,
+    N_COST_PARAMS,
+)
+from agents.mpc.solver import SOLVERS, SolveResult, objective
+from merge_env import geometry as geo
+from merge_env.dynamics import VehicleParams
+from merge_env.observation import decode_observation
+from merge_env.road_map import RoadMap
+from merge_env.traffic import predict_gaussian
+
+TERM_NAMES = ("effort", "following", "performance", "collision")
+
+
+@dataclass
+class LastSolve:
+    """What the last call did, for plots, rendering and tests."""
+
+    status: str
+    iterations: int
+    solve_time_s: float
+    cost: float
+    cost_terms: dict[str, float]
+    predicted_trajectory: np.ndarray  # (K+1, 6): x_0 and the K sampled states
+    plan: np.ndarray  # (M, 2) block inputs [N, rad] in force from now on
+    fallback: bool = False
+    fallback_reason: str | None = None
+    predicted_min_eta: float = math.inf
+
+
+@dataclass
+class _Slot:
+    """Per-environment memory: the last good plan and how old it is."""
+
+    plan: np.ndarray | None = None  # (2M,) normalised, as solved
+    age_steps: int = 0  # Euler steps since the plan was solved
+    failures: int = 0  # consecutive failed solves
+    prev_delta: float = 0.0  # [rad] steering applied last period (wheels straight at start)
+    history: list[LastSolve] = field(default_factory=list)
+
+
+class SolverFailure(Exception):
+    """A solve whose result must not be used."""
+
+
+class MPCPolicy(Policy):
+    """Huang & Panagou (2017) move-blocking NMPC; ``config`` is an MPCConfig or YAML path."""
+
+    name = "mpc"
+
+    def __init__(self, road_map: RoadMap | None = None,
+                 config: MPCConfig | str | Path | None = None,
+                 vehicle: VehicleParams | None = None) -> None:
+        super().__init__(road_map)
+        t0 = time.perf_counter()
+        self.config = load_mpc_config(config)
+        self.vehicle = vehicle or VehicleParams()
+        cfg, veh, rm = self.config, self.vehicle, self.road_map
+        self._p = veh.as_array()
+        self._u_low, self._u_high = veh.input_low, veh.input_high
+        self._cp = self._cost_params(cfg, rm)
+        k = cfg.n_samples
+        n = np.arange(1, k + 1)
+        half = k / 2.0
+        # w_n of (23): 1 over the first half, then linearly down to the floor at the last sample.
+        self._col_w = np.where(n <= half, 1.0,
+                               1.0 - (1.0 - cfg.col_weight_floor) * (n - half) / half)
+        self._states = np.zeros((cfg.n_steps + 1, 6))
+        self._solver = SOLVERS[cfg.solver](cfg.max_iterations, cfg.ftol, cfg.gtol)
+        self.last_solve: LastSolve | None = None
+        self._warm_up()
+        self.setup_time_s = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ set-up
+
+    @staticmethod
+    def _cost_params(cfg: MPCConfig, rm: RoadMap) -> np.ndarray:
+        cp = np.zeros(N_COST_PARAMS)
+        cp[C_W1], cp[C_W2], cp[C_W3] = cfg.w_force, cfg.w_steer, cfg.w_dist
+        cp[C_W4], cp[C_W5], cp[C_W6] = cfg.w_curv, cfg.w_speed, cfg.w_col
+        cp[C_W7] = cfg.w_comfort
+        cp[C_APREV] = cfg.approach_decel
+        # v_cap at the turn's entry C1, eq (17) with k_c = k(t = 0).
+        cp[C_VC1] = geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN, rm.comfort_accel,
+                              rm.speed_limit)
+        cp[C_EPS] = cfg.curvature_speed_eps
+        cp[C_P], cp[C_C], cp[C_D] = cfg.barrier_p, cfg.barrier_c, cfg.barrier_d
+        cp[C_TR], cp[C_AE], cp[C_AT] = cfg.reaction_time, cfg.ego_max_decel, cfg.target_max_decel
+        cp[C_DBC] = cfg.lateral_braking_space
+        cp[C_TL], cp[C_TW], cp[C_EL] = (cfg.target_half_length, cfg.target_half_width,
+                                         cfg.ego_half_length)
+        cp[C_ALPHA], cp[C_VLIM] = rm.comfort_accel, rm.speed_limit
+        cp[C_STEER_CHANGE] = 1.0 if cfg.steer_cost == "change" else 0.0
+        cp[C_WFLOOR] = cfg.col_weight_floor
+        return cp
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel once, outside the control loop."""
+        x0 = np.array([9.3, 0.0, 0.0, 0.0, -15.5, 0.5 * math.pi])
+        obs_targets = [{"x": -20.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0}]
+        args = self._problem(x0, obs_targets, 0.0)
+        self._solver.solve(args, np.zeros(2 * self.config.n_blocks))
+
+    # ------------------------------------------------------------------ problem data
+
+    def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float
+                 ) -> tuple:
+        cfg = self.config
+        k = cfg.n_samples
+        nt = len(targets)
+        means = np.zeros((nt, k + 1, 2))
+        heading = np.zeros(nt)
+        speed = np.zeros(nt)
+        pll = np.zeros((nt, k + 1))
+        pcc = np.zeros((nt, k + 1))
+        for j, t in enumerate(targets):
+            th = t["heading"]
+            c, s = math.cos(th), math.sin(th)
+            # W' in the target's lane frame from the reported global mean velocity.
+            wx = c * t["vx"] + s * t["vy"]
+            wy = -s * t["vx"] + c * t["vy"]
+            mu, cov = predict_gaussian(t["x"], t["y"], th, wx, wy, cfg.sigma_x2, cfg.sigma_y2,
+                                       cfg.covariance_dt, k)
+            means[j] = mu
+            heading[j] = th
+            speed[j] = max(wx, 0.0)
+            # Variances along / across the target's axes: R^T P R.
+            pll[j] = c * c * cov[:, 0, 0] + 2 * c * s * cov[:, 0, 1] + s * s * cov[:, 1, 1]
+            pcc[j] = s * s * cov[:, 0, 0] - 2 * c * s * cov[:, 0, 1] + c * c * cov[:, 1, 1]
+        return (np.asarray(x0, dtype=np.float64), self._p, self._u_low, self._u_high, cfg.dt,
+                cfg.n_steps, cfg.block_length, cfg.sample_every, means, heading, speed, pll, pcc,
+                self._col_w, self._cp, float(prev_delta), self._states)
+
+    def _objective(self, z: np.ndarray, args: tuple, want_grad: bool
+                   ) -> tuple[float, np.ndarray, np.ndarray]:
+        return objective(np.ascontiguousarray(z, dtype=np.float64), *args, want_grad)
+
+    # ------------------------------------------------------------------ plans
+
+    def _shift(self, z: np.ndarray, steps: int) -> np.ndarray:
+        """The plan ``steps`` Euler steps later, re-blocked: each new block is the mean of the
+        old per-step inputs it covers; beyond the horizon the last block is held."""
+        cfg = self.config
+        r, m = cfg.block_length, cfg.n_blocks
+        per_step = np.repeat(z.reshape(m, 2), r, axis=0)
+        idx = np.minimum(np.arange(steps, steps + cfg.n_steps), cfg.n_steps - 1)
+        return per_step[idx].reshape(m, r, 2).mean(axis=1).reshape(-1)
+
+    def _to_physical(self, z: np.ndarray) -> np.ndarray:
+        zz = np.asarray(z).reshape(-1, 2)
+        return self._u_low + 0.5 * (zz + 1.0) * (self._u_high - self._u_low)
+
+    def _normalise(self, u: np.ndarray) -> np.ndarray:
+        return 2.0 * (np.asarray(u) - self._u_low) / (self._u_high - self._u_low) - 1.0
+
+    # ------------------------------------------------------------------ policy API
+
+    def new_slot(self) -> _Slot:
+        return _Slot()
+
+    def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        if slot is None:
+            slot = _Slot()
+        cfg = self.config
+        dec = decode_observation(obs, self.road_map.n_target_slots)
+        x0 = dec.ego_state
+        args = self._problem(x0, dec.targets, slot.prev_delta)
+        if slot.plan is not None:
+            z0 = self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
+        else:
+            z0 = self._initial_guess(x0)
+        t0 = time.perf_counter()
+        try:
+            result = self._solve(args, z0)
+            elapsed = time.perf_counter() - t0
+            self._check(result, elapsed)
+        except SolverFailure as exc:
+            return self._fallback(slot, args, str(exc), time.perf_counter() - t0)
+        except Exception as exc:  # noqa: BLE001 - any solver crash must not stop the car
+            return self._fallback(slot, args, f"solver error: {type(exc).__name__}: {exc}",
+                                  time.perf_counter() - t0)
+        slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
+        cost, _, terms = self._objective(result.z, args, False)
+        self._record(result.status, result.iterations, elapsed, cost, terms, result.z, False,
+                     None)
+        action = result.z[:2].copy()
+        slot.prev_delta = float(self._to_physical(action)[0, 1])
+        return action
+
+    def _initial_guess(self, x0: np.ndarray) -> np.ndarray:
+        """Coast with straight wheels: the neutral point of the box."""
+        z = np.tile(self._normalise(np.array([0.0, 0.0])), self.config.n_blocks)
+        return z
+
+    def _solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
+        return self._solver.solve(args, z0)
+
+    def _check(self, result: SolveResult, elapsed: float) -> None:
+        z = np.asarray(result.z, dtype=float)
+        if z.shape != (2 * self.config.n_blocks,):
+            raise SolverFailure(f"solver returned shape {z.shape}")
+        if not (result.success and np.all(np.isfinite(z)) and math.isfinite(result.cost)):
+            raise SolverFailure(f"non-finite or failed result ({result.status})")
+        if np.any(np.abs(z) > 1.0 + 1e-9):
+            raise SolverFailure(f"result out of bounds (max |z| = {np.max(np.abs(z)):.3g})")
+        if elapsed > self.config.time_budget:
+            raise SolverFailure(
+                f"time budget overrun ({elapsed * 1e3:.1f} ms > "
+                f"{self.config.time_budget * 1e3:.1f} ms)")
+
+    def _fallback(self, slot: _Slot, args: tuple, reason: str, elapsed: float) -> np.ndarray:
+        """Apply the previous plan where it still covers the next period; after
+        ``max_failures`` consecutive failures, or with no plan left, brake."""
+        cfg = self.config
+        slot.failures += 1
+        slot.age_steps += cfg.steps_per_period
+        usable = (slot.plan is not None and slot.failures < cfg.max_failures
+                  and slot.age_steps + cfg.steps_per_period <= cfg.n_steps)
+        if usable:
+            z = self._shift(slot.plan, slot.age_steps)
+            # Apply exactly what the old plan holds for the coming period (the re-blocked z
+            # averages across the old block boundary).
+            z[:2] = slot.plan.reshape(-1, 2)[slot.age_steps // cfg.block_length]
+            status = "fallback: previous plan"
+        else:
+            # Hold the steering (a sudden straightening would leave the lane in the turn).
+            brake = self._normalise(np.array([cfg.brake_force, slot.prev_delta]))
+            z = np.tile(np.clip(brake, -1.0, 1.0), cfg.n_blocks)
+            status = "fallback: braking"
+        cost, _, terms = self._objective(z, args, False)
+        self._record(status, 0, elapsed, cost, terms, z, True, reason)
+        action = np.clip(z[:2], -1.0, 1.0)
+        slot.prev_delta = float(self._to_physical(action)[0, 1])
+        return action
+
+    def _record(self, status: str, iterations: int, elapsed: float, cost: float,
+                terms: np.ndarray, z: np.ndarray, fallback: bool, reason: str | None) -> None:
+        every = self.config.sample_every
+        self.last_solve = LastSolve(
+            status=status, iterations=int(iterations), solve_time_s=float(elapsed),
+            cost=float(cost),
+            cost_terms={n: float(v) for n, v in zip(TERM_NAMES, terms[:4], strict=True)},
+            predicted_trajectory=self._states[::every].copy(),
+            plan=self._to_physical(z), fallback=fallback, fallback_reason=reason,
+            predicted_min_eta=float(terms[4]))

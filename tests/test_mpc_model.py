@@ -1,0 +1,109 @@
+"""The MPC's prediction model and cost: same dynamics as the env, exact gradients."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.mpc import MPCPolicy
+from agents.mpc.cost import barrier
+from agents.mpc.model import derivative_jacobian, rollout
+from merge_env import safety
+from merge_env.dynamics import VehicleParams, derivatives, euler_step
+
+P = VehicleParams().as_array()
+
+
+@pytest.fixture(scope="module")
+def policy() -> MPCPolicy:
+    return MPCPolicy()
+
+
+def _fd_jacobian(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    jx, ju = np.zeros((6, 6)), np.zeros((6, 2))
+    for k in range(6):
+        h = 1e-6
+        e = np.zeros(6)
+        e[k] = h
+        jx[:, k] = (derivatives(x + e, u, P) - derivatives(x - e, u, P)) / (2 * h)
+    for k, h in ((0, 1e-3), (1, 1e-7)):
+        e = np.zeros(2)
+        e[k] = h
+        ju[:, k] = (derivatives(x, u + e, P) - derivatives(x, u - e, P)) / (2 * h)
+    return jx, ju
+
+
+def test_jacobian_matches_finite_differences_of_env_dynamics() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        # Includes the slow range (regularised slip, braking fade) and braking forces.
+        x = np.array([rng.uniform(0.05, 16.0), rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 1.0),
+                      rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi)])
+        u = np.array([rng.uniform(-14000, 8000), rng.uniform(-1.0, 1.0)])
+        jx, ju = np.zeros((6, 6)), np.zeros((6, 2))
+        derivative_jacobian(x, u, P, jx, ju)
+        fx, fu = _fd_jacobian(x, u)
+        np.testing.assert_allclose(jx, fx, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(ju, fu, rtol=1e-5, atol=1e-7)
+
+
+def test_rollout_is_the_env_euler_step() -> None:
+    x0 = np.array([9.3, 0.01, 0.0, 0.3, -15.5, 0.5 * math.pi])
+    u = np.column_stack([np.linspace(-6000, 6000, 8), np.linspace(-0.3, 0.2, 8)])
+    states = np.zeros((321, 6))
+    rollout(x0, u, P, 0.005, 320, 40, states)
+    x = x0.copy()
+    for i in range(320):
+        x = euler_step(x, u[i // 40], P, 0.005)
+    np.testing.assert_array_equal(states[-1], x)
+
+
+@pytest.mark.parametrize("x0", [
+    [9.3, 0.01, 0.0, 0.3, -15.5, 0.5 * math.pi],    # road zeta, approaching the turn
+    [4.5, 0.0, -0.6, 2.0, 4.4, 0.9],                 # in the turn
+    [8.0, 0.1, -0.2, 12.0, 7.3, 0.05],               # road gamma, just merged
+    [0.3, 0.0, 0.0, 0.0, -1.0, 0.5 * math.pi],       # nearly stopped before C1
+])
+def test_objective_gradient_is_exact(policy: MPCPolicy, x0: list[float]) -> None:
+    targets = [{"x": -8.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0},
+               {"x": 20.0, "y": 7.1, "vx": 12.0, "vy": 0.0, "heading": 0.0}]
+    args = policy._problem(np.array(x0), targets, 0.05)
+    rng = np.random.default_rng(3)
+    z = rng.uniform(-0.6, 0.6, 16)
+    _, grad, _ = policy._objective(z, args, True)
+    fd = np.zeros(16)
+    for i in range(16):
+        e = np.zeros(16)
+        e[i] = 1e-6
+        fd[i] = (policy._objective(z + e, args, False)[0]
+                 - policy._objective(z - e, args, False)[0]) / 2e-6
+    assert np.max(np.abs(grad - fd)) <= 1e-5 * max(1.0, np.max(np.abs(fd)))
+
+
+def test_collision_term_uses_the_env_safe_region(policy: MPCPolicy) -> None:
+    """The predicted eta is merge_env.safety's eta with the propagated 3-sigma axes."""
+    x0 = np.array([6.0, 0.0, 0.0, 0.0, -3.0, 0.5 * math.pi])
+    target = {"x": -12.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0}
+    args = policy._problem(x0, [target], 0.0)
+    z = np.zeros(16)
+    _, _, terms = policy._objective(z, args, False)
+    states = policy._states[::20]
+    cfg = policy.config
+    etas = []
+    for n in range(1, 17):
+        p_ll, p_cc = 3.0 * n * 0.01, 0.707 * n * 0.01  # eq (20) with T = 0.1 s, P_0 = 0
+        d_l, d_c = safety.safe_axes(p_ll, p_cc, 15.0, states[n, 0], 2.5, 1.0, 2.5, 0.5,
+                                    cfg.reaction_time, 12.6, 12.6)
+        etas.append(safety.eta(states[n, 3], states[n, 4], -12.0 + 1.5 * n, 7.0, 0.0, d_l, d_c))
+    assert terms[4] == pytest.approx(min(etas), rel=1e-9)
+
+
+def test_barrier_shape() -> None:
+    p, c, d = 5.0, 0.5, 0.1
+    values = [barrier(e, p, c, d)[0] for e in (0.01, 0.3, 1.0, 1.5, 2.0, 4.0)]
+    assert all(a > b for a, b in zip(values, values[1:], strict=False))  # decreasing
+    assert barrier(1.0, p, c, d)[0] == pytest.approx(p / ((0.5) ** 5 * 2 + 0.1))
+    assert barrier(1e-4, p, c, d)[0] > 100 * barrier(1.0, p, c, d)[0]  # wall near eta = 0
+    assert all(barrier(e, p, c, d)[1] < 0 for e in (0.2, 0.5, 1.0, 3.0))
