@@ -221,10 +221,26 @@ def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[
     }
 
 
+# Modules the forkserver imports once; each worker is forked from it with them loaded. torch is
+# deliberately absent (it is not fork-safe once its thread pools exist; RL workers import it).
+PRELOAD = ["merge_eval._forkserver_preload", "merge_eval.evaluation", "agents.rule",
+           "agents.mpc"]
+
+
+def _pool_context() -> mp.context.BaseContext:
+    """forkserver where available: a fresh server process (not a fork of this one, which may
+    hold threads, a tqdm monitor or a pygame surface) that pays the imports once; spawn
+    elsewhere."""
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+        return ctx
+    return mp.get_context("spawn")
+
+
 def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], workers: int,
               collect: Callable[[dict[str, Any]], None]) -> None:
-    # spawn: a clean interpreter per worker (no forked numba/torch/pygame state).
-    ctx = mp.get_context("spawn")
+    ctx = _pool_context()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                initargs=(policy_spec, scenario, seed))
     try:

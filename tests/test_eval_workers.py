@@ -37,3 +37,22 @@ def test_result_layout_and_timing_section() -> None:
     assert res["summary"]["rates"]["success"]["rate"] == 1.0
     lo, hi = res["summary"]["rates"]["collision"]["ci95"]
     assert lo == 0.0 and 0.0 < hi < 1.0
+
+
+def test_interrupting_a_pool_stops_its_workers() -> None:
+    import multiprocessing
+    import time
+
+    import pytest
+
+    from merge_eval.evaluation import _run_pool
+
+    def collect(record: dict) -> None:
+        raise KeyboardInterrupt  # as if Ctrl-C arrived while the first result came in
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        _run_pool("rule", "random", 0, list(range(200)), 2, collect)
+    time.sleep(0.5)
+    assert not [p for p in multiprocessing.active_children() if p.is_alive()]
+    assert time.perf_counter() - t0 < 60  # did not run the other 199 episodes
