@@ -37,6 +37,15 @@ def test_env_checkers_pass_without_warnings(env_id, scenario, checker, make_env)
         checker(env.unwrapped)
 
 
+def test_env_checkers_pass_without_warnings_when_rendering(env_id, make_env):
+    """With a render mode, Gymnasium's checker also exercises render()."""
+    env = make_env("paper-2", env_id=env_id, render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped)
+        sb3_check_env(env.unwrapped)
+
+
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_spaces_and_observations_are_consistent(scenario, make_env):
     env = make_env(scenario)

@@ -12,6 +12,7 @@ from gymnasium.vector import AsyncVectorEnv, SyncVectorEnv
 from merge_env.registration import RIGHT_TURN_V0 as ENV_ID
 
 N_STEPS = 250  # >= 200 steps, as the issue requires
+INFO_ARRAYS = ("eta", "min_eta", "collision_probability", "ttc", "speed", "lateral_offset")
 SLOW = 2.0  # [m/s] cruise speed of the lane keeper: one `random` episode then lasts 250 steps
 
 
@@ -41,9 +42,14 @@ def _first_episode_length(record: list) -> int:
 
 
 def test_same_seed_gives_identical_episode(make_env, lane_keeping_action, assert_identical):
-    first = _rollout(make_env("random"), 2, lane_keeping_action)
-    second = _rollout(make_env("random"), 2, lane_keeping_action)
-    assert _first_episode_length(first) >= 200, "the compared episode must span >= 200 steps"
+    # The first seed (from 2 on) whose first episode spans >= 200 steps (seed 2 today; the
+    # search keeps the test meaningful if the traffic defaults change).
+    for seed in range(2, 12):
+        first = _rollout(make_env("random"), seed, lane_keeping_action)
+        if _first_episode_length(first) >= 200:
+            break
+    assert _first_episode_length(first) >= 200, "no 200-step episode: the test needs one"
+    second = _rollout(make_env("random"), seed, lane_keeping_action)
     assert len(first) == len(second)
     # info holds arrays (eta, input) and the reward_terms dict: compared exactly.
     assert_identical(first, second, "rollout")
@@ -136,12 +142,12 @@ def _single_like_vector(seed: int, index: int, policy, n_steps: int) -> list:
         noise = rng.uniform(-1, 1, (2, 2))[index]
         action = policy(obs, noise, SLOW)
         if pending_reset:
-            obs, _ = env.reset()
+            obs, info = env.reset()
             reward, terminated, truncated = 0.0, False, False
         else:
-            obs, reward, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, info = env.step(action)
         pending_reset = terminated or truncated
-        out.append((action, obs, reward, terminated, truncated))
+        out.append((action, obs, reward, terminated, truncated, info))
     env.close()
     return out
 
@@ -167,11 +173,14 @@ def test_sync_and_async_vector_envs_match_each_other_and_single_envs(lane_keepin
         single = _single_like_vector(seed, i, lane_keeping_action, n_steps)
         np.testing.assert_array_equal(sync_record[0][0][i], single[0])
         for t in range(n_steps):
-            actions, obs, rewards, terms, truncs, _ = sync_record[t + 1]
-            s_action, s_obs, s_reward, s_term, s_trunc = single[t + 1]
+            actions, obs, rewards, terms, truncs, infos = sync_record[t + 1]
+            s_action, s_obs, s_reward, s_term, s_trunc, s_info = single[t + 1]
             np.testing.assert_array_equal(actions[i], s_action, err_msg=f"env {i} step {t}")
             np.testing.assert_array_equal(obs[i], s_obs, err_msg=f"env {i} step {t}")
             assert rewards[i] == s_reward, f"env {i} step {t}"
             assert (terms[i], truncs[i]) == (s_term, s_trunc), f"env {i} step {t}"
+            for key in INFO_ARRAYS:
+                np.testing.assert_array_equal(infos[key][i], s_info[key],
+                                              err_msg=f"env {i} step {t} info[{key!r}]")
             terminated_any |= bool(terms[i] or truncs[i])
     assert terminated_any, "the rollout should cross an episode boundary"
