@@ -83,20 +83,29 @@ def prepare_policy(policy: Any, seed: int) -> None:
 # --------------------------------------------------------------------------- worker processes
 
 _RUNNER: EpisodeRunner | None = None
+_INIT_ERROR: BaseException | None = None
 _SETUP_REPORTED = False
 
 
 def _init_worker(policy_spec: str, scenario: str, seed: int) -> None:
-    global _RUNNER
+    global _RUNNER, _INIT_ERROR
     # The parent handles Ctrl-C and stops the pool; workers must not die mid-episode first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _RUNNER = EpisodeRunner(policy_spec, scenario, seed)
+    try:
+        _RUNNER = EpisodeRunner(policy_spec, scenario, seed)
+    except Exception as exc:  # noqa: BLE001
+        # An initializer that raises breaks the whole pool with an anonymous BrokenProcessPool;
+        # keep the error and raise it from the first task instead, so the caller sees it.
+        _INIT_ERROR = exc
+        return
     if "torch" in sys.modules:  # one intra-op thread per worker: the workers are the parallelism
         sys.modules["torch"].set_num_threads(1)
 
 
 def _worker_episode(seed: int) -> dict[str, Any]:
     global _SETUP_REPORTED
+    if _INIT_ERROR is not None:
+        raise _INIT_ERROR
     assert _RUNNER is not None
     record, _ = _RUNNER.run(seed)
     if not _SETUP_REPORTED:  # each worker reports its set-up once

@@ -118,3 +118,19 @@ def test_demo_writes_table_figures_and_video(tmp_path: Path, capsys) -> None:
             assert f"rule-{sc}-{kind}.png" in names
     out = capsys.readouterr().out
     assert "paper-1" in out and "paper-2" in out
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_unloadable_model_is_one_line_exit_2(tmp_path: Path, capsys, workers: str) -> None:
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a model")
+    # With workers the error is raised inside a worker process and must still surface as one
+    # line, not as a broken pool.
+    _one_line_error(capsys, ["evaluate", "--policy", str(bad), "--scenario", "paper-1",
+                             "--episodes", "2", "--workers", workers, "--json",
+                             str(tmp_path / "x.json")], "bad.zip")
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_json_pointing_at_a_directory(tmp_path: Path, capsys) -> None:
+    _one_line_error(capsys, ["evaluate", "--policy", "rule", *BASE, str(tmp_path)], "--json")

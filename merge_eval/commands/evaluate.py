@@ -79,6 +79,10 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
+    for flag in ("json", "markdown"):
+        target = getattr(args, flag, None)
+        if target is not None and Path(target).is_dir():
+            raise CliError(f"--{flag}: {target!r} is a directory, give a file name")
     for spec in policies:
         try:
             check_policy_spec(spec)
