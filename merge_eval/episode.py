@@ -89,8 +89,6 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     ahead_at_merge: int | None = None
     terminated = truncated = False
     reward_sum = 0.0
-    if tr is not None and frames:
-        tr.frames.append(env.render())
     while not (terminated or truncated):
         t0 = time.perf_counter()
         action, _ = policy.predict(obs, state=None, episode_start=episode_start,
@@ -101,7 +99,9 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         if tr is not None:
             tr.plans.append(_plan_of(policy))
             if frames:
+                # Drawn before the step, so the plan appears on the state it was computed from.
                 base.overlay = {"plan": tr.plans[-1]} if tr.plans[-1] is not None else {}
+                tr.frames.append(env.render())
         t_env = time.perf_counter()
         obs, reward, terminated, truncated, info = env.step(action)
         env_time += time.perf_counter() - t_env
@@ -133,8 +133,9 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.lateral_accel.append(info["lateral_accel"])
             tr.v_cap.append(info["v_cap"])
             tr.region.append(int(info["region"]))
-            if frames:
-                tr.frames.append(env.render())
+    if tr is not None and frames:
+        base.overlay = {}
+        tr.frames.append(env.render())  # the final state
     wall = time.perf_counter() - t_start
     policy_time = float(sum(compute))
 
