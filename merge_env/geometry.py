@@ -81,12 +81,25 @@ def arc_t_of_s(s: float) -> float:
     return np.interp(s, ARC_S_TABLE, ARC_T_TABLE)
 
 
+_N_GRID = 16  # coarse grid of arc_closest_t's starting guess (0.8 m apart along the arc)
+
+
 @nb.njit(cache=True)
 def arc_closest_t(x: float, y: float) -> float:
     """Parameter of the closest point of the arc to (x, y), by Newton on (p - q) . p' = 0."""
     # Eccentric-angle guess, exact on the ellipse itself.
     t = math.atan2(y / ARC_B, (ARC_CX - x) / ARC_A)
     t = min(max(t, 0.0), HALF_PI)
+    # Deep inside the ellipse (beyond its evolute, > 5.4 m from the arc) a point has several
+    # normal feet and Newton can settle on a far one: start from the best of a coarse grid.
+    px, py = arc_point(t)
+    best = (px - x) ** 2 + (py - y) ** 2
+    for k in range(_N_GRID + 1):
+        tk = HALF_PI * k / _N_GRID
+        px, py = arc_point(tk)
+        dk = (px - x) ** 2 + (py - y) ** 2
+        if dk < best:
+            best, t = dk, tk
     for _ in range(8):
         st, ct = math.sin(t), math.cos(t)
         px, py = ARC_CX - ARC_A * ct, ARC_B * st

@@ -176,9 +176,8 @@ def test_closest_point_distance_is_exact_on_the_target_road(d):
 def test_closest_point_distance_is_exact_on_the_arc(d):
     """Points offset along the arc's normal by d come back with offset d and foot point t.
 
-    The offsets stay within 4 m of the centre line (the ego is off the road beyond 2 m); inside
-    the ellipse, farther than the smallest radius of curvature (5.4 m at C1), a point can have
-    several normal feet and this guarantee is not claimed."""
+    |d| stays below the smallest radius of curvature (5.4 m at C1): farther inside the ellipse
+    the foot of a normal need not be the closest point (see the brute-force test)."""
     checked = 0
     for t in np.linspace(0.01, HALF_PI - 0.01, 41):
         px, py = geo.arc_point(t)
@@ -196,17 +195,22 @@ def test_closest_point_distance_is_exact_on_the_arc(d):
     assert checked >= 35
 
 
-def test_arc_closest_point_agrees_with_brute_force_search():
-    t_dense = np.linspace(0.0, HALF_PI, 200_001)
+@pytest.mark.parametrize("where", ["near-the-arc", "anywhere-in-region-2"])
+def test_arc_closest_point_agrees_with_brute_force_search(where):
+    """Near the arc (within 4 m), and anywhere in region 2 including deep inside the ellipse,
+    where a point has several normal feet (beyond the evolute, > 5.4 m from the arc)."""
+    t_dense = np.linspace(0.0, HALF_PI, 50_001)  # spacing 0.25 mm
     curve = np.stack([9.0 - 9.0 * np.cos(t_dense), 7.0 * np.sin(t_dense)], axis=1)
     rng = np.random.default_rng(0)
     checked = 0
     while checked < 300:
-        # Random points within 4 m of the arc, in region 2.
-        t0, d = rng.uniform(0.0, HALF_PI), rng.uniform(-4.0, 4.0)
-        px, py = geo.arc_point(t0)
-        psi = geo.arc_heading(t0)
-        q = np.array([px - d * math.sin(psi), py + d * math.cos(psi)]) + rng.normal(0, 0.3, 2)
+        if where == "near-the-arc":
+            t0, d = rng.uniform(0.0, HALF_PI), rng.uniform(-4.0, 4.0)
+            px, py = geo.arc_point(t0)
+            psi = geo.arc_heading(t0)
+            q = np.array([px - d * math.sin(psi), py + d * math.cos(psi)]) + rng.normal(0, 0.3, 2)
+        else:
+            q = np.array([rng.uniform(-6.0, 9.0), rng.uniform(0.0, 12.0)])
         if geo.region_of(q[0], q[1]) != geo.REGION_TURN:
             continue
         brute = np.min(np.hypot(*(curve - q).T))
