@@ -17,7 +17,8 @@ Departures from the printed paper (see docs/dynamics.md):
   ``sqrt(v_l*^2 + V_SLIP^2)``: identical to (4a) within 0.3 % above 10 m/s, finite and damping
   (not driving) at a standstill.
 * A braking force cannot push a car backwards: a negative ``F_lf`` fades out as
-  ``tanh(v_l / V_BRAKE)`` near a standstill, and the integrators clamp ``v_l >= 0``.
+  ``tanh(v_l / V_BRAKE)`` near a standstill, and the integrators clamp ``v_l >= 0`` (after every
+  step and every RK4 stage).
 """
 
 from __future__ import annotations
