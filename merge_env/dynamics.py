@@ -14,7 +14,7 @@ Departures from the printed paper (see docs/dynamics.md):
 * (2c) is printed ``+ 2 b F_yr``; the rear axle sits behind the centre of gravity, so its lateral
   force yaws the car the other way. We use the textbook ``2 a F_yf - 2 b F_yr`` (Rajamani ch. 2).
 * (4a) ``alpha = v_c*/v_l*`` is singular at ``v_l* -> 0``. The denominator is regularised as
-  ``sqrt(v_l*^2 + V_SLIP^2)``: identical to (4a) within 0.3 % above 10 m/s, finite and damping
+  ``sqrt(v_l*^2 + V_SLIP^2)``: identical to (4a) within 0.5 % above 10 m/s, finite and damping
   (not driving) at a standstill.
 * A braking force cannot push a car backwards: a negative ``F_lf`` fades out as
   ``tanh(v_l / V_BRAKE)`` near a standstill, and the integrators clamp ``v_l >= 0`` (after every
