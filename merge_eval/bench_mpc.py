@@ -91,3 +91,103 @@ def run_mpc_benchmark(config: str | None = None) -> dict:
         "scenarios": outcomes,
         "config": config or "configs/mpc/paper.yaml",
     }
+
+
+def compare_solvers(config: str | None = None, fd_samples: int = 10) -> dict:
+    """The solver comparison of docs/mpc-solver.md: record every problem (initial state,
+    predictions, warm start) of the closed-loop paper-1 and paper-2 runs, then solve each one
+    again with every candidate from the same warm start, and report time, iterations and the
+    cost reached relative to the best of all candidates."""
+    import gymnasium as gym
+    from scipy.optimize import minimize
+
+    import merge_env  # noqa: F401
+    from agents.mpc import MPCPolicy
+    from agents.mpc.solver import LbfgsbSolver, ProjectedBfgsSolver, objective
+    from merge_eval.episode import run_episode
+
+    policy = MPCPolicy(None, config)
+    cfg = policy.config
+    problems: list[tuple[tuple, np.ndarray]] = []
+    solve = policy._solver.solve
+
+    def recording_solve(args: tuple, z0: np.ndarray):
+        problems.append((tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args),
+                         z0.copy()))
+        return solve(args, z0)
+
+    policy._solver.solve = recording_solve  # type: ignore[method-assign]
+    for name in SCENARIOS:
+        env = gym.make("merge_env/RightTurn-v0", scenario=name)
+        run_episode(env, policy, seed=SEED)
+        env.close()
+
+    def fun(z: np.ndarray, args: tuple) -> tuple[float, np.ndarray]:
+        f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
+        return f, g
+
+    def value(z: np.ndarray, args: tuple) -> float:
+        return objective(np.asarray(z, dtype=np.float64), *args, False)[0]
+
+    bounds = [(-1.0, 1.0)] * (2 * cfg.n_blocks)
+    pbfgs = ProjectedBfgsSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
+    lbfgsb = LbfgsbSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
+    pbfgs_200 = ProjectedBfgsSolver(200, 1e-12, 1e-8)
+    candidates = {
+        "projected-bfgs (compiled, exact gradient)": lambda a, z0: pbfgs.solve(a, z0).z,
+        "scipy L-BFGS-B (exact gradient)": lambda a, z0: lbfgsb.solve(a, z0).z,
+        "scipy SLSQP (exact gradient)": lambda a, z0: minimize(
+            fun, z0, args=(a,), jac=True, method="SLSQP", bounds=bounds,
+            options={"maxiter": cfg.max_iterations, "ftol": 1e-10}).x,
+        "projected-bfgs, 200 iterations (reference optimum)": lambda a, z0: pbfgs_200.solve(
+            a, z0).z,
+    }
+    results: dict[str, dict] = {}
+    costs: dict[str, list[float]] = {}
+    for label, run in candidates.items():
+        times, vals = [], []
+        for args, z0 in problems:
+            t = time.perf_counter()
+            z = run(args, z0)
+            times.append(time.perf_counter() - t)
+            vals.append(value(z, args))
+        costs[label] = vals
+        ms = np.asarray(times) * 1e3
+        results[label] = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+                          "max_ms": float(ms.max())}
+    # Finite differences: far slower, so only on a few problems.
+    fd_times, fd_vals, fd_best = [], [], []
+    step = max(1, len(problems) // fd_samples)
+    for args, z0 in problems[::step][:fd_samples]:
+        t = time.perf_counter()
+        z = minimize(lambda zz, a=args: value(zz, a), z0, method="L-BFGS-B", bounds=bounds,
+                     options={"maxiter": cfg.max_iterations, "ftol": cfg.ftol}).x
+        fd_times.append(time.perf_counter() - t)
+        fd_vals.append(value(z, args))
+    best = np.min(np.array(list(costs.values())), axis=0)
+    scale = np.maximum(np.abs(best), 1.0)
+    for label, vals in costs.items():
+        excess = (np.asarray(vals) - best) / scale
+        results[label]["cost_excess_median"] = float(np.median(excess))
+        results[label]["cost_excess_p95"] = float(np.percentile(excess, 95))
+    fd_idx = list(range(0, len(problems), step))[:fd_samples]
+    fd_best = best[fd_idx]
+    ms = np.asarray(fd_times) * 1e3
+    results["scipy L-BFGS-B (finite-difference gradient)"] = {
+        "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+        "max_ms": float(ms.max()), "problems": len(fd_times),
+        "cost_excess_median": float(np.median((np.asarray(fd_vals) - fd_best)
+                                              / np.maximum(np.abs(fd_best), 1.0)))}
+    return {"problems": len(problems), "load_average_1min": os.getloadavg()[0],
+            "solvers": results}
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--compare", action="store_true", help="the solver comparison")
+    parser.add_argument("--config", default=None)
+    ns = parser.parse_args()
+    out = compare_solvers(ns.config) if ns.compare else run_mpc_benchmark(ns.config)
+    print(json.dumps(out, indent=2))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +45,7 @@ from agents.mpc.cost import (
     C_WFLOOR,
     N_COST_PARAMS,
 )
-from agents.mpc.solver import SOLVERS, SolveResult, objective
+from agents.mpc.solver import SOLVERS, SolveResult, evaluate, objective
 from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import decode_observation
@@ -79,7 +79,6 @@ class _Slot:
     age_steps: int = 0  # Euler steps since the plan was solved
     failures: int = 0  # consecutive failed solves
     prev_delta: float = 0.0  # [rad] steering applied last period (wheels straight at start)
-    history: list[LastSolve] = field(default_factory=list)
 
 
 class SolverFailure(Exception):
@@ -142,7 +141,9 @@ class MPCPolicy(Policy):
         x0 = np.array([9.3, 0.0, 0.0, 0.0, -15.5, 0.5 * math.pi])
         obs_targets = [{"x": -20.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0}]
         args = self._problem(x0, obs_targets, 0.0)
-        self._solver.solve(args, np.zeros(2 * self.config.n_blocks))
+        z = np.zeros(2 * self.config.n_blocks)
+        self._solver.solve(args, z)
+        evaluate(z, args)
 
     # ------------------------------------------------------------------ problem data
 
@@ -176,6 +177,8 @@ class MPCPolicy(Policy):
 
     def _objective(self, z: np.ndarray, args: tuple, want_grad: bool
                    ) -> tuple[float, np.ndarray, np.ndarray]:
+        """J, dJ/dz and the terms (compiles the standalone kernel on first use: tests and
+        tools only; the control loop goes through the solver's entry point)."""
         return objective(np.ascontiguousarray(z, dtype=np.float64), *args, want_grad)
 
     # ------------------------------------------------------------------ plans
@@ -223,7 +226,7 @@ class MPCPolicy(Policy):
             return self._fallback(slot, args, f"solver error: {type(exc).__name__}: {exc}",
                                   time.perf_counter() - t0)
         slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
-        cost, _, terms = self._objective(result.z, args, False)
+        cost, terms = evaluate(result.z, args)
         self._record(result.status, result.iterations, elapsed, cost, terms, result.z, False,
                      None)
         action = result.z[:2].copy()
@@ -270,7 +273,7 @@ class MPCPolicy(Policy):
             brake = self._normalise(np.array([cfg.brake_force, slot.prev_delta]))
             z = np.tile(np.clip(brake, -1.0, 1.0), cfg.n_blocks)
             status = "fallback: braking"
-        cost, _, terms = self._objective(z, args, False)
+        cost, terms = evaluate(z, args)
         self._record(status, 0, elapsed, cost, terms, z, True, reason)
         action = np.clip(z[:2], -1.0, 1.0)
         slot.prev_delta = float(self._to_physical(action)[0, 1])

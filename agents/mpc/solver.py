@@ -8,6 +8,7 @@ the measurements behind this choice.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba as nb
@@ -96,70 +97,93 @@ def objective(z: np.ndarray, x0: np.ndarray, p: np.ndarray, u_low: np.ndarray,
 
 
 @nb.njit(cache=True)
-def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float,
-                   x0: np.ndarray, p: np.ndarray, u_low: np.ndarray, u_high: np.ndarray,
-                   dt: float, n_steps: int, block_len: int, every: int, t_means: np.ndarray,
-                   t_heading: np.ndarray, t_speed: np.ndarray, t_pll: np.ndarray,
-                   t_pcc: np.ndarray, col_w: np.ndarray, cp: np.ndarray, prev_delta: float,
-                   states: np.ndarray) -> tuple[np.ndarray, float, int, int, int]:
-    """Projected quasi-Newton (dense BFGS, Bertsekas' active-set projection) on [-1, 1]^n.
+def _direction(z: np.ndarray, g: np.ndarray, h: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """Bertsekas' projected quasi-Newton direction on [-1, 1]^n, written into ``d``.
 
-    Returns (z, J, iterations, evaluations, status) with status 0 = projected gradient
-    below gtol, 1 = relative reduction below ftol, 2 = iteration cap, 3 = line search stalled.
-    All in compiled code, so a solve costs its function evaluations and nothing else.
+    Variables at a bound whose gradient pushes outwards are held (d_i = 0); the rest move along
+    -H g restricted to them. Returns (largest projected-gradient entry, slope g.d)."""
+    n = z.shape[0]
+    free = np.empty(n, dtype=np.bool_)
+    pg = 0.0
+    for i in range(n):
+        step = z[i] - min(max(z[i] - g[i], -1.0), 1.0)
+        pg = max(pg, abs(step))
+        free[i] = not ((z[i] <= -1.0 + 1e-10 and g[i] > 0.0)
+                       or (z[i] >= 1.0 - 1e-10 and g[i] < 0.0))
+    slope = 0.0
+    for i in range(n):
+        acc = 0.0
+        if free[i]:
+            for j in range(n):
+                if free[j]:
+                    acc -= h[i, j] * g[j]
+        d[i] = acc
+        slope += g[i] * acc
+    return pg, slope
+
+
+@nb.njit(cache=True)
+def _bfgs_update(h: np.ndarray, s: np.ndarray, y: np.ndarray, fresh: bool) -> bool:
+    """Inverse-Hessian BFGS update in place (skipped unless s.y > 0); a fresh H is first
+    rescaled to s.y / y.y (Nocedal & Wright eq 6.20). Returns whether H was updated."""
+    n = s.shape[0]
+    sy = 0.0
+    yy = 0.0
+    for i in range(n):
+        sy += s[i] * y[i]
+        yy += y[i] * y[i]
+    if sy <= 1e-12:
+        return False
+    if fresh:
+        h[:, :] = 0.0
+        for i in range(n):
+            h[i, i] = sy / yy
+    rho = 1.0 / sy
+    hy = h @ y
+    yhy = y @ hy
+    for i in range(n):
+        for j in range(n):
+            h[i, j] += (rho * rho * yhy + rho) * s[i] * s[j] - rho * (hy[i] * s[j] + s[i] * hy[j])
+    return True
+
+
+def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float, args: tuple
+                   ) -> tuple[np.ndarray, float, int, int, int]:
+    """Projected quasi-Newton (dense BFGS with Bertsekas' active-set projection) on [-1, 1]^n.
+
+    The cost, gradient and the linear algebra are compiled; this loop only sequences them (a
+    compiled loop around :func:`objective` doubled the first-use compile time for ~0.5 ms per
+    solve, see docs/mpc-solver.md). Returns (z, J, iterations, evaluations, status) with
+    status 0 = projected gradient below gtol, 1 = relative reduction below ftol,
+    2 = iteration cap, 3 = line search stalled.
     """
     n = z0.shape[0]
-    z = np.minimum(np.maximum(z0, -1.0), 1.0)
-    f, g, _ = objective(z, x0, p, u_low, u_high, dt, n_steps, block_len, every, t_means,
-                        t_heading, t_speed, t_pll, t_pcc, col_w, cp, prev_delta, states, True)
+    z = np.minimum(np.maximum(np.asarray(z0, dtype=np.float64), -1.0), 1.0)
+    f, g, _ = objective(z, *args, True)
     nfev = 1
-    h = np.eye(n)
-    fresh = True  # H is the (scaled) identity
-    gmax = np.max(np.abs(g))
-    scale0 = 0.2 / gmax if gmax > 0.2 else 1.0  # first step moves at most 0.2 of the box
-    h *= scale0
+    gmax = float(np.max(np.abs(g)))
+    scale0 = 0.2 / gmax if gmax > 0.2 else 1.0  # the first step moves at most 0.2 of the box
+    h = np.eye(n) * scale0
+    fresh = True
     d = np.zeros(n)
-    free = np.zeros(n, dtype=np.bool_)
     status = 2
     it = 0
     while it < max_iter:
-        # Projected gradient and the active set (at a bound, gradient pushing outwards).
-        pg = 0.0
-        for i in range(n):
-            step = z[i] - min(max(z[i] - g[i], -1.0), 1.0)
-            pg = max(pg, abs(step))
-            free[i] = not ((z[i] <= -1.0 + 1e-10 and g[i] > 0.0)
-                           or (z[i] >= 1.0 - 1e-10 and g[i] < 0.0))
+        pg, slope = _direction(z, g, h, d)
         if pg < gtol:
             status = 0
             break
-        slope = 0.0
-        for i in range(n):
-            acc = 0.0
-            if free[i]:
-                for j in range(n):
-                    if free[j]:
-                        acc -= h[i, j] * g[j]
-            d[i] = acc
-            slope += g[i] * acc
         if slope >= 0.0:  # not a descent direction: restart from steepest descent
             h = np.eye(n) * scale0
             fresh = True
-            for i in range(n):
-                d[i] = -scale0 * g[i] if free[i] else 0.0
-        # Backtracking (Armijo) along the projection arc.
+            _direction(z, g, h, d)
         alpha = 1.0
         accepted = False
-        for _ in range(30):
+        for _ in range(30):  # Armijo backtracking along the projection arc
             zn = np.minimum(np.maximum(z + alpha * d, -1.0), 1.0)
-            fn, gn, _ = objective(zn, x0, p, u_low, u_high, dt, n_steps, block_len, every,
-                                  t_means, t_heading, t_speed, t_pll, t_pcc, col_w, cp,
-                                  prev_delta, states, True)
+            fn, gn, _ = objective(zn, *args, True)
             nfev += 1
-            dec = 0.0
-            for i in range(n):
-                dec += g[i] * (zn[i] - z[i])
-            if np.isfinite(fn) and fn <= f + 1e-4 * dec:
+            if math.isfinite(fn) and fn <= f + 1e-4 * float(g @ (zn - z)):
                 accepted = True
                 break
             alpha *= 0.5
@@ -171,34 +195,20 @@ def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float,
             h = np.eye(n) * scale0
             fresh = True
             continue
-        s = zn - z
-        y = gn - g
-        sy = 0.0
-        for i in range(n):
-            sy += s[i] * y[i]
         f_old = f
-        z, f, g = zn, fn, gn
-        if sy > 1e-12:
-            if fresh:
-                yy = 0.0
-                for i in range(n):
-                    yy += y[i] * y[i]
-                h = np.eye(n) * (sy / yy)
-            rho = 1.0 / sy
-            hy = h @ y
-            yhy = y @ hy
-            for i in range(n):
-                for j in range(n):
-                    h[i, j] += (rho * rho * yhy + rho) * s[i] * s[j] - rho * (
-                        hy[i] * s[j] + s[i] * hy[j])
+        if _bfgs_update(h, zn - z, gn - g, fresh):
             fresh = False
+        z, f, g = zn, fn, gn
         if f_old - f <= ftol * max(abs(f_old), abs(f), 1.0):
             status = 1
             break
-    # Leave ``states`` holding the trajectory of the returned iterate.
-    objective(z, x0, p, u_low, u_high, dt, n_steps, block_len, every, t_means, t_heading,
-              t_speed, t_pll, t_pcc, col_w, cp, prev_delta, states, False)
     return z, f, it, nfev, status
+
+
+def evaluate(z: np.ndarray, args: tuple) -> tuple[float, np.ndarray]:
+    """J(z) and its terms [eff, fol, per, col, min_eta]; fills the ``states`` in ``args``."""
+    f, _, terms = objective(np.ascontiguousarray(z, dtype=np.float64), *args, False)
+    return f, terms
 
 
 STATUS_TEXT = ("converged: projected gradient < gtol", "converged: relative reduction < ftol",
@@ -224,9 +234,8 @@ class ProjectedBfgsSolver:
         self.max_iterations, self.ftol, self.gtol = max_iterations, ftol, gtol
 
     def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
-        z, f, it, nfev, status = projected_bfgs(
-            np.ascontiguousarray(z0, dtype=np.float64), self.max_iterations, self.gtol,
-            self.ftol, *args)
+        z, f, it, nfev, status = projected_bfgs(z0, self.max_iterations, self.gtol, self.ftol,
+                                                args)
         ok = bool(np.all(np.isfinite(z)) and np.isfinite(f))
         return SolveResult(z=z, cost=float(f), iterations=int(it), evaluations=int(nfev),
                            status=STATUS_TEXT[status], success=ok)
