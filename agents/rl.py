@@ -1,0 +1,94 @@
+"""Trained stable-baselines3 agents behind the shared Policy contract (SB3 ``predict``).
+
+A shipped model is ``NAME.zip`` (the SB3 archive) with ``NAME.normalize.json`` beside it: the
+running mean and variance of the observation the model was trained on (VecNormalize), applied
+here exactly as VecNormalize does, ``clip((obs - mean) / sqrt(var + eps), -clip, clip)``.
+A training run's ``RUN/best/model.zip`` with ``RUN/best/normalize.json`` loads the same way.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.base import Policy
+
+ALGOS = ("ppo", "sac", "td3")
+
+
+def normalization_path(model_path: str | Path) -> Path:
+    """``models/ppo.zip`` -> ``models/ppo.normalize.json``; ``RUN/best/model.zip`` ->
+    ``RUN/best/normalize.json``."""
+    p = Path(model_path)
+    beside = p.with_suffix(".normalize.json")
+    if beside.exists() or p.name != "model.zip":
+        return beside
+    return p.with_name("normalize.json")
+
+
+class RLPolicy(Policy):
+    """An SB3 model plus its saved observation normalisation."""
+
+    def __init__(self, model: Any, stats: dict[str, Any], name: str | None = None) -> None:
+        super().__init__()
+        self.model = model
+        self.name = name or str(stats.get("algo", "rl"))
+        self.norm_obs = bool(stats.get("norm_obs", True))
+        self.mean = np.asarray(stats["mean"], dtype=np.float64)
+        self.var = np.asarray(stats["var"], dtype=np.float64)
+        self.clip_obs = float(stats["clip_obs"])
+        self.epsilon = float(stats["epsilon"])
+        n_obs = model.observation_space.shape[0]
+        if self.mean.shape != (n_obs,) or self.var.shape != (n_obs,):
+            raise ValueError(f"normalisation statistics have shape {self.mean.shape}, the model "
+                             f"expects observations of shape ({n_obs},)")
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        if not self.norm_obs:
+            return obs.astype(np.float32)
+        z = (obs - self.mean) / np.sqrt(self.var + self.epsilon)
+        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        action, _ = self.predict(obs)
+        return np.asarray(action, dtype=np.float64)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(observation)
+        action, _ = self.model.predict(self.normalize(obs), state=None,
+                                       episode_start=episode_start,
+                                       deterministic=deterministic)
+        return np.asarray(action, dtype=np.float32), state
+
+
+def load_rl_policy(path: str, device: str = "cpu") -> RLPolicy:
+    """Load ``path`` (an SB3 .zip saved by ``merge-env train``) and its normalisation."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"RL model not found: {path!r} (expected an SB3 .zip file)")
+    norm = normalization_path(p)
+    if not norm.is_file():
+        raise ValueError(f"RL model {path!r}: its observation normalisation {str(norm)!r} "
+                         "is missing")
+    try:
+        stats = json.loads(norm.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"RL model {path!r}: {str(norm)!r} is not valid JSON ({exc})") from None
+    algo = stats.get("algo")
+    if algo not in ALGOS:
+        raise ValueError(f"{str(norm)!r}: algo must be one of {list(ALGOS)}, got {algo!r}")
+    from stable_baselines3 import PPO, SAC, TD3
+
+    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+    model = cls.load(str(p), device=device)
+    return RLPolicy(model, stats, name=algo)

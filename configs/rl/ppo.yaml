@@ -1,0 +1,56 @@
+# PPO on merge_env/RightTurn-v0, scenario `random` (rl-zoo style; docs/rl-training.md).
+# Every key is validated (merge_eval.training.TrainConfig); unknown keys are errors.
+algo: ppo
+seed: 0
+n_envs: 8
+n_timesteps: 20000000     # an upper bound: the real run is cut by --max-minutes
+policy: MlpPolicy
+vec_env: dummy            # measured faster than subproc on this 2-core machine (docs)
+torch_threads: 1
+check_nan: true
+checkpoint_freq: 100000   # [env steps]
+keep_checkpoints: 2
+log_interval_s: 30
+env:
+  id: merge_env/RightTurn-v0
+  scenario: random
+  env_config:              # EnvConfig overrides; RL reward weights (docs/reward.md)
+    reward:
+      progress: 0.5
+      speed: 0.1
+      lateral: 0.2
+      comfort: 0.05
+      safety: 0.2
+      effort: 0.0
+      time: 0.01
+      collision: 30.0
+      offroad: 5.0
+      success: 20.0
+normalize:
+  norm_obs: true
+  norm_reward: true
+  clip_obs: 10.0
+eval:
+  freq: 250000
+  episodes: 30
+  seed_start: 100000
+hyperparameters:
+  learning_rate: 3.0e-4
+  lr_schedule: constant
+  n_steps: 512
+  batch_size: 512
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  net_arch: [128, 128]
+  activation_fn: tanh
+  log_std_init: -0.5
+curriculum:               # training only (docs/reward.md); evaluation uses the benchmark env
+  offroad_margin_start: 6.0   # [m] annealed to the benchmark's 0.5 m
+  traffic_count_start: 1      # targets in the random stream, annealed to the scenario's 8
+  anneal_steps: 2000000
+  update_every: 20000
