@@ -12,9 +12,12 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import sys
+import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from queue import Empty, Queue
 from typing import Any
 
 import numpy as np
@@ -249,21 +252,110 @@ def _pool_context() -> mp.context.BaseContext:
 
 def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], workers: int,
               collect: Callable[[dict[str, Any]], None]) -> None:
-    ctx = _pool_context()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                               initargs=(policy_spec, scenario, seed))
+    """Run ``seeds`` on this process plus ``workers - 1`` pool processes.
+
+    This process is a worker too: it has everything imported already, so it starts on the first
+    episode at once instead of idling through the pool's start-up (a few seconds of imports),
+    which on a short evaluation was most of the overhead. A feeder thread keeps each pool worker
+    two episodes deep once it is up, so a worker never waits for this process to finish its
+    own episode.
+    Seeds are taken in order from one shared queue; the caller re-orders the records by seed.
+    At the end this process re-runs episodes still outstanding in the pool rather than idle.
+    """
+    queue: deque[int] = deque(seeds)
+    in_pool: dict[int, None] = {}  # seeds handed to the pool and not yet delivered, in order
+    lock = threading.Lock()
+    finished: Queue = Queue()
+    stop = threading.Event()
+
+    def take() -> int | None:
+        with lock:
+            return queue.popleft() if queue else None
+
+    pool = ProcessPoolExecutor(max_workers=workers - 1, mp_context=_pool_context(),
+                               initializer=_init_worker, initargs=(policy_spec, scenario, seed))
+
+    def feeder() -> None:
+        in_flight: set = set()
+        # One episode per worker until the pool has delivered a result: a booting worker (a few
+        # seconds of imports) should not sit on episodes this process could run meanwhile.
+        depth = workers - 1
+        try:
+            while not stop.is_set():
+                while len(in_flight) < depth:
+                    s = take()
+                    if s is None:
+                        break
+                    with lock:
+                        in_pool[s] = None
+                    in_flight.add(pool.submit(_worker_episode, s))
+                if not in_flight:
+                    return
+                done, in_flight = wait(in_flight, timeout=0.2, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    finished.put(fut)
+                    depth = 2 * (workers - 1)
+        except BaseException as exc:  # noqa: BLE001  (handed to the main thread)
+            finished.put(exc)
+
+    thread = threading.Thread(target=feeder, name="merge-eval-feeder", daemon=True)
+    runner: EpisodeRunner | None = None
+    done: set[int] = set()
+    stolen: set[int] = set()
+
+    def deliver(record: dict[str, Any]) -> None:
+        if record["seed"] in done:
+            return  # the other copy of a re-run episode; identical by construction
+        done.add(record["seed"])
+        with lock:
+            in_pool.pop(record["seed"], None)
+        collect(record)
+
+    def drain(block: bool) -> None:
+        first = True
+        while True:
+            try:
+                item = finished.get(timeout=0.2) if block and first else finished.get_nowait()
+            except Empty:
+                return
+            first = False
+            if isinstance(item, BaseException):
+                raise item
+            deliver(item.result())
+
     try:
-        pending = {pool.submit(_worker_episode, s) for s in seeds}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                collect(fut.result())
-    except BaseException:
-        # Interrupted or a worker failed: drop the queue and stop the workers now rather than
-        # letting them finish episodes nobody will read.
+        thread.start()
+        runner = EpisodeRunner(policy_spec, scenario, seed)
+        setup: tuple[float, float] | None = (runner.env_setup_s, runner.policy_setup_s)
+        while len(done) < len(seeds):
+            drain(block=False)
+            s = take()
+            if s is None:
+                # Nothing left to hand out: rather than wait for a pool episode (possibly on a
+                # worker still importing), run the oldest one here too; an episode depends on
+                # its seed alone, and whichever copy finishes first is kept.
+                with lock:
+                    s = next((k for k in in_pool if k not in stolen and k not in done), None)
+                if s is None:
+                    drain(block=True)
+                    continue
+                stolen.add(s)
+            record = runner.run(s)[0]
+            if setup is not None:
+                record["_setup"], setup = setup, None
+            deliver(record)
+    finally:
+        # Done, interrupted or failed: every wanted result is in (or none will be read), so stop
+        # the workers now instead of waiting for one that may still be importing.
+        stop.set()
+        with lock:
+            queue.clear()
         procs = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
         for proc in procs:
             proc.terminate()
-        raise
-    pool.shutdown(wait=True)
+        for proc in procs:
+            proc.join(timeout=5.0)
+        thread.join(timeout=5.0)
+        if runner is not None:
+            runner.close()
