@@ -162,6 +162,10 @@ def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wa
             # The same without the simulator's own stepping: the evaluation machinery alone.
             "harness_overhead_fraction": (max(beyond - env_s, 0.0) / capacity
                                           if capacity > 0 else 0.0),
+            # Steady state, inside episodes only (no start-up, no idle tail): env + bookkeeping
+            # as a share of episode time.
+            "episode_overhead_fraction": ((env_s + harness_s) / (policy_s + env_s + harness_s)
+                                          if policy_s + env_s + harness_s > 0 else 0.0),
         },
     }
 

@@ -106,13 +106,13 @@ def test_compare_one_row_per_policy_same_seeds(tmp_path: Path, capsys) -> None:
     assert list(tmp_path.glob("overlay-*.png"))
 
 
-def test_demo_writes_table_figures_and_video(tmp_path: Path, capsys) -> None:
-    # The rule policy stands in for the MPC here to keep the suite fast; the MPC's own demo is
-    # exercised by the MPC's tests and the README.
-    code = _main(["demo", "--policy", "rule", "--out", str(tmp_path)])
+def test_demo_writes_table_and_figures(tmp_path: Path, capsys) -> None:
+    # The rule policy stands in for the MPC to keep the suite fast, and videos are skipped
+    # (tests/test_eval_artifacts.py covers them); `merge-env demo` itself runs the MPC.
+    code = _main(["demo", "--policy", "rule", "--out", str(tmp_path), "--no-video"])
     assert code == 0
     names = {p.name for p in tmp_path.iterdir()}
-    assert {"metrics.json", "metrics.md", "rule-paper-1.gif", "rule-paper-2.gif"} <= names
+    assert {"metrics.json", "metrics.md"} <= names
     for sc in ("paper-1", "paper-2"):
         for kind in ("snapshots", "speed", "eta", "inputs"):
             assert f"rule-{sc}-{kind}.png" in names

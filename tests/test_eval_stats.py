@@ -16,7 +16,7 @@ def test_wilson_matches_reference_values() -> None:
     lo, hi = wilson_interval(0, 10)
     assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
     lo, hi = wilson_interval(10, 10)
-    assert hi == pytest.approx(1.0) and lo == pytest.approx(1 - 0.2775, abs=1e-4)
+    assert hi == 1.0 and lo == pytest.approx(1 - 0.2775, abs=1e-4)
 
 
 def test_rate_and_mean_summaries() -> None:
@@ -34,4 +34,4 @@ def test_wilson_stays_in_unit_interval() -> None:
     for n in (1, 2, 7, 100):
         for k in range(n + 1):
             lo, hi = wilson_interval(k, n)
-            assert 0.0 <= lo <= k / n <= hi <= 1.0 + 1e-12
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
