@@ -239,8 +239,7 @@ def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[
 
 # Modules the forkserver imports once; each worker is forked from it with them loaded. torch is
 # deliberately absent (it is not fork-safe once its thread pools exist; RL workers import it).
-PRELOAD = ["merge_eval._forkserver_preload", "merge_eval.evaluation", "agents.rule",
-           "agents.mpc"]
+PRELOAD = ["merge_eval._forkserver_preload"]
 
 
 def _pool_context() -> mp.context.BaseContext:
