@@ -112,7 +112,7 @@ def _worker_episode(seed: int) -> dict[str, Any]:
     assert _RUNNER is not None
     record, _ = _RUNNER.run(seed)
     if not _SETUP_REPORTED:  # each worker reports its set-up once
-        record["_setup"] = (_RUNNER.env_setup_s, _RUNNER.policy_setup_s)
+        record["_setup"] = [(_RUNNER.env_setup_s, _RUNNER.policy_setup_s)]
         _SETUP_REPORTED = True
     return record
 
@@ -195,9 +195,7 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     setups: list[tuple[float, float]] = []
 
     def collect(rec: dict[str, Any]) -> None:
-        setup = rec.pop("_setup", None)
-        if setup is not None:
-            setups.append(setup)
+        setups.extend(rec.pop("_setup", []))
         by_seed[rec["seed"]] = rec
         if on_episode is not None:
             on_episode(rec)
@@ -306,10 +304,18 @@ def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], work
     done: set[int] = set()
     stolen: set[int] = set()
 
+    spare_setups: list[tuple[float, float]] = []
+
     def deliver(record: dict[str, Any]) -> None:
         if record["seed"] in done:
-            return  # the other copy of a re-run episode; identical by construction
+            # The other copy of a re-run episode, identical by construction; keep only the set-up
+            # time it carries (often a booting worker's first episode), for the accounting.
+            spare_setups.extend(record.get("_setup", []))
+            return
         done.add(record["seed"])
+        if spare_setups:
+            record["_setup"] = record.get("_setup", []) + spare_setups
+            spare_setups.clear()
         with lock:
             in_pool.pop(record["seed"], None)
         collect(record)
@@ -345,7 +351,7 @@ def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], work
                 stolen.add(s)
             record = runner.run(s)[0]
             if setup is not None:
-                record["_setup"], setup = setup, None
+                record["_setup"], setup = [setup], None
             deliver(record)
     finally:
         # Done, interrupted or failed: every wanted result is in (or none will be read), so stop
