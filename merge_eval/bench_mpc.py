@@ -2,9 +2,15 @@
 
 Every 0.1 s control step of one seeded episode per scenario is one solve; the figures are
 ``MPCPolicy.last_solve.solve_time_s`` (the optimisation alone, fallbacks included as they
-happened). ``setup_s`` is the model build and compilation on first use, measured in a fresh
-subprocess with an empty numba cache (``NUMBA_CACHE_DIR`` pointed at a new temporary
-directory); ``setup_cached_s`` is the same construction once the cache exists.
+happened). Set-up is measured in fresh subprocesses, wall clock and CPU time (the CPU figure is
+what an idle machine would show; wall clock includes other processes' load):
+
+* ``setup_s``: import, model build and compilation with an empty numba cache
+  (``NUMBA_CACHE_DIR`` pointed at a new temporary directory): everything compiled, the env's
+  own kernels (dynamics, geometry, safety) included;
+* ``setup_mpc_cold_s``: the same after the env has run once (its kernels cached, the MPC's not),
+  the usual first use;
+* ``setup_cached_s``: once the cache holds everything.
 """
 
 from __future__ import annotations
@@ -23,19 +29,33 @@ SEED = 0
 
 _SETUP_SNIPPET = """
 import json, time
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 from agents.mpc import MPCPolicy
 policy = MPCPolicy(None, {config!r})
-print(json.dumps({{"setup_s": time.perf_counter() - t0}}))
+print(json.dumps({{"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}}))
+"""
+
+_ENV_SNIPPET = """
+import gymnasium as gym, numpy as np, merge_env
+env = gym.make("merge_env/RightTurn-v0", scenario="paper-1")
+env.reset(seed=0)
+env.step(np.zeros(2, dtype=np.float32))
 """
 
 
-def _setup_time(config: str | None, cache_dir: str) -> float:
-    """Import + build + compile (or cache load) of MPCPolicy in a fresh interpreter."""
+def _run_python(code: str, cache_dir: str) -> str:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    out = subprocess.run([sys.executable, "-c", _SETUP_SNIPPET.format(config=config)],
-                         env=env, capture_output=True, text=True, check=True)
-    return float(json.loads(out.stdout.strip().splitlines()[-1])["setup_s"])
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    return out.stdout
+
+
+def _setup_time(config: str | None, cache_dir: str) -> tuple[float, float]:
+    """(wall, CPU) seconds of import + build + compile (or cache load) of MPCPolicy in a fresh
+    interpreter using ``cache_dir`` as numba's cache."""
+    out = _run_python(_SETUP_SNIPPET.format(config=config), cache_dir)
+    figures = json.loads(out.strip().splitlines()[-1])
+    return float(figures["wall"]), float(figures["cpu"])
 
 
 def run_mpc_benchmark(config: str | None = None) -> dict:
@@ -50,6 +70,9 @@ def run_mpc_benchmark(config: str | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="mpc-numba-cache-") as cache:
         setup_cold = _setup_time(config, cache)
         setup_cached = _setup_time(config, cache)
+    with tempfile.TemporaryDirectory(prefix="mpc-numba-cache-") as cache:
+        _run_python(_ENV_SNIPPET, cache)
+        setup_mpc_cold = _setup_time(config, cache)
 
     policy = MPCPolicy(None, config)
     times: list[float] = []
@@ -82,8 +105,12 @@ def run_mpc_benchmark(config: str | None = None) -> dict:
         "median_ms": float(np.median(ms)),
         "p95_ms": float(np.percentile(ms, 95)),
         "max_ms": float(ms.max()),
-        "setup_s": setup_cold,
-        "setup_cached_s": setup_cached,
+        "setup_s": setup_cold[0],
+        "setup_cpu_s": setup_cold[1],
+        "setup_mpc_cold_s": setup_mpc_cold[0],
+        "setup_mpc_cold_cpu_s": setup_mpc_cold[1],
+        "setup_cached_s": setup_cached[0],
+        "setup_cached_cpu_s": setup_cached[1],
         "iterations_median": float(np.median(iterations)),
         "fallbacks": int(fallbacks),
         "closed_loop_wall_s": wall,
@@ -103,7 +130,7 @@ def compare_solvers(config: str | None = None, fd_samples: int = 10) -> dict:
 
     import merge_env  # noqa: F401
     from agents.mpc import MPCPolicy
-    from agents.mpc.solver import LbfgsbSolver, ProjectedBfgsSolver, objective
+    from agents.mpc.solver import LbfgsbSolver, ProjectedBfgsSolver, SlsqpSolver, objective
     from merge_eval.episode import run_episode
 
     policy = MPCPolicy(None, config)
@@ -122,37 +149,34 @@ def compare_solvers(config: str | None = None, fd_samples: int = 10) -> dict:
         run_episode(env, policy, seed=SEED)
         env.close()
 
-    def fun(z: np.ndarray, args: tuple) -> tuple[float, np.ndarray]:
-        f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
-        return f, g
-
     def value(z: np.ndarray, args: tuple) -> float:
         return objective(np.asarray(z, dtype=np.float64), *args, False)[0]
 
     bounds = [(-1.0, 1.0)] * (2 * cfg.n_blocks)
     pbfgs = ProjectedBfgsSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
     lbfgsb = LbfgsbSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
+    slsqp = SlsqpSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
     pbfgs_200 = ProjectedBfgsSolver(200, 1e-12, 1e-8)
     candidates = {
         "projected-bfgs (compiled, exact gradient)": lambda a, z0: pbfgs.solve(a, z0).z,
         "scipy L-BFGS-B (exact gradient)": lambda a, z0: lbfgsb.solve(a, z0).z,
-        "scipy SLSQP (exact gradient)": lambda a, z0: minimize(
-            fun, z0, args=(a,), jac=True, method="SLSQP", bounds=bounds,
-            options={"maxiter": cfg.max_iterations, "ftol": 1e-10}).x,
+        "scipy SLSQP (exact gradient)": lambda a, z0: slsqp.solve(a, z0).z,
         "projected-bfgs, 200 iterations (reference optimum)": lambda a, z0: pbfgs_200.solve(
             a, z0).z,
     }
-    results: dict[str, dict] = {}
-    costs: dict[str, list[float]] = {}
-    for label, run in candidates.items():
-        times, vals = [], []
-        for args, z0 in problems:
+    # Interleaved (every candidate on a problem before the next problem), so that the load of
+    # a shared machine falls on all candidates alike.
+    times: dict[str, list[float]] = {label: [] for label in candidates}
+    costs: dict[str, list[float]] = {label: [] for label in candidates}
+    for args, z0 in problems:
+        for label, run in candidates.items():
             t = time.perf_counter()
             z = run(args, z0)
-            times.append(time.perf_counter() - t)
-            vals.append(value(z, args))
-        costs[label] = vals
-        ms = np.asarray(times) * 1e3
+            times[label].append(time.perf_counter() - t)
+            costs[label].append(value(z, args))
+    results: dict[str, dict] = {}
+    for label in candidates:
+        ms = np.asarray(times[label]) * 1e3
         results[label] = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
                           "max_ms": float(ms.max())}
     # Finite differences: far slower, so only on a few problems.

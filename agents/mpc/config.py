@@ -65,7 +65,7 @@ class MPCConfig:
     sigma_y2: float = 0.707  # [m^2/s^2] sigma_y^2
     covariance_dt: float = 0.1  # [s] T of eq (20) per sample (the simulator redraws W at 10 Hz)
     # Solver on the normalised inputs, exact adjoint gradient (docs/mpc-solver.md).
-    solver: str = "projected-bfgs"  # or "scipy-lbfgsb"
+    solver: str = "projected-bfgs"  # or "scipy-lbfgsb", "scipy-slsqp"
     max_iterations: int = 60
     ftol: float = 1.0e-9
     gtol: float = 1.0e-6
@@ -106,9 +106,9 @@ class MPCConfig:
         _check("sigma_x2", self.sigma_x2, 0.0, 100.0)
         _check("sigma_y2", self.sigma_y2, 0.0, 100.0)
         _check("covariance_dt", self.covariance_dt, 0.0, 1.0, lo_open=True)
-        if self.solver not in ("projected-bfgs", "scipy-lbfgsb"):
-            raise ValueError("solver must be one of ['projected-bfgs', 'scipy-lbfgsb'], "
-                             f"got {self.solver!r}")
+        solvers = ("projected-bfgs", "scipy-lbfgsb", "scipy-slsqp")
+        if self.solver not in solvers:
+            raise ValueError(f"solver must be one of {list(solvers)}, got {self.solver!r}")
         _check_int("max_iterations", self.max_iterations, 1, 100000)
         _check("ftol", self.ftol, 0.0, 1.0, lo_open=True)
         _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)

@@ -139,8 +139,13 @@ def _bfgs_update(h: np.ndarray, s: np.ndarray, y: np.ndarray, fresh: bool) -> bo
         for i in range(n):
             h[i, i] = sy / yy
     rho = 1.0 / sy
-    hy = h @ y
-    yhy = y @ hy
+    # Plain loops, not BLAS: at n = 16 a threaded BLAS only adds contention on a busy machine.
+    hy = np.zeros(n)
+    yhy = 0.0
+    for i in range(n):
+        for j in range(n):
+            hy[i] += h[i, j] * y[j]
+        yhy += y[i] * hy[i]
     for i in range(n):
         for j in range(n):
             h[i, j] += (rho * rho * yhy + rho) * s[i] * s[j] - rho * (hy[i] * s[j] + s[i] * hy[j])
@@ -264,4 +269,29 @@ class LbfgsbSolver:
                            status=str(res.message), success=ok)
 
 
-SOLVERS = {"projected-bfgs": ProjectedBfgsSolver, "scipy-lbfgsb": LbfgsbSolver}
+class SlsqpSolver:
+    """scipy's SLSQP (sequential least squares QP, the closest relative of the paper's
+    fmincon/sqp) on the same objective and gradient."""
+
+    name = "scipy-slsqp"
+
+    def __init__(self, max_iterations: int, ftol: float, gtol: float) -> None:
+        # SLSQP's ftol is an absolute change of J; J is O(1-100) here.
+        self.options = {"maxiter": max_iterations, "ftol": max(ftol, 1e-10)}
+
+    def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
+        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
+            f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
+            return f, g
+
+        n = z0.size
+        res = minimize(fun, np.clip(z0, -1.0, 1.0), jac=True, method="SLSQP",
+                       bounds=[(-1.0, 1.0)] * n, options=self.options)
+        ok = bool(np.all(np.isfinite(res.x)) and np.isfinite(res.fun))
+        return SolveResult(z=np.asarray(res.x, dtype=float), cost=float(res.fun),
+                           iterations=int(res.nit), evaluations=int(res.nfev),
+                           status=str(res.message), success=ok)
+
+
+SOLVERS = {"projected-bfgs": ProjectedBfgsSolver, "scipy-lbfgsb": LbfgsbSolver,
+           "scipy-slsqp": SlsqpSolver}
