@@ -291,6 +291,9 @@ class TrainConfig:
     keep_checkpoints: int = 2
     log_interval_s: float = 30.0  # train.log line / steps_per_s every this many seconds
     max_minutes: float | None = None  # wall-clock budget of one session (stops cleanly)
+    # mean of the untrained policy in normalised action units (the bias of the last layer);
+    # [0.273, 0] is zero tyre force and straight wheels (action 0 brakes at -3000 N per tyre)
+    initial_action: tuple[float, float] | None = None
     env: EnvSection = field(default_factory=EnvSection)
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -311,6 +314,9 @@ class TrainConfig:
         _num_in("log_interval_s", self.log_interval_s, 0.0, 86400.0, lo_open=True)
         if self.max_minutes is not None:
             _num_in("max_minutes", self.max_minutes, 0.0, 1e6, lo_open=True)
+        if self.initial_action is not None:
+            for i, a in enumerate(self.initial_action):
+                _num_in(f"initial_action[{i}]", a, -0.95, 0.95)
         hp = self.hyperparameters
         if hp is None:
             object.__setattr__(self, "hyperparameters", HYPERPARAMETERS[self.algo]())
@@ -500,6 +506,27 @@ def build_model(cfg: TrainConfig, venv, tensorboard_log: str | None = None):
     return TD3(**common, **off, action_noise=noise, policy_delay=hp.policy_delay,
                target_policy_noise=hp.target_policy_noise,
                target_noise_clip=hp.target_noise_clip)
+
+
+def set_initial_action(model, algo: str, action: tuple[float, float]) -> None:
+    """Set the bias of the policy's last layer so the untrained mean action is ``action``.
+
+    PPO's Gaussian mean is linear (``action_net``); SAC's is squashed by tanh (``mu``) and
+    TD3's actor ends in tanh, so those get atanh(action)."""
+    import torch
+
+    a = torch.as_tensor(action, dtype=torch.float32)
+    with torch.no_grad():
+        if algo == "ppo":
+            layer = model.policy.action_net
+            layer.bias.copy_(a)
+        elif algo == "sac":
+            layer = model.policy.actor.mu
+            layer.bias.copy_(torch.atanh(a))
+        else:
+            for actor in (model.policy.actor, model.policy.actor_target):
+                last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
+                last.bias.copy_(torch.atanh(a))
 
 
 def algo_class(algo: str):
@@ -973,6 +1000,8 @@ def train(cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
     else:
         venv = _wrap_normalize(cfg, venv, None)
         model = build_model(cfg, venv)
+        if cfg.initial_action is not None:
+            set_initial_action(model, cfg.algo, cfg.initial_action)
         if resume:
             log("resume: no checkpoint yet, starting from step 0")
         else:

@@ -69,6 +69,22 @@ def test_smoke_training_under_vec_check_nan(algo: str, tmp_path: Path) -> None:
         assert (ck / "replay_buffer.pkl").exists()
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_initial_action_sets_the_untrained_mean(algo: str) -> None:
+    from merge_eval.training import _wrap_normalize, build_model, set_initial_action
+
+    cfg = tiny_config(algo, initial_action=[0.273, -0.1])
+    venv = _wrap_normalize(cfg, make_vec_env(cfg, 0), None)
+    try:
+        model = build_model(cfg, venv)
+        set_initial_action(model, algo, cfg.initial_action)
+        obs = venv.reset()
+        mean, _ = model.predict(obs, deterministic=True)
+        np.testing.assert_allclose(mean.mean(axis=0), [0.273, -0.1], atol=0.08)
+    finally:
+        venv.close()
+
+
 def test_vec_check_nan_raises_on_nan_actions() -> None:
     from merge_eval.training import _wrap_normalize
 

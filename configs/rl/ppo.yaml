@@ -8,6 +8,7 @@ policy: MlpPolicy
 vec_env: dummy            # measured faster than subproc on this 2-core machine (docs)
 torch_threads: 1
 check_nan: true
+initial_action: [0.273, 0.0]   # untrained mean: zero tyre force, straight wheels
 checkpoint_freq: 100000   # [env steps]
 keep_checkpoints: 2
 log_interval_s: 30
@@ -48,9 +49,8 @@ hyperparameters:
   max_grad_norm: 0.5
   net_arch: [128, 128]
   activation_fn: tanh
-  log_std_init: -0.5
+  log_std_init: -1.0
 curriculum:               # training only (docs/reward.md); evaluation uses the benchmark env
-  offroad_margin_start: 6.0   # [m] annealed to the benchmark's 0.5 m
   traffic_count_start: 1      # targets in the random stream, annealed to the scenario's 8
   anneal_steps: 2000000
   update_every: 20000

@@ -7,6 +7,7 @@ policy: MlpPolicy
 vec_env: dummy
 torch_threads: 1
 check_nan: true
+initial_action: [0.273, 0.0]   # untrained mean: zero tyre force, straight wheels
 checkpoint_freq: 50000
 keep_checkpoints: 2
 log_interval_s: 30
@@ -47,7 +48,6 @@ hyperparameters:
   ent_coef: auto
   target_entropy: auto
 curriculum:               # training only (docs/reward.md); evaluation uses the benchmark env
-  offroad_margin_start: 6.0   # [m] annealed to the benchmark's 0.5 m
   traffic_count_start: 1      # targets in the random stream, annealed to the scenario's 8
   anneal_steps: 250000
   update_every: 10000
