@@ -65,7 +65,8 @@ class Policy(ABC):
 
 
 class IdlePolicy(Policy):
-    """Zero action: no force, straight wheels (the car coasts)."""
+    """The zero action of the normalised space: straight wheels and F_lf = -3000 N, the middle
+    of [-14000, 8000] N, i.e. a gentle brake (about 2.7 m/s^2): the floor for "do nothing"."""
 
     name = "idle"
 
