@@ -214,7 +214,7 @@ class MPCPolicy(Policy):
         if slot.plan is not None:
             z0 = self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
         else:
-            z0 = self._initial_guess(x0)
+            z0 = self._initial_guess()
         t0 = time.perf_counter()
         try:
             result = self._solve(args, z0)
@@ -233,10 +233,9 @@ class MPCPolicy(Policy):
         slot.prev_delta = float(self._to_physical(action)[0, 1])
         return action
 
-    def _initial_guess(self, x0: np.ndarray) -> np.ndarray:
-        """Coast with straight wheels: the neutral point of the box."""
-        z = np.tile(self._normalise(np.array([0.0, 0.0])), self.config.n_blocks)
-        return z
+    def _initial_guess(self) -> np.ndarray:
+        """First solve of an episode: coast (F_lf = 0) with straight wheels."""
+        return np.tile(self._normalise(np.array([0.0, 0.0])), self.config.n_blocks)
 
     def _solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
         return self._solver.solve(args, z0)
