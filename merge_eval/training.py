@@ -579,19 +579,53 @@ def save_policy_dir(model, cfg: TrainConfig, directory: Path, extra: dict | None
     return directory
 
 
+VALIDATION_SEED_START = 200_000  # validation seeds: neither the eval callback's nor 0..199
+
+
+def validate_candidates(run_dir: str | Path, episodes: int = 200,
+                        seed_start: int = VALIDATION_SEED_START) -> dict[str, Any]:
+    """Score RUN/best and RUN/final on ``episodes`` validation seeds of the benchmark scenario
+    (the training scenario with the default env config), for choosing which one to ship."""
+    from agents.rl import load_rl_policy
+
+    run_dir = Path(run_dir)
+    cfg = train_config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text(
+        encoding="utf-8")), str(run_dir / "config.yaml"))
+    seeds = range(seed_start, seed_start + episodes)
+    out: dict[str, Any] = {"seeds": [seed_start, seed_start + episodes - 1],
+                           "scenario": cfg.env.scenario}
+    for which in ("best", "final"):
+        path = run_dir / which / "model.zip"
+        if path.exists():
+            res = evaluate_suite(load_rl_policy(str(path)), cfg.env.scenario, seeds)["summary"]
+            res["score"] = res["success_rate"] - 2.0 * res["collision_rate"]
+            out[which] = res
+    scored = [w for w in ("best", "final") if w in out]
+    if not scored:
+        raise ValueError(f"no best/ or final/ model in {run_dir}")
+    out["chosen"] = max(scored, key=lambda w: out[w]["score"])
+    return out
+
+
 def export_policy(run_dir: str | Path, dest: str | Path, which: str = "best") -> Path:
     """Copy RUN/<which>/ to ``dest`` (``models/ppo.zip``) with ``<stem>.normalize.json`` and
-    ``<stem>.config.yaml`` (the resolved config and commands) beside it."""
+    ``<stem>.config.yaml`` (the resolved config and commands) beside it. ``which`` is
+    ``best``, ``final`` or ``validate`` (the better of the two on validation seeds, see
+    :func:`validate_candidates`; the scores go to ``<stem>.validation.json``)."""
     run_dir, dest = Path(run_dir), Path(dest)
-    _one_of("which", which, ("best", "final"))
+    _one_of("which", which, ("best", "final", "validate"))
+    if dest.suffix != ".zip":
+        raise ValueError(f"export path must end in .zip, got {str(dest)!r}")
+    if which == "validate":
+        val = validate_candidates(run_dir)
+        write_json_atomic(dest.with_suffix(".validation.json"), val)
+        which = val["chosen"]
     src = run_dir / which
     if not (src / "model.zip").exists():
         if which == "best" and (run_dir / "final" / "model.zip").exists():
             src = run_dir / "final"
         else:
             raise ValueError(f"no {which} model in {run_dir} (expected {src / 'model.zip'})")
-    if dest.suffix != ".zip":
-        raise ValueError(f"export path must end in .zip, got {str(dest)!r}")
     dest.parent.mkdir(parents=True, exist_ok=True)
     stem = dest.with_suffix("")
     tmp = dest.with_name(f".{dest.name}.tmp")

@@ -155,6 +155,11 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
     assert ab.shape == (len(batch), 2)
     venv.close()
     assert _vec_normalize_of  # imported for symmetry with training
+    from merge_eval.training import validate_candidates
+
+    val = validate_candidates(run, episodes=2)
+    assert val["chosen"] == "final" and "best" not in val  # no evaluation ran: no best/
+    assert val["final"]["episodes"] == 2
 
 
 def test_load_rl_policy_missing_path(tmp_path: Path) -> None:

@@ -30,7 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--export", metavar="ZIP",
                    help="afterwards copy the best (or --export-which) model to ZIP with its "
                         "normalisation and config (e.g. models/ppo.zip)")
-    p.add_argument("--export-which", choices=("best", "final"), default="best")
+    p.add_argument("--export-which", choices=("best", "final", "validate"), default="best",
+                   help="validate: the better of best/ and final/ on 200 validation seeds "
+                        "(200000..200199, neither the callback's nor the 0..199 suite)")
+    p.add_argument("--export-only", action="store_true",
+                   help="with --resume DIR --export ZIP: export without training further")
     p.add_argument("--quiet", action="store_true", help="log to RUN/train.log only")
     p.add_argument("--benchmark", type=int, metavar="STEPS",
                    help="instead of a run: measure training steps/s of the config with "
@@ -77,6 +81,12 @@ def _run(args: argparse.Namespace) -> int:
                 cfg = train_config_from_dict(data, "command line")
             run_dir = Path(args.run_dir or Path("runs") / (
                 f"{cfg.algo}-s{cfg.seed}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"))
+        if args.export_only:
+            if not (args.resume and args.export):
+                raise CliError("--export-only needs --resume DIR and --export ZIP")
+            dest = export_policy(run_dir, args.export, args.export_which)
+            print(f"exported {dest}")
+            return 0
         summary = train(cfg, run_dir, resume=bool(args.resume), n_timesteps=args.n_timesteps,
                         max_minutes=args.max_minutes, argv=list(sys.argv), quiet=args.quiet)
         print(f"run {run_dir}: step {summary['num_timesteps']}/{summary['n_timesteps']} "
