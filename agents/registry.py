@@ -1,5 +1,8 @@
 """Build any policy from a short spec: ``mpc``, ``rule``, ``idle``, ``random`` or a model path.
 
+``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
+``mpc:paper-merge``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
+
 Heavy back ends (the MPC's solver, torch for RL) are imported only when asked for, so the
 evaluation tools start fast and work before those agents are installed.
 """
@@ -21,9 +24,19 @@ def is_model_path(spec: str) -> bool:
     )
 
 
+def _mpc_config_of(spec: str) -> str | None:
+    """The CONFIG of an ``mpc:CONFIG`` spec (None for plain ``mpc``)."""
+    return spec.split(":", 1)[1] if spec.startswith("mpc:") else None
+
+
 def check_policy_spec(spec: str) -> None:
     """Raise ValueError naming ``spec`` if it is neither a known policy nor an existing file."""
     if spec in POLICY_NAMES:
+        return
+    if spec.startswith("mpc:"):
+        from agents.mpc import load_mpc_config
+
+        load_mpc_config(_mpc_config_of(spec))  # raises ValueError naming a bad config
         return
     if is_model_path(spec):
         if not Path(spec).exists():
@@ -48,10 +61,10 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0) -> Policy:
         from agents.base import RandomPolicy
 
         return RandomPolicy(road_map, seed=seed)
-    if spec == "mpc":
+    if spec == "mpc" or spec.startswith("mpc:"):
         from agents.mpc import MPCPolicy
 
-        return MPCPolicy(road_map=road_map)
+        return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec))
     from agents.rl import load_rl_policy
 
     return load_rl_policy(spec)
@@ -59,4 +72,6 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0) -> Policy:
 
 def policy_label(spec: str) -> str:
     """Short name for tables and legends (a model path becomes its file stem)."""
-    return spec if spec in POLICY_NAMES else Path(spec).stem
+    if spec in POLICY_NAMES or spec.startswith("mpc:"):
+        return spec
+    return Path(spec).stem

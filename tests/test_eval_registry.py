@@ -42,3 +42,21 @@ def test_missing_model_path_is_named(tmp_path) -> None:
 def test_labels() -> None:
     assert policy_label("mpc") == "mpc"
     assert policy_label("models/ppo-best.zip") == "ppo-best"
+
+
+def test_mpc_config_spec_selects_the_config() -> None:
+    plain = make_policy("mpc", RoadMap())
+    merge = make_policy("mpc:paper-merge", RoadMap())
+    assert plain.config != merge.config
+    assert merge.config.barrier_c == pytest.approx(0.0)
+    assert policy_label("mpc:paper-merge") == "mpc:paper-merge"
+
+
+def test_mpc_config_spec_with_a_bad_name_is_named() -> None:
+    with pytest.raises(ValueError, match="no-such-config"):
+        make_policy("mpc:no-such-config", RoadMap())
+
+
+def test_default_mpc_has_no_wall_clock_budget() -> None:
+    # Reproducible evaluations: a slow solve on a loaded machine must not change the result.
+    assert make_policy("mpc", RoadMap()).config.time_budget is None

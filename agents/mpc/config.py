@@ -69,7 +69,9 @@ class MPCConfig:
     max_iterations: int = 60
     ftol: float = 1.0e-9
     gtol: float = 1.0e-6
-    time_budget: float = 0.08  # [s] a solve slower than this is discarded (fallback)
+    # [s] a solve slower than this is discarded (fallback); None: no wall-clock limit, so the
+    # closed loop is reproducible whatever the machine's load (the iteration cap bounds work).
+    time_budget: float | None = None
     # Failure handling.
     max_failures: int = 3  # consecutive failures before braking
     brake_force: float = -7000.0  # [N] F_lf of the braking action
@@ -112,7 +114,8 @@ class MPCConfig:
         _check_int("max_iterations", self.max_iterations, 1, 100000)
         _check("ftol", self.ftol, 0.0, 1.0, lo_open=True)
         _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)
-        _check("time_budget", self.time_budget, 0.0, 10.0, lo_open=True)
+        if self.time_budget is not None:
+            _check("time_budget", self.time_budget, 0.0, 10.0, lo_open=True)
         _check_int("max_failures", self.max_failures, 1, 1000)
         _check("brake_force", self.brake_force, -14000.0, 0.0)
 
@@ -137,13 +140,16 @@ def default_config_path() -> Path:
 
 
 def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCConfig:
-    """An ``MPCConfig`` from an object, a mapping, a YAML path, or (None) the paper defaults
-    in ``configs/mpc/paper.yaml``."""
+    """An ``MPCConfig`` from an object, a mapping, a YAML path, a name of
+    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-merge"``), or (None) the paper defaults in
+    ``configs/mpc/paper.yaml``."""
     if isinstance(spec, MPCConfig):
         return spec
     if isinstance(spec, dict):
         return from_dict(MPCConfig, spec, "mpc")
     path = default_config_path() if spec is None else Path(spec)
+    if spec is not None and not path.exists() and not str(spec).endswith((".yaml", ".yml")):
+        path = config_dir() / "mpc" / f"{spec}.yaml"
     if not path.exists():
         raise ValueError(f"mpc config file not found: {str(path)!r}")
     return load_yaml(MPCConfig, path, "mpc")

@@ -248,7 +248,7 @@ class MPCPolicy(Policy):
             raise SolverFailure(f"non-finite or failed result ({result.status})")
         if np.any(np.abs(z) > 1.0 + 1e-9):
             raise SolverFailure(f"result out of bounds (max |z| = {np.max(np.abs(z)):.3g})")
-        if elapsed > self.config.time_budget:
+        if self.config.time_budget is not None and elapsed > self.config.time_budget:
             raise SolverFailure(
                 f"time budget overrun ({elapsed * 1e3:.1f} ms > "
                 f"{self.config.time_budget * 1e3:.1f} ms)")

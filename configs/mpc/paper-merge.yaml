@@ -61,7 +61,7 @@ solver: projected-bfgs   # compiled projected dense BFGS, exact adjoint gradient
 max_iterations: 40       # warm-started solves converge in far fewer; cold ones in ~40
 ftol: 1.0e-7             # stop when an iteration cuts J by less than this fraction
 gtol: 1.0e-6             # or when the projected gradient's largest entry is below this
-time_budget: 0.08        # [s] a solve slower than this is discarded (real time at 10 Hz)
+time_budget: null        # [s] as in paper.yaml: no wall-clock limit, reproducible closed loop
 
 # --- Failure handling ------------------------------------------------------------------------
 max_failures: 3          # consecutive failed solves before braking

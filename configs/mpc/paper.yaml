@@ -57,7 +57,10 @@ solver: projected-bfgs   # compiled projected dense BFGS, exact adjoint gradient
 max_iterations: 40       # warm-started solves converge in far fewer; cold ones in ~40
 ftol: 1.0e-7             # stop when an iteration cuts J by less than this fraction
 gtol: 1.0e-6             # or when the projected gradient's largest entry is below this
-time_budget: 0.08        # [s] a solve slower than this is discarded (real time at 10 Hz)
+time_budget: null        # [s] a solve slower than this is discarded (e.g. 0.08 for real time
+                         # at 10 Hz). null: no wall-clock limit, so evaluations are identical
+                         # on a loaded or an idle machine; the 40-iteration cap bounds the work
+                         # (measured max solve 40 ms, see docs/mpc-solver.md).
 
 # --- Failure handling ------------------------------------------------------------------------
 max_failures: 3          # consecutive failed solves before braking
