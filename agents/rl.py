@@ -71,8 +71,13 @@ class RLPolicy(Policy):
         return np.asarray(action, dtype=np.float32), state
 
 
-def load_rl_policy(path: str, device: str = "cpu") -> RLPolicy:
-    """Load ``path`` (an SB3 .zip saved by ``merge-env train``) and its normalisation."""
+def load_rl_policy(path: str, device: str = "cpu", torch_threads: int | None = 1) -> RLPolicy:
+    """Load ``path`` (an SB3 .zip saved by ``merge-env train``) and its normalisation.
+
+    ``torch_threads`` (default 1) is applied with ``torch.set_num_threads``: one observation
+    per call is far too small for intra-op parallelism, and on a busy 2-core machine two
+    threads made each ``predict`` ≈ 8 ms instead of ≈ 0.2 ms (measured). None leaves torch's
+    setting alone."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"RL model not found: {path!r} (expected an SB3 .zip file)")
@@ -87,8 +92,11 @@ def load_rl_policy(path: str, device: str = "cpu") -> RLPolicy:
     algo = stats.get("algo")
     if algo not in ALGOS:
         raise ValueError(f"{str(norm)!r}: algo must be one of {list(ALGOS)}, got {algo!r}")
+    import torch
     from stable_baselines3 import PPO, SAC, TD3
 
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
     cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
     model = cls.load(str(p), device=device)
     return RLPolicy(model, stats, name=algo)
