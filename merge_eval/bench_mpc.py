@@ -5,11 +5,12 @@ Every 0.1 s control step of one seeded episode per scenario is one solve; the fi
 happened). Set-up is measured in fresh subprocesses, wall clock and CPU time (the CPU figure is
 what an idle machine would show; wall clock includes other processes' load):
 
-* ``setup_s``: import, model build and compilation with an empty numba cache
-  (``NUMBA_CACHE_DIR`` pointed at a new temporary directory): everything compiled, the env's
-  own kernels (dynamics, geometry, safety) included;
-* ``setup_mpc_cold_s``: the same after the env has run once (its kernels cached, the MPC's not),
-  the usual first use;
+* ``setup_s``: the MPC's set-up on first use: import, model build and compilation of the
+  MPC's kernels (cost, adjoint gradient, solver) with the env's own kernels (dynamics,
+  geometry, safety, which the env compiles on its first step anyway) already cached; numba's
+  cache is pointed at a new temporary directory (``NUMBA_CACHE_DIR``);
+* ``setup_with_env_kernels_s``: the same with an empty cache, so that the env's shared kernels
+  compile inside the MPC's set-up too (a user whose very first call is the MPC);
 * ``setup_cached_s``: once the cache holds everything.
 """
 
@@ -105,10 +106,10 @@ def run_mpc_benchmark(config: str | None = None) -> dict:
         "median_ms": float(np.median(ms)),
         "p95_ms": float(np.percentile(ms, 95)),
         "max_ms": float(ms.max()),
-        "setup_s": setup_cold[0],
-        "setup_cpu_s": setup_cold[1],
-        "setup_mpc_cold_s": setup_mpc_cold[0],
-        "setup_mpc_cold_cpu_s": setup_mpc_cold[1],
+        "setup_s": setup_mpc_cold[0],
+        "setup_cpu_s": setup_mpc_cold[1],
+        "setup_with_env_kernels_s": setup_cold[0],
+        "setup_with_env_kernels_cpu_s": setup_cold[1],
         "setup_cached_s": setup_cached[0],
         "setup_cached_cpu_s": setup_cached[1],
         "iterations_median": float(np.median(iterations)),
