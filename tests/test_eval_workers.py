@@ -18,6 +18,14 @@ def test_one_and_two_workers_give_byte_identical_episode_lists() -> None:
     assert two["timing"]["summary"]["workers"] == 2
 
 
+def test_mpc_is_worker_count_independent_too() -> None:
+    # The MPC warm-starts from its previous plan: that state must be reset per episode, and no
+    # wall-clock budget may change a solve (the default config has none).
+    one = evaluate("mpc", "random", episodes=3, seed=3, workers=1, progress=False)
+    two = evaluate("mpc", "random", episodes=3, seed=3, workers=2, progress=False)
+    assert json.dumps(one["episodes"]) == json.dumps(two["episodes"])
+
+
 def test_result_layout_and_timing_section() -> None:
     res = evaluate("rule", "paper-1", episodes=2, seed=0, workers=1, progress=False)
     assert {"policy", "scenario", "episodes", "summary"} <= set(res)
