@@ -3,7 +3,13 @@
 ``import merge_env`` registers the environment ids (all in :mod:`merge_env.registration`).
 """
 
-from merge_env.config import (
+from pathlib import Path
+
+from merge_env.numba_cache import purge_stale_cache
+
+purge_stale_cache(Path(__file__).parent)
+
+from merge_env.config import (  # noqa: E402
     EnvConfig,
     RewardConfig,
     Scenario,
@@ -12,10 +18,10 @@ from merge_env.config import (
     load_scenario,
     scenario_names,
 )
-from merge_env.dynamics import VehicleParams
-from merge_env.env import RightTurnEnv
-from merge_env.observation import DecodedObservation, decode_observation
-from merge_env.registration import ENV_IDS, register_envs
+from merge_env.dynamics import VehicleParams  # noqa: E402
+from merge_env.env import RightTurnEnv  # noqa: E402
+from merge_env.observation import DecodedObservation, decode_observation  # noqa: E402
+from merge_env.registration import ENV_IDS, register_envs  # noqa: E402
 
 register_envs()
 
