@@ -80,7 +80,7 @@ def test_mpc_package_never_imports_the_simulator() -> None:
     decoding, road map, config) may be used: never merge_env.env or its internals."""
     allowed = {"merge_env", "merge_env.dynamics", "merge_env.geometry", "merge_env.safety",
                "merge_env.traffic", "merge_env.observation", "merge_env.road_map",
-               "merge_env.config"}
+               "merge_env.config", "merge_env.numba_cache"}
     for path in MPC_DIR.glob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
