@@ -1,0 +1,20 @@
+"""Atomic result files: readable like any new file, no temporary left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+from merge_eval.io import write_json_atomic
+
+
+def test_json_is_written_with_the_umask_mode_and_no_temp_file(tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = write_json_atomic(tmp_path / "out" / "r.json", {"x": float("inf"), "y": [1.5]})
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
+    assert json.loads(path.read_text()) == {"x": None, "y": [1.5]}
+    assert [p.name for p in path.parent.iterdir()] == ["r.json"]
