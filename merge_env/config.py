@@ -183,18 +183,21 @@ class Scenario:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights of the named reward terms (docs/reward.md); the reward is their sum."""
+    """Weights of the named reward terms (docs/reward.md); the reward is their sum.
 
-    progress: float = 0.1  # per metre of route progress
-    speed: float = 0.0  # per step, times -(|v - v_cap| / v_limit)
-    lateral: float = 0.05  # per step, times -(D / (lane_width / 2))^2
+    The defaults are the weights the shipped RL agents were trained with: the earlier,
+    smaller progress/speed weights made "brake before the turn and wait" the optimum."""
+
+    progress: float = 0.5  # per metre of route progress
+    speed: float = 0.1  # per step, times -(|v - v_cap| / v_limit)
+    lateral: float = 0.2  # per step, times -(D / (lane_width / 2))^2
     comfort: float = 0.05  # per step, times -max(0, |a_c| - alpha) / alpha
-    safety: float = 0.1  # per step, times -max(0, 1 - min_eta)
+    safety: float = 0.2  # per step, times -max(0, 1 - min_eta)
     effort: float = 0.0  # per step, times -|action|^2 / 2
     time: float = 0.01  # per step, a constant -1
-    collision: float = 10.0  # once, on collision
-    offroad: float = 10.0  # once, on leaving the road
-    success: float = 10.0  # once, on reaching the goal
+    collision: float = 30.0  # once, on collision
+    offroad: float = 5.0  # once, on leaving the road
+    success: float = 20.0  # once, on reaching the goal
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
