@@ -45,9 +45,9 @@ hyperparameters:
   gradient_steps: 1
   net_arch: [128, 128]
   activation_fn: relu
-  ent_coef: auto
+  ent_coef: auto_0.1       # learned; initial 0.1 (the default 1.0 swamps rewards of ~0.5 per step)
   target_entropy: auto
 curriculum:               # training only (docs/reward.md); evaluation uses the benchmark env
   traffic_count_start: 1      # targets in the random stream, annealed to the scenario's 8
-  anneal_steps: 250000
+  anneal_steps: 450000
   update_every: 10000

@@ -1,0 +1,38 @@
+"""The shipped agents (models/*.zip) load with their normalisation and drive an episode."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import merge_env  # noqa: F401
+from agents.rl import load_rl_policy
+from merge_eval.episode import run_episode
+from merge_eval.training import train_config_from_dict
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_shipped_model_loads_and_drives(algo: str) -> None:
+    path = MODELS / f"{algo}.zip"
+    if not path.exists():
+        pytest.skip(f"{path} not shipped")
+    policy = load_rl_policy(str(path))
+    assert policy.name == algo
+    # its resolved config is a valid training config of the same algorithm
+    text = (MODELS / f"{algo}.config.yaml").read_text()
+    data = yaml.safe_load(text)
+    data.pop("commands")
+    assert train_config_from_dict(data, "shipped config").algo == algo
+    env = gym.make("merge_env/RightTurn-v0", scenario="random")
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert action.shape == (2,) and np.all(np.isfinite(action))
+    record, _ = run_episode(env, policy, seed=0)
+    assert record["steps"] > 0 and record["input_bound_violations"] >= 0
+    env.close()
