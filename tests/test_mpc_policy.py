@@ -192,3 +192,17 @@ def test_shift_of_a_plan(policy: MPCPolicy) -> None:
     np.testing.assert_allclose(shifted[:7], 0.5 * (blocks[:7] + blocks[1:]))
     np.testing.assert_allclose(shifted[7], blocks[7])
     np.testing.assert_allclose(policy._shift(z, 0), z)
+
+
+@pytest.mark.parametrize("solver", ["projected-bfgs", "scipy-lbfgsb", "scipy-slsqp"])
+def test_every_configured_solver_solves_the_same_problem(solver: str) -> None:
+    # The comparison of docs/mpc-solver.md runs all three; each must reach a feasible plan of
+    # similar cost from the same cold start (a broken back end would show as a fallback or a
+    # far worse cost).
+    obs = _hand_made_obs(0.3, -15.5, 9.3, 0.5 * math.pi, [(-20.0, 7.0, 15.0)])
+    ref = MPCPolicy(RoadMap(), _config(solver="projected-bfgs", max_iterations=200))
+    ref.predict(obs, episode_start=np.ones(1, dtype=bool))
+    pol = MPCPolicy(RoadMap(), _config(solver=solver, max_iterations=200))
+    action, _ = pol.predict(obs, episode_start=np.ones(1, dtype=bool))
+    assert np.all(np.abs(action) <= 1.0) and not pol.last_solve.fallback
+    assert pol.last_solve.cost <= 1.05 * ref.last_solve.cost + 1e-6

@@ -246,51 +246,51 @@ class ProjectedBfgsSolver:
                            status=STATUS_TEXT[status], success=ok)
 
 
-class LbfgsbSolver:
-    """scipy's L-BFGS-B on the same objective and gradient (kept for the comparison in
-    docs/mpc-solver.md)."""
+class _ScipySolver:
+    """A scipy.optimize method on the same compiled objective and exact gradient, box [-1, 1]."""
+
+    name = "scipy"
+    method = ""
+
+    def __init__(self, max_iterations: int, ftol: float, gtol: float) -> None:
+        self.options = self._options(max_iterations, ftol, gtol)
+
+    def _options(self, max_iterations: int, ftol: float, gtol: float) -> dict:
+        raise NotImplementedError
+
+    def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
+        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
+            f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
+            return f, g
+
+        res = minimize(fun, np.clip(z0, -1.0, 1.0), jac=True, method=self.method,
+                       bounds=[(-1.0, 1.0)] * z0.size, options=self.options)
+        ok = bool(np.all(np.isfinite(res.x)) and np.isfinite(res.fun))
+        return SolveResult(z=np.asarray(res.x, dtype=float), cost=float(res.fun),
+                           iterations=int(res.nit), evaluations=int(res.nfev),
+                           status=str(res.message), success=ok)
+
+
+class LbfgsbSolver(_ScipySolver):
+    """scipy's L-BFGS-B (kept for the comparison in docs/mpc-solver.md)."""
 
     name = "scipy-lbfgsb"
+    method = "L-BFGS-B"
 
-    def __init__(self, max_iterations: int, ftol: float, gtol: float) -> None:
-        self.options = {"maxiter": max_iterations, "ftol": ftol, "gtol": gtol, "maxls": 20}
-
-    def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
-        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-            f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
-            return f, g
-
-        n = z0.size
-        res = minimize(fun, np.clip(z0, -1.0, 1.0), jac=True, method="L-BFGS-B",
-                       bounds=[(-1.0, 1.0)] * n, options=self.options)
-        ok = bool(np.all(np.isfinite(res.x)) and np.isfinite(res.fun))
-        return SolveResult(z=np.asarray(res.x, dtype=float), cost=float(res.fun),
-                           iterations=int(res.nit), evaluations=int(res.nfev),
-                           status=str(res.message), success=ok)
+    def _options(self, max_iterations: int, ftol: float, gtol: float) -> dict:
+        return {"maxiter": max_iterations, "ftol": ftol, "gtol": gtol, "maxls": 20}
 
 
-class SlsqpSolver:
+class SlsqpSolver(_ScipySolver):
     """scipy's SLSQP (sequential least squares QP, the closest relative of the paper's
-    fmincon/sqp) on the same objective and gradient."""
+    fmincon/sqp)."""
 
     name = "scipy-slsqp"
+    method = "SLSQP"
 
-    def __init__(self, max_iterations: int, ftol: float, gtol: float) -> None:
+    def _options(self, max_iterations: int, ftol: float, gtol: float) -> dict:
         # SLSQP's ftol is an absolute change of J; J is O(1-100) here.
-        self.options = {"maxiter": max_iterations, "ftol": max(ftol, 1e-10)}
-
-    def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
-        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-            f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
-            return f, g
-
-        n = z0.size
-        res = minimize(fun, np.clip(z0, -1.0, 1.0), jac=True, method="SLSQP",
-                       bounds=[(-1.0, 1.0)] * n, options=self.options)
-        ok = bool(np.all(np.isfinite(res.x)) and np.isfinite(res.fun))
-        return SolveResult(z=np.asarray(res.x, dtype=float), cost=float(res.fun),
-                           iterations=int(res.nit), evaluations=int(res.nfev),
-                           status=str(res.message), success=ok)
+        return {"maxiter": max_iterations, "ftol": max(ftol, 1e-10)}
 
 
 SOLVERS = {"projected-bfgs": ProjectedBfgsSolver, "scipy-lbfgsb": LbfgsbSolver,
