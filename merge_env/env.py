@@ -199,10 +199,11 @@ class RightTurnEnv(gym.Env):
         self._ego = self._initial_ego()
         self._targets = self._initial_targets()
         self._time, self._steps = 0.0, 0
-        self._route_s = geo.route_features(self._ego[3], self._ego[4])[4]
         self.overlay = {}
-        obs = self._observation()
-        info = self._info(self._metrics(), np.zeros(2), False, {}, False, False, False)
+        m = self._metrics()
+        self._route_s = m["route_s"]
+        obs = self._observation(m["_route"])
+        info = self._info(m, np.zeros(2), False, {}, False, False, False)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -251,18 +252,20 @@ class RightTurnEnv(gym.Env):
         info = self._info(m, u, input_clipped, terms, collision, offroad, success)
         if self.render_mode == "human":
             self.render()
-        return self._observation(), reward, terminated, truncated, info
+        return self._observation(m["_route"]), reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ internals
 
-    def _observation(self) -> np.ndarray:
+    def _observation(self, route: tuple) -> np.ndarray:
         cfg = self.config
         return build_observation(self._ego, self._targets, cfg.n_target_slots,
-                                 cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high)
+                                 cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
+                                 route)
 
     def _metrics(self) -> dict[str, Any]:
         ego, cfg = self._ego, self.config
-        offset, _, _, kappa, s, region = geo.route_features(ego[3], ego[4])
+        route = geo.route_features(ego[3], ego[4])
+        offset, _, _, kappa, s, region = route
         speed = math.hypot(ego[0], ego[1])
         if self._targets.shape[0]:
             etas, collision, p_col, ttc, ahead = met.safety_metrics(
@@ -278,11 +281,12 @@ class RightTurnEnv(gym.Env):
             "speed": float(speed), "region": int(region), "targets_ahead": int(ahead),
             "route_s": float(s),
             "v_cap": float(geo.v_cap(kappa, region, cfg.comfort_accel, cfg.speed_limit)),
+            "_route": route,  # for the observation; not part of info
         }
 
     def _info(self, m: dict[str, Any], u: np.ndarray, input_clipped: bool,
               terms: dict[str, float], collision: bool, offroad: bool, success: bool) -> dict:
-        info = dict(m)
+        info = {k: v for k, v in m.items() if k != "_route"}
         info.update(collision=bool(collision), offroad=bool(offroad), success=bool(success),
                     input_clipped=input_clipped, input=np.asarray(u, dtype=np.float64).copy(),
                     time=round(self._time, 10), reward_terms=terms)

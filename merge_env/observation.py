@@ -65,13 +65,15 @@ def observation_bounds(n_slots: int) -> tuple[np.ndarray, np.ndarray]:
 @nb.njit(cache=True)
 def build_observation(
     ego: np.ndarray, targets: np.ndarray, n_slots: int, sensing_radius: float, s_goal: float,
-    low: np.ndarray, high: np.ndarray,
+    low: np.ndarray, high: np.ndarray, route: tuple[float, float, float, float, float, int],
 ) -> np.ndarray:
+    """The observation vector; ``route`` is ``geometry.route_features`` of the ego position,
+    which the env has already computed for its metrics (not recomputed on the hot path)."""
     out = np.zeros(N_EGO + N_ROUTE + N_TARGET * n_slots, dtype=np.float32)
     ex, ey = ego[3], ego[4]
     theta = wrap_angle(ego[5])
     out[0], out[1], out[2], out[3], out[4], out[5] = ego[0], ego[1], ego[2], ex, ey, theta
-    offset, _, ref_heading, kappa, s, region = geo.route_features(ex, ey)
+    offset, _, ref_heading, kappa, s, region = route
     out[6] = offset
     out[7] = wrap_angle(theta - ref_heading)
     out[8] = kappa
