@@ -57,9 +57,9 @@ def test_smoke_training_under_vec_check_nan(algo: str, tmp_path: Path) -> None:
     command = json.loads((run / "command-0.json").read_text())
     assert command["stable_baselines3"] and "argv" in command
     # the env really was wrapped: rebuild the wrapper stack the way train() does
-    from merge_eval.training import _wrap_normalize
+    from merge_eval.training import wrap_normalize
 
-    venv = _wrap_normalize(cfg, make_vec_env(cfg, 0), None)
+    venv = wrap_normalize(cfg, make_vec_env(cfg, 0), None)
     try:
         assert isinstance(venv, VecCheckNan) and isinstance(venv.venv, VecNormalize)
     finally:
@@ -71,10 +71,10 @@ def test_smoke_training_under_vec_check_nan(algo: str, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_initial_action_sets_the_untrained_mean(algo: str) -> None:
-    from merge_eval.training import _wrap_normalize, build_model, set_initial_action
+    from merge_eval.training import build_model, set_initial_action, wrap_normalize
 
     cfg = tiny_config(algo, initial_action=[0.273, -0.1])
-    venv = _wrap_normalize(cfg, make_vec_env(cfg, 0), None)
+    venv = wrap_normalize(cfg, make_vec_env(cfg, 0), None)
     try:
         model = build_model(cfg, venv)
         set_initial_action(model, algo, cfg.initial_action)
@@ -86,10 +86,10 @@ def test_initial_action_sets_the_untrained_mean(algo: str) -> None:
 
 
 def test_vec_check_nan_raises_on_nan_actions() -> None:
-    from merge_eval.training import _wrap_normalize
+    from merge_eval.training import wrap_normalize
 
     cfg = tiny_config("ppo")
-    venv = _wrap_normalize(cfg, make_vec_env(cfg, 0), None)
+    venv = wrap_normalize(cfg, make_vec_env(cfg, 0), None)
     try:
         venv.reset()
         with pytest.raises(ValueError, match="NaN|nan"):
@@ -120,7 +120,7 @@ def test_same_seed_same_result(tmp_path: Path) -> None:
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
     from agents.rl import RLPolicy
-    from merge_eval.training import _vec_normalize_of, normalize_stats
+    from merge_eval.training import normalize_stats, vec_normalize_of
 
     cfg = tiny_config(algo, n_timesteps=1024, eval={"freq": 0})
     run = tmp_path / "run"
@@ -154,7 +154,7 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
     ab, _ = loaded.predict(np.stack(batch), deterministic=True)
     assert ab.shape == (len(batch), 2)
     venv.close()
-    assert _vec_normalize_of  # imported for symmetry with training
+    assert vec_normalize_of  # imported for symmetry with training
     from merge_eval.training import validate_candidates
 
     val = validate_candidates(run, episodes=2)

@@ -1,0 +1,85 @@
+"""Building the stable-baselines3 algorithm (PPO, SAC, TD3) a :class:`TrainConfig` describes:
+learning-rate schedules, activations, and the untrained policy's mean action."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from merge_eval.training.config import TrainConfig
+
+
+def activation(name: str) -> type:
+    """The torch.nn activation class named in the config (config.ACTIVATIONS)."""
+    import torch.nn as nn
+
+    return {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}[name]
+
+
+def schedule(lr: float, kind: str) -> float | Callable[[float], float]:
+    """A constant learning rate, or one decaying linearly to 0 at the end of ``n_timesteps``."""
+    if kind == "linear":
+        return lambda progress_remaining: lr * progress_remaining
+    return lr
+
+
+def algo_class(algo: str) -> type:
+    from stable_baselines3 import PPO, SAC, TD3
+
+    return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+
+
+def build_model(cfg: TrainConfig, venv: Any, tensorboard_log: str | None = None) -> Any:
+    """The SB3 algorithm object described by ``cfg`` on ``venv``."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    hp = cfg.hyperparameters
+    common = dict(policy=cfg.policy, env=venv, seed=cfg.seed, device=cfg.device, verbose=0,
+                  tensorboard_log=tensorboard_log, gamma=hp.gamma,
+                  learning_rate=schedule(hp.learning_rate, hp.lr_schedule))
+    if cfg.algo == "ppo":
+        pk = dict(net_arch=dict(pi=list(hp.net_arch), vf=list(hp.net_arch)),
+                  activation_fn=activation(hp.activation_fn), log_std_init=hp.log_std_init,
+                  ortho_init=hp.ortho_init)
+        return PPO(**common, n_steps=hp.n_steps, batch_size=hp.batch_size, n_epochs=hp.n_epochs,
+                   gae_lambda=hp.gae_lambda, clip_range=hp.clip_range, ent_coef=hp.ent_coef,
+                   vf_coef=hp.vf_coef, max_grad_norm=hp.max_grad_norm, target_kl=hp.target_kl,
+                   policy_kwargs=pk)
+    pk = dict(net_arch=list(hp.net_arch), activation_fn=activation(hp.activation_fn))
+    off = dict(buffer_size=hp.buffer_size, learning_starts=hp.learning_starts,
+               batch_size=hp.batch_size, tau=hp.tau, train_freq=hp.train_freq,
+               gradient_steps=hp.gradient_steps, policy_kwargs=pk)
+    if cfg.algo == "sac":
+        ent = hp.ent_coef if hp.ent_coef.startswith("auto") else float(hp.ent_coef)
+        te = hp.target_entropy if hp.target_entropy == "auto" else float(hp.target_entropy)
+        return SAC(**common, **off, ent_coef=ent, target_entropy=te, use_sde=hp.use_sde)
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    n_act = venv.action_space.shape[0]
+    noise = NormalActionNoise(np.zeros(n_act), hp.action_noise_std * np.ones(n_act))
+    return TD3(**common, **off, action_noise=noise, policy_delay=hp.policy_delay,
+               target_policy_noise=hp.target_policy_noise,
+               target_noise_clip=hp.target_noise_clip)
+
+
+def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> None:
+    """Set the bias of the policy's last layer so the untrained mean action is ``action``.
+
+    PPO's Gaussian mean is linear (``action_net``); SAC's is squashed by tanh (``mu``) and
+    TD3's actor ends in tanh, so those get atanh(action)."""
+    import torch
+
+    a = torch.as_tensor(action, dtype=torch.float32)
+    with torch.no_grad():
+        if algo == "ppo":
+            layer = model.policy.action_net
+            layer.bias.copy_(a)
+        elif algo == "sac":
+            layer = model.policy.actor.mu
+            layer.bias.copy_(torch.atanh(a))
+        else:
+            for actor in (model.policy.actor, model.policy.actor_target):
+                last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
+                last.bias.copy_(torch.atanh(a))
