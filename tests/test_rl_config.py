@@ -45,6 +45,7 @@ def test_shipped_configs_load(name: str) -> None:
     ({"hyperparameters": {"n_step": 64}}, "hyperparameters.n_step: unknown key(s)"),
     ({"hyperparameters": {"batch_size": 100}}, "batch_size must divide n_steps * n_envs"),
     ({"env": {"scenario": "nowhere"}}, "env.scenario"),
+    ({"env": {"id": "merge_env/Nowhere-v9"}}, "env.id must be one of ['merge_env/RightTurn-v0'"),
     ({"env": {"env_config": {"reward": {"succes": 1.0}}}},
      "env.env_config.reward.succes: unknown key(s)"),
     ({"env": {"env_config": {"reward": {"collision": -1.0}}}}, "collision must be"),
@@ -55,6 +56,24 @@ def test_bad_config_names_the_field(change: dict, needle: str) -> None:
         train_config_from_dict(tiny_config_dict("ppo", **change), "cfg.yaml")
     assert needle in str(err.value)
     assert str(err.value).startswith("cfg.yaml: ")
+
+
+def test_env_id_is_a_registered_id_and_reaches_gym_make() -> None:
+    from merge_env.registration import ENV_IDS
+    from merge_eval.training import DEFAULT_ENV_ID, EnvSection, make_env_fn
+
+    assert DEFAULT_ENV_ID in ENV_IDS
+    for name in ("ppo", "sac"):
+        # the shipped configs name their env explicitly
+        data = yaml.safe_load((ROOT / "configs" / "rl" / f"{name}.yaml").read_text())
+        assert data["env"]["id"] in ENV_IDS
+        assert load_train_config(name).env.id == data["env"]["id"]
+    assert EnvSection().id == DEFAULT_ENV_ID
+    env = make_env_fn(EnvSection(scenario="paper-1"))()
+    try:
+        assert env.unwrapped.spec.id == DEFAULT_ENV_ID
+    finally:
+        env.close()
 
 
 def test_sac_hyperparameters_are_checked() -> None:

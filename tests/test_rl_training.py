@@ -162,6 +162,22 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
     assert val["final"]["episodes"] == 2
 
 
+def test_training_evaluation_is_the_evaluation_modules() -> None:
+    """The callback's evaluate_suite gives the summary `merge-env evaluate` gives."""
+    from agents.registry import make_policy
+    from merge_eval.evaluation import evaluate
+    from merge_eval.training import evaluate_suite, headline
+
+    ref = evaluate("rule", "random", episodes=3, seed=40, progress=False)
+    got = evaluate_suite(make_policy("rule", None, 0), "random", range(40, 43))
+    assert got["summary"] == ref["summary"]
+    assert [e["seed"] for e in got["episodes"]] == [40, 41, 42]
+    head = got["headline"]
+    assert head == headline(ref["summary"], ref["episodes"])
+    assert head["success_rate"] == ref["summary"]["rates"]["success"]["rate"]
+    assert head["return_mean"] == ref["summary"]["means"]["return"]["mean"]
+
+
 def test_load_rl_policy_missing_path(tmp_path: Path) -> None:
     missing = str(tmp_path / "nope.zip")
     with pytest.raises(ValueError, match="nope.zip"):

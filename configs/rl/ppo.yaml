@@ -1,5 +1,5 @@
 # PPO on merge_env/RightTurn-v0, scenario `random` (rl-zoo style; docs/rl-training.md).
-# Every key is validated (merge_eval.training.TrainConfig); unknown keys are errors.
+# Every key is validated (merge_eval.training.config.TrainConfig); unknown keys are errors.
 algo: ppo
 seed: 0
 n_envs: 8
@@ -13,7 +13,7 @@ checkpoint_freq: 100000   # [env steps]
 keep_checkpoints: 2
 log_interval_s: 30
 env:
-  id: merge_env/RightTurn-v0
+  id: merge_env/RightTurn-v0   # one of merge_env.registration.ENV_IDS
   scenario: random
   env_config:              # EnvConfig overrides; RL reward weights (docs/reward.md)
     reward:

@@ -12,7 +12,7 @@ checkpoint_freq: 50000
 keep_checkpoints: 2
 log_interval_s: 30
 env:
-  id: merge_env/RightTurn-v0
+  id: merge_env/RightTurn-v0   # one of merge_env.registration.ENV_IDS
   scenario: random
   env_config:
     reward:
