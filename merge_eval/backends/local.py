@@ -1,0 +1,155 @@
+"""The ``local`` backend: this process (one worker) or a stdlib process pool.
+
+Each pool process builds its env and policy once, in the pool's initializer. Seeds are
+submitted in order, one task each, so a free worker always takes the next seed; the caller
+gets the records back in seed order. A worker that dies breaks the pool
+(``BrokenProcessPool``): that is reported as :class:`WorkerLost` and nothing is returned.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import signal
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from merge_eval.backends import RunStats, WorkerLost
+from merge_eval.backends.task import TaskSpec, local_worker_id, run_episode_record
+
+# Modules the forkserver imports once; each worker is forked from it with them loaded. torch is
+# deliberately absent (it is not fork-safe once its thread pools exist; RL workers import it).
+PRELOAD = ["merge_eval._forkserver_preload"]
+
+_RUNNER: Any = None
+_INIT_ERROR: BaseException | None = None
+_SETUP_REPORTED = False
+
+
+def pool_context() -> mp.context.BaseContext:
+    """forkserver where available: a fresh server process (not a fork of this one, which may
+    hold threads, a tqdm monitor or a pygame surface) that pays the imports once; spawn
+    elsewhere."""
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+        return ctx
+    return mp.get_context("spawn")
+
+
+def _init_worker(task: TaskSpec) -> None:
+    global _RUNNER, _INIT_ERROR
+    # The parent handles Ctrl-C and stops the pool; workers must not die mid-episode first.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        _RUNNER = task.build_runner()
+    except Exception as exc:  # noqa: BLE001
+        # An initializer that raises breaks the whole pool with an anonymous BrokenProcessPool;
+        # keep the error and raise it from the first task instead, so the caller sees it.
+        _INIT_ERROR = exc
+        return
+    if "torch" in sys.modules:  # one intra-op thread per worker: the workers are the parallelism
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _worker_episode(seed: int) -> dict[str, Any]:
+    global _SETUP_REPORTED
+    if _INIT_ERROR is not None:
+        raise _INIT_ERROR
+    record = run_episode_record(_RUNNER, seed, local_worker_id())
+    if not _SETUP_REPORTED:  # each worker reports its set-up once
+        record["_setup"] = [(_RUNNER.env_setup_s, _RUNNER.policy_setup_s)]
+        _SETUP_REPORTED = True
+    return record
+
+
+class LocalBackend:
+    """Worker processes on this machine (``workers == 1``: this process, no pool)."""
+
+    name = "local"
+    startup_s = 0.0
+
+    def __enter__(self) -> LocalBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def run(self, task: TaskSpec, seeds: list[int], workers: int,
+            on_record: Callable[[dict[str, Any]], None] | None = None
+            ) -> tuple[list[dict[str, Any]], RunStats]:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        workers = min(workers, len(seeds))
+        if workers <= 1:
+            return self._run_here(task, seeds, on_record)
+        return self._run_pool(task, seeds, workers, on_record)
+
+    @staticmethod
+    def _run_here(task: TaskSpec, seeds: list[int],
+                  on_record: Callable[[dict[str, Any]], None] | None
+                  ) -> tuple[list[dict[str, Any]], RunStats]:
+        t0 = time.perf_counter()
+        runner = task.build_runner()
+        stats = RunStats(startup_s=time.perf_counter() - t0, workers=1)
+        records = []
+        try:
+            for k, s in enumerate(seeds):
+                rec = run_episode_record(runner, s, local_worker_id())
+                if k == 0:
+                    rec["_setup"] = [(runner.env_setup_s, runner.policy_setup_s)]
+                records.append(rec)
+                if on_record is not None:
+                    on_record(rec)
+        finally:
+            runner.close()
+        return records, stats
+
+    @staticmethod
+    def _run_pool(task: TaskSpec, seeds: list[int], workers: int,
+                  on_record: Callable[[dict[str, Any]], None] | None
+                  ) -> tuple[list[dict[str, Any]], RunStats]:
+        t0 = time.perf_counter()
+        before = set(mp.active_children())
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(),
+                                   initializer=_init_worker, initargs=(task,))
+        by_seed: dict[int, dict[str, Any]] = {}
+        first_start: float | None = None
+        ours: list = []
+        clean = False
+        try:
+            pending = {pool.submit(_worker_episode, s): s for s in seeds}
+            # The pool starts its processes as tasks arrive: with >= workers tasks, all of them.
+            ours = [p for p in mp.active_children() if p not in before]
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    seed = pending.pop(fut)
+                    try:
+                        rec = fut.result()
+                    except BrokenProcessPool:
+                        codes = sorted({p.exitcode for p in ours if p.exitcode is not None})
+                        raise WorkerLost(
+                            f"a local worker process died (exit code {codes or '?'}) while "
+                            f"seed {seed} was outstanding; {len(by_seed)} of {len(seeds)} "
+                            "episodes finished, no result written") from None
+                    if first_start is None:  # when the first episode began on its worker
+                        first_start = time.perf_counter() - rec["wall_time_s"]
+                    by_seed[seed] = rec
+                    if on_record is not None:
+                        on_record(rec)
+            clean = True
+        finally:
+            # Done: let the workers exit. Interrupted or failed: nothing more will be read, so
+            # stop them now rather than wait for their current episodes.
+            pool.shutdown(wait=clean, cancel_futures=True)
+            if not clean:
+                for proc in ours:
+                    proc.terminate()
+                for proc in ours:
+                    proc.join(timeout=5.0)
+        stats = RunStats(startup_s=first_start - t0, workers=workers)
+        return [by_seed[s] for s in seeds], stats

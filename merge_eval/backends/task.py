@@ -1,0 +1,47 @@
+"""What a worker needs to build its env and policy: a small, picklable, frozen description."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+from merge_env.registration import RIGHT_TURN_V0
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One policy on one scenario.
+
+    ``seed`` is the evaluation's base seed S0 (it seeds a stochastic policy when it is built;
+    every episode re-seeds it from its own seed anyway). ``mpc_overrides`` replaces fields of
+    the MPC's configuration (``merge-env sweep``), as sorted (key, value) pairs so the spec
+    stays hashable and its order canonical."""
+
+    policy: str
+    scenario: str
+    seed: int = 0
+    env_id: str = RIGHT_TURN_V0
+    mpc_overrides: tuple[tuple[str, Any], ...] = field(default=())
+
+    @staticmethod
+    def overrides(mapping: dict[str, Any] | None) -> tuple[tuple[str, Any], ...]:
+        return tuple(sorted((mapping or {}).items()))
+
+    def build_runner(self) -> Any:
+        """The worker's EpisodeRunner (env and policy built once)."""
+        from merge_eval.evaluation import EpisodeRunner
+
+        return EpisodeRunner(self.policy, self.scenario, self.seed, env_id=self.env_id,
+                             mpc_overrides=dict(self.mpc_overrides) or None)
+
+
+def run_episode_record(runner: Any, seed: int, worker: str) -> dict[str, Any]:
+    """One episode's full record, tagged with where it ran."""
+    record, _ = runner.run(seed)
+    record["_worker"] = worker
+    return record
+
+
+def local_worker_id() -> str:
+    return f"local:{os.getpid()}"
