@@ -10,6 +10,7 @@ import sys
 COMMAND_MODULES = (
     "merge_eval.commands.benchmark",
     "merge_eval.commands.evaluate",
+    "merge_eval.commands.sweep",
     "merge_eval.commands.train",
 )
 

@@ -1,9 +1,9 @@
 """``merge-env evaluate``, ``compare`` and ``demo``: score policies with the shared metrics.
 
 * ``evaluate --policy P --scenario S --episodes N --seed S0 --workers W --json FILE
-  [--plots DIR] [--video DIR]``
+  [--backend local|ray [--address auto|HOST:PORT]] [--plots DIR] [--video DIR]``
 * ``compare --policies mpc,rule,... --scenario S --episodes N [--seed S0] [--workers W]
-  --json FILE [--markdown FILE] [--plots DIR]``
+  [--backend ...] --json FILE [--markdown FILE] [--plots DIR]``
 * ``demo [--out DIR]``: the MPC on paper-1 and paper-2, its metrics table, the paper's figures
   and videos (the README's main job).
 
@@ -61,7 +61,29 @@ def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     p.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (default 0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    backend_args(p)
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
+
+
+def backend_args(p: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--address``, shared by every command that runs episodes."""
+    p.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="where episodes run: local processes (default) or Ray (docs/scaling.md)")
+    p.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="join this Ray cluster (--backend ray; default: start a local one)")
+
+
+def check_backend_args(args: argparse.Namespace) -> None:
+    """One line naming the problem (and the extra to install), before any work starts."""
+    from merge_eval.backends import BackendUnavailable, check_backend
+    from merge_eval.cli import CliError
+
+    try:
+        check_backend(args.backend, args.address)
+    except BackendUnavailable as exc:
+        raise CliError(f"--backend ray: {exc}") from None
+    except ValueError as exc:
+        raise CliError(f"--address: {exc}") from None
 
 
 # --------------------------------------------------------------------------- validation
@@ -79,6 +101,7 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
+    check_backend_args(args)
     for flag in ("json", "markdown"):
         target = getattr(args, flag, None)
         if target is not None and Path(target).is_dir():
@@ -96,15 +119,32 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--scenario: cannot read {args.scenario!r}: {exc}") from None
 
 
-def _evaluate(spec: str, args: argparse.Namespace) -> dict[str, Any]:
+def _evaluate(spec: str, args: argparse.Namespace, backend: Any) -> dict[str, Any]:
+    from merge_eval.backends import WorkerLost
     from merge_eval.cli import CliError
     from merge_eval.evaluation import evaluate
 
     try:
-        return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers)
+        return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers,
+                        backend=backend)
+    except WorkerLost as exc:
+        raise CliError(str(exc)) from None
     except (ImportError, ValueError) as exc:
         # e.g. the MPC's or RL's back end missing, or a model file that will not load
         raise CliError(f"policy {spec!r}: {exc}") from None
+
+
+def open_session(args: argparse.Namespace) -> Any:
+    """The backend session of ``--backend``/``--address`` (a Ray instance lives as long as it);
+    record its start-up with :func:`charge_startup`."""
+    from merge_eval.backends import open_backend
+
+    return open_backend(args.backend, args.address, args.workers)
+
+
+def charge_startup(result: dict[str, Any], backend: Any) -> None:
+    """The session's own start-up (Ray's), paid once, goes into the first result it ran."""
+    result["timing"]["summary"]["backend_startup_s"] = backend.startup_s
 
 
 def _overhead_line(result: dict[str, Any]) -> str:
@@ -128,7 +168,9 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     if not 0 <= args.plot_episode < args.episodes:
         raise CliError(f"--plot-episode must be in [0, {args.episodes - 1}], "
                        f"got {args.plot_episode}")
-    result = _evaluate(args.policy, args)
+    with open_session(args) as backend:
+        result = _evaluate(args.policy, args, backend)
+        charge_startup(result, backend)
     write_json_atomic(args.json, result)
     print(text_table([summary_row(result)]))
     print(_overhead_line(result))
@@ -162,7 +204,9 @@ def _run_compare(args: argparse.Namespace) -> int:
     if len(set(policies)) != len(policies):
         raise CliError(f"--policies: duplicate entries in {args.policies!r}")
     scenario = _check_common(args, policies)
-    results = [_evaluate(p, args) for p in policies]
+    with open_session(args) as backend:  # one Ray instance for every policy
+        results = [_evaluate(p, args, backend) for p in policies]
+        charge_startup(results[0], backend)
     rows = [summary_row(r) for r in results]
     out = {"scenario": scenario, "seed": args.seed, "episodes": args.episodes,
            "policies": [r["policy"] for r in results], "results": results}

@@ -1,0 +1,96 @@
+"""``merge-env sweep SWEEP.yaml [--backend local|ray] [--workers W] --json FILE
+[--markdown FILE] [--plots DIR]``: an MPC design sweep and its Pareto front (docs/scaling.md).
+
+Bad input (a missing file, an unknown sweep key or MPC field, a point whose configuration is
+invalid) is one line naming it, exit code 2, before any episode runs. The JSON, table and
+figure are written only when every point is done (Ctrl-C: exit 130, nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from merge_eval.commands.evaluate import backend_args, check_backend_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="grid or random search over MPC configuration fields",
+                       description="Evaluate MPC configurations on the same seeds; table and "
+                                   "Pareto front of median solve time against score.")
+    p.add_argument("sweep", metavar="SWEEP.yaml", help="sweep file, e.g. configs/sweeps/"
+                   "mpc-horizon.yaml (or its name, mpc-horizon)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    backend_args(p)
+    p.add_argument("--episodes", type=int, default=None,
+                   help="override the sweep's episode count (e.g. a quick look)")
+    p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
+    p.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
+    p.add_argument("--plots", metavar="DIR", help="write the Pareto-front figure here")
+    p.set_defaults(func=_run)
+
+
+def _sweep_path(name: str) -> Path:
+    from merge_env.config import config_dir
+
+    path = Path(name)
+    if not path.exists() and not name.endswith((".yaml", ".yml")):
+        path = config_dir() / "sweeps" / f"{name}.yaml"
+    return path
+
+
+def _run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from merge_env.config import load_scenario
+    from merge_eval.backends import WorkerLost, open_backend
+    from merge_eval.cli import CliError
+    from merge_eval.io import write_json_atomic, write_text_atomic
+    from merge_eval.sweep import markdown_table, pareto_figure, run_sweep
+    from merge_eval.sweep_spec import load_sweep
+
+    if args.workers < 1:
+        raise CliError(f"--workers must be >= 1, got {args.workers}")
+    if args.episodes is not None and args.episodes < 1:
+        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
+    for flag in ("json", "markdown"):
+        target = getattr(args, flag, None)
+        if target is not None and Path(target).is_dir():
+            raise CliError(f"--{flag}: {target!r} is a directory, give a file name")
+    check_backend_args(args)
+    path = _sweep_path(args.sweep)
+    if not path.exists():
+        raise CliError(f"sweep file not found: {args.sweep!r}")
+    try:
+        spec = load_sweep(path)
+        load_scenario(spec.scenario)
+    except ValueError as exc:
+        raise CliError(f"{path}: {exc}") from None
+    if args.episodes is not None:
+        spec = dataclasses.replace(spec, episodes=args.episodes)
+    n = len(spec.points())
+    print(f"{n} points x {spec.episodes} episodes of {spec.policy} on {spec.scenario}, "
+          f"backend {args.backend}, {args.workers} worker(s)")
+
+    def report(p: dict) -> None:
+        print(f"  {p['label']}: success {100 * p['success']['rate']:.0f}%, collision "
+              f"{100 * p['collision']['rate']:.0f}%, solve median "
+              f"{p['solve_time_ms']['median']:.1f} ms", flush=True)
+
+    try:
+        with open_backend(args.backend, args.address, args.workers) as backend:
+            doc = run_sweep(spec, backend, args.workers, on_point=report)
+            doc["backend_startup_s"] = backend.startup_s
+    except WorkerLost as exc:
+        raise CliError(str(exc)) from None
+    doc["sweep"]["file"] = str(path)
+    table = markdown_table(doc)
+    write_json_atomic(args.json, doc)
+    print(table)
+    if args.markdown:
+        write_text_atomic(args.markdown, table)
+        print(f"wrote {args.markdown}")
+    if args.plots:
+        print(f"wrote {pareto_figure(doc, Path(args.plots) / f'sweep-{path.stem}-pareto.png')}")
+    print(f"wrote {args.json}")
+    return 0
