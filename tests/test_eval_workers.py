@@ -53,14 +53,36 @@ def test_interrupting_a_pool_stops_its_workers() -> None:
 
     import pytest
 
-    from merge_eval.evaluation import _run_pool
+    from merge_eval.backends import TaskSpec
+    from merge_eval.backends.local import LocalBackend
 
     def collect(record: dict) -> None:
         raise KeyboardInterrupt  # as if Ctrl-C arrived while the first result came in
 
     t0 = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
-        _run_pool("rule", "random", 0, list(range(200)), 2, collect)
+        LocalBackend().run(TaskSpec("rule", "random"), list(range(200)), 2, collect)
     time.sleep(0.5)
     assert not [p for p in multiprocessing.active_children() if p.is_alive()]
     assert time.perf_counter() - t0 < 60  # did not run the other 199 episodes
+
+
+def test_a_killed_local_worker_is_a_clear_error_not_a_shorter_list() -> None:
+    import os
+    import signal
+
+    import pytest
+
+    from merge_eval.backends import TaskSpec, WorkerLost
+    from merge_eval.backends.local import LocalBackend
+
+    killed: list[int] = []
+
+    def kill_one(record: dict) -> None:
+        if not killed:  # the worker that ran the first episode, while others are queued
+            pid = int(record["_worker"].split(":")[1])
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    with pytest.raises(WorkerLost, match=r"worker process died .* no result written"):
+        LocalBackend().run(TaskSpec("rule", "random"), list(range(40)), 2, kill_one)

@@ -1,4 +1,4 @@
-"""``merge-env benchmark {env,mpc} --json FILE``: speed figures as JSON."""
+"""``merge-env benchmark {env,mpc,backends} --json FILE``: speed figures as JSON."""
 
 from __future__ import annotations
 
@@ -21,6 +21,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.add_argument("--config", default=None,
                      help="MPC config YAML (default configs/mpc/paper.yaml)")
     mpc.set_defaults(func=_run_mpc)
+    be = which.add_parser("backends", help="episodes/s of --backend ray vs local, start-up "
+                          "included, and the start-up cost (docs/scaling.md)")
+    be.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
+    be.add_argument("--policy", default="mpc", help="policy (default mpc)")
+    be.add_argument("--scenario", default="random", help="scenario (default random)")
+    be.add_argument("--episodes", type=int, default=200, help="episodes (default 200)")
+    be.add_argument("--workers", type=int, default=2, help="workers of both runs (default 2)")
+    be.set_defaults(func=_run_backends)
 
 
 def _emit(result: dict, path: str | None) -> int:
@@ -43,3 +51,20 @@ def _run_mpc(args: argparse.Namespace) -> int:
     from merge_eval.bench_mpc import run_mpc_benchmark
 
     return _emit(run_mpc_benchmark(config=args.config), args.json)
+
+
+def _run_backends(args: argparse.Namespace) -> int:
+    from merge_eval.backends import BackendUnavailable, check_backend
+    from merge_eval.bench_backends import run_backend_benchmark
+    from merge_eval.cli import CliError
+
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.workers < 1:
+        raise CliError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        check_backend("ray")
+    except BackendUnavailable as exc:
+        raise CliError(f"benchmark backends: {exc}") from None
+    return _emit(run_backend_benchmark(args.policy, args.scenario, args.episodes,
+                                       args.workers), args.json)
