@@ -39,7 +39,7 @@ MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "f
 class EpisodeRunner:
     """An env and a policy, built once, that run episodes by seed."""
 
-    def __init__(self, policy_spec: str, scenario: str, seed: int = 0,
+    def __init__(self, policy_spec: str, scenario: Any, seed: int = 0,
                  render_mode: str | None = None, policy: Any = None, *,
                  env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None) -> None:
         import gymnasium as gym
@@ -168,7 +168,9 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
         mpc_config_with(policy_spec, mpc_overrides)  # a bad key fails here, not in a worker
     workers = min(workers, episodes)
     seeds = [seed + k for k in range(episodes)]
-    task = TaskSpec(policy_spec, scenario, seed, env_id, TaskSpec.overrides(mpc_overrides))
+    # The loaded scenario, not its name or path: a worker on another node need not have the
+    # YAML file.
+    task = TaskSpec(policy_spec, scen, seed, env_id, TaskSpec.overrides(mpc_overrides))
     show = sys.stderr.isatty() if progress is None else progress
     from tqdm import tqdm
 

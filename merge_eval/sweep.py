@@ -126,6 +126,13 @@ def markdown_table(doc: dict[str, Any]) -> str:
             "solve time).\n\n" + "\n".join(lines) + "\n")
 
 
+_SYMBOLS = {"n_steps": "N", "n_blocks": "M", "n_samples": "K"}  # the paper's names
+
+
+def _short(point: dict[str, Any], grid: dict[str, Any]) -> str:
+    return " ".join(f"{_SYMBOLS.get(k, k)}={point[k]}" for k in grid)
+
+
 def pareto_figure(doc: dict[str, Any], path: str | Path) -> Path:
     """Median solve time against the objective, the front joined, the paper's point starred."""
     import matplotlib
@@ -140,11 +147,17 @@ def pareto_figure(doc: dict[str, Any], path: str | Path) -> Path:
     xs = [p["solve_time_ms"]["median"] for p in pts]
     ys = [objective(p) for p in pts]
     ax.scatter(xs, ys, color="tab:blue", zorder=3, label="configuration")
+    # Points often share an objective value (e.g. 100 % success): stagger their labels.
+    seen: dict[float, int] = {}
     for p, x, y in zip(pts, xs, ys, strict=True):
-        ax.annotate(p["label"], (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        k = seen[y] = seen.get(y, -1) + 1
+        ax.annotate(_short(p["overrides"], doc["sweep"]["grid"]), (x, y),
+                    textcoords="offset points", xytext=(4, 4 - 9 * k), fontsize=7)
     front = doc["pareto_front"]
     ax.step([xs[i] for i in front], [ys[i] for i in front], where="post", color="tab:orange",
-            label="Pareto front", zorder=2)
+            zorder=2)
+    ax.scatter([xs[i] for i in front], [ys[i] for i in front], s=140, facecolors="none",
+               edgecolors="tab:orange", zorder=3, label="Pareto front")
     paper = [i for i, p in enumerate(pts) if p["paper"]]
     if paper:
         ax.scatter([xs[i] for i in paper], [ys[i] for i in paper], marker="*", s=260,

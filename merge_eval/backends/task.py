@@ -19,7 +19,7 @@ class TaskSpec:
     stays hashable and its order canonical."""
 
     policy: str
-    scenario: str
+    scenario: Any  # a scenario name, YAML path or merge_env.config.Scenario
     seed: int = 0
     env_id: str = RIGHT_TURN_V0
     mpc_overrides: tuple[tuple[str, Any], ...] = field(default=())
