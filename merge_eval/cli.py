@@ -52,4 +52,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as `python -m merge_eval.cli`, this module is __main__, while the commands raise
+    # merge_eval.cli.CliError: use that module's main so its except clauses match.
+    from merge_eval.cli import main as _main
+
+    sys.exit(_main())

@@ -182,3 +182,15 @@ def test_two_node_loopback_cluster_runs_an_evaluation_on_both_nodes(tmp_path: Pa
     finally:
         _kill_our_processes(popens, temp)
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_an_unreachable_address_is_one_line_exit_2(tmp_path: Path, capsys) -> None:
+    from merge_eval.cli import main
+
+    port = _free_port()  # nothing listens there
+    rc = main(["evaluate", "--policy", "rule", "--scenario", "random", "--episodes", "1",
+               "--backend", "ray", "--address", f"127.0.0.1:{port}",
+               "--json", str(tmp_path / "x.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and f"127.0.0.1:{port}" in err
+    assert not (tmp_path / "x.json").exists()

@@ -11,18 +11,34 @@ from __future__ import annotations
 
 import functools
 import os
+import socket
 import sys
 import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from merge_eval.backends import RunStats, WorkerLost
+from merge_eval.backends import BackendUnavailable, RunStats, WorkerLost
 from merge_eval.backends.task import TaskSpec, run_episode_record
 
 # Restarts of one worker (and re-runs of its episodes) before the run gives up.
 MAX_RESTARTS = 2
 IN_FLIGHT = 2  # episodes queued per actor: the next one is there when the current one ends
+
+
+def _check_reachable(address: str) -> None:
+    """Fail fast on a HOST:PORT nobody listens on: ray.init would retry it for minutes."""
+    if address == "auto" or address.startswith(("ray://", "http")):
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise BackendUnavailable(f"address must be auto or HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=5.0).close()
+    except OSError as exc:
+        raise BackendUnavailable(
+            f"cannot reach the Ray cluster at {address!r} ({exc}); start its head with "
+            "`ray start --head --port PORT` (docs/scaling.md)") from None
 
 
 @functools.cache
@@ -76,7 +92,12 @@ class RayBackend:
             opts: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                     "logging_level": "ERROR"}
             if self.address:
-                ray.init(address=self.address, **opts)
+                _check_reachable(self.address)
+                try:
+                    ray.init(address=self.address, **opts)
+                except ConnectionError as exc:  # e.g. "auto" with no cluster running here
+                    raise BackendUnavailable(
+                        f"cannot join the Ray cluster at {self.address!r}: {exc}") from None
             else:
                 cpus = max(os.cpu_count() or 1, self.num_cpus or 1)
                 ray.init(num_cpus=cpus, **opts)

@@ -15,7 +15,9 @@ leaves no partial JSON (and an older file of the same name intact).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -134,12 +136,23 @@ def _evaluate(spec: str, args: argparse.Namespace, backend: Any) -> dict[str, An
         raise CliError(f"policy {spec!r}: {exc}") from None
 
 
-def open_session(args: argparse.Namespace) -> Any:
+@contextlib.contextmanager
+def open_session(args: argparse.Namespace) -> Iterator[Any]:
     """The backend session of ``--backend``/``--address`` (a Ray instance lives as long as it);
-    record its start-up with :func:`charge_startup`."""
-    from merge_eval.backends import open_backend
+    record its start-up with :func:`charge_startup`. A cluster that cannot be joined is one
+    line, exit 2."""
+    from merge_eval.backends import BackendUnavailable, open_backend
+    from merge_eval.cli import CliError
 
-    return open_backend(args.backend, args.address, args.workers)
+    backend = open_backend(args.backend, args.address, args.workers)
+    try:
+        backend.__enter__()
+    except BackendUnavailable as exc:
+        raise CliError(f"--address: {exc}") from None
+    try:
+        yield backend
+    finally:
+        backend.__exit__(None, None, None)
 
 
 def charge_startup(result: dict[str, Any], backend: Any) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from merge_eval.commands.evaluate import backend_args, check_backend_args
+from merge_eval.commands.evaluate import backend_args, check_backend_args, open_session
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from merge_env.config import load_scenario
-    from merge_eval.backends import WorkerLost, open_backend
+    from merge_eval.backends import WorkerLost
     from merge_eval.cli import CliError
     from merge_eval.io import write_json_atomic, write_text_atomic
     from merge_eval.sweep import markdown_table, pareto_figure, run_sweep
@@ -78,7 +78,7 @@ def _run(args: argparse.Namespace) -> int:
               f"{p['solve_time_ms']['median']:.1f} ms", flush=True)
 
     try:
-        with open_backend(args.backend, args.address, args.workers) as backend:
+        with open_session(args) as backend:
             doc = run_sweep(spec, backend, args.workers, on_point=report)
             doc["backend_startup_s"] = backend.startup_s
     except WorkerLost as exc:
