@@ -33,6 +33,13 @@ def test_shipped_horizon_sweep_is_valid_and_has_the_paper_point() -> None:
         {"n_samples": 16, "n_steps": 320, "n_blocks": 8}]
 
 
+def test_shipped_random_search_is_valid() -> None:
+    spec = load_sweep(ROOT / "configs" / "sweeps" / "mpc-barrier.yaml")
+    points = spec.points()
+    assert spec.search == "random" and len(points) == 24
+    assert {p["solver"] for p in points} <= {"projected-bfgs", "scipy-lbfgsb"}
+
+
 @pytest.mark.parametrize(("body", "message"), [
     ("scenario: random\nepisodes: 2\ngrid: {horizon: [1, 2]}\n",
      r"s\.grid\.horizon: unknown MPC config field"),
