@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from merge_env.dynamics import VehicleParams
+from merge_env.dynamics import VehicleParams, v1_vehicle
 
 T = TypeVar("T")
 
@@ -163,11 +163,14 @@ class Scenario:
     random_traffic: RandomTraffic | None = None
     traffic: TrafficConfig = field(default_factory=TrafficConfig)
     time_limit: float = 20.0  # [s] the episode is truncated after this
+    mu: float | None = None  # road friction of this scenario (e.g. wet 0.5); None: the car's
 
     def __post_init__(self) -> None:
         _require(isinstance(self.name, str) and self.name != "", "name", "a non-empty string",
                  self.name)
         _finite("time_limit", self.time_limit, 0.0, 600.0, lo_open=True)
+        if self.mu is not None:
+            _finite("mu", self.mu, 0.05, 2.0)
         _require(len(self.targets) <= 64, "targets", "at most 64 targets", len(self.targets))
 
     def replace(self, **changes: Any) -> Scenario:
@@ -205,8 +208,33 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class SensorConfig:
+    """What the ego senses of the targets (docs/dynamics.md, "Options"). All off by default.
+
+    Noise and dropouts act on the observation only, never on the simulator state; they are
+    drawn from the env's seeded generator."""
+
+    position_noise: float = 0.0  # [m] std of white Gaussian noise on each sensed x, y
+    velocity_noise: float = 0.0  # [m/s] std of white Gaussian noise on each sensed vx, vy
+    dropout: float = 0.0  # probability that a target in range is missed in a step
+
+    def __post_init__(self) -> None:
+        _finite("position_noise", self.position_noise, 0.0, 10.0)
+        _finite("velocity_noise", self.velocity_noise, 0.0, 10.0)
+        _finite("dropout", self.dropout, 0.0, 1.0)
+
+    @property
+    def active(self) -> bool:
+        return self.position_noise > 0 or self.velocity_noise > 0 or self.dropout > 0
+
+
+@dataclass(frozen=True)
 class EnvConfig:
-    """Simulation, sensing, map and reward settings of RightTurn-v0."""
+    """Simulation, sensing, map and reward settings of RightTurn-v0 and -v1.
+
+    ``vehicle`` defaults to the paper's car. RightTurn-v1 resolves the config with
+    :func:`load_env_config`: there the default car becomes v1's saturating-tyre,
+    actuator-limited one (:func:`default_vehicle`), and a mapping overrides fields of it."""
 
     dt: float = 0.1  # [s] one env step: the controller runs at 10 Hz (Sec. IV)
     substep: float = 0.005  # [s] integration step T of eq (9)
@@ -223,6 +251,8 @@ class EnvConfig:
     ttc_horizon: float = 10.0  # [s]
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    mu_range: tuple[float, float] | None = None  # draw mu ~ U(range) per episode (option)
 
     def __post_init__(self) -> None:
         _finite("dt", self.dt, 0.0, 1.0, lo_open=True)
@@ -243,6 +273,8 @@ class EnvConfig:
         _require(isinstance(self.prediction_samples, int) and 1 <= self.prediction_samples <= 100,
                  "prediction_samples", "an integer in [1, 100]", self.prediction_samples)
         _finite("ttc_horizon", self.ttc_horizon, 0.0, 100.0, lo_open=True)
+        if self.mu_range is not None:
+            _range_pair("mu_range", self.mu_range, 0.05, 2.0)
 
     @property
     def substeps_per_step(self) -> int:
@@ -352,11 +384,45 @@ def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
     return load_yaml(Scenario, path, "scenario")
 
 
-def load_env_config(spec: str | Path | EnvConfig | dict | None) -> EnvConfig:
+ENV_VERSIONS = (0, 1)
+
+
+def default_vehicle(version: int) -> VehicleParams:
+    """The car of RightTurn-v{version}: 0 the paper's, 1 the physically honest one."""
+    _require(version in ENV_VERSIONS, "version", f"one of {list(ENV_VERSIONS)}", version)
+    return VehicleParams() if version == 0 else v1_vehicle()
+
+
+def _merge(base: Any, override: Any) -> Any:
+    """``override`` on top of ``base``, recursively for mappings (unknown keys are kept, so
+    that validation reports them)."""
+    if isinstance(base, dict) and isinstance(override, dict):
+        out = dict(base)
+        for k, v in override.items():
+            out[k] = _merge(base[k], v) if k in base else v
+        return out
+    return override
+
+
+def load_env_config(spec: str | Path | EnvConfig | dict | None, version: int = 0) -> EnvConfig:
+    """The env's config with its ``vehicle`` resolved for RightTurn-v{version}.
+
+    A mapping or YAML file overrides fields of the version's defaults (so ``vehicle: {mu:
+    0.5}`` on v1 is v1's car on a wet road); an ``EnvConfig`` is taken as it is, except that on
+    v1 the default (paper) car becomes v1's car: the paper's car on v1 would be v0."""
+    base = default_vehicle(version)
     if spec is None:
-        return EnvConfig()
+        return EnvConfig() if version == 0 else EnvConfig(vehicle=base)
     if isinstance(spec, EnvConfig):
+        if version != 0 and spec.vehicle == VehicleParams():
+            return dataclasses.replace(spec, vehicle=base)
         return spec
-    if isinstance(spec, dict):
-        return from_dict(EnvConfig, spec, "env_config")
-    return load_yaml(EnvConfig, spec, "env_config")
+    if not isinstance(spec, dict):
+        with open(spec, encoding="utf-8") as fh:
+            spec = yaml.safe_load(fh) or {}
+    if not isinstance(spec, dict):
+        raise ValueError(f"env_config: must be a mapping, got {type(spec).__name__}")
+    vehicle = spec.get("vehicle")
+    if isinstance(vehicle, dict) or "vehicle" not in spec:
+        spec = {**spec, "vehicle": _merge(dataclasses.asdict(base), vehicle or {})}
+    return from_dict(EnvConfig, spec, "env_config")

@@ -1,13 +1,28 @@
-"""Ego vehicle: the nonlinear dynamic bicycle of Huang & Panagou (2017), eqs (2)-(7).
+"""Ego vehicle: the nonlinear dynamic bicycle of Huang & Panagou (2017), eqs (2)-(7), and the
+saturating-tyre, actuator-limited variant of RightTurn-v1 (SPEC section 7).
 
 Pure functions of ``(state, input, params)``, compiled with numba so that the environment's
-plant and the MPC's prediction model run the *same* code.
+plant and the MPC's prediction model run the *same* code. One set of kernels serves both
+worlds: the tyre model, friction, brake balance, load transfer and actuator rates are entries
+of the parameter vector, not separate integrators.
 
 State ``x = [v_l, v_c, omega, x_e, y_e, theta_e]``
     body-frame longitudinal speed [m/s], lateral speed [m/s], yaw rate [rad/s],
     global position [m], [m], heading [rad] (counter-clockwise from +x).
-Input ``u = [F_lf, delta_f]``
-    front longitudinal tyre force, per tyre [N]; front steering angle [rad].
+Input ``u = [F_l, delta_f]``
+    longitudinal force command, per tyre-equivalent [N] (the axles' total is ``2 F_l``);
+    front steering angle [rad]. Driving acts on the front tyres only. Braking (``F_l < 0``)
+    is split by the brake balance ``beta``: ``beta F_l`` per front tyre and
+    ``(1 - beta) F_l`` per rear tyre. The paper's vehicle has ``beta = 1`` (front only), so
+    ``F_l`` is the paper's ``F_lf``.
+
+Tyre models (``P_TYRE``):
+
+* ``TYRE_LINEAR``: the paper's eq (5a), ``F_c = -C alpha``, no friction limit (RightTurn-v0).
+* ``TYRE_FIALA``: the brush tyre (Pacejka, *Tire and Vehicle Dynamics*, 3rd ed., sec. 3.2;
+  Hindiyeh & Gerdes 2014) with the same slope ``C`` at zero slip, friction ``mu`` and a
+  friction ellipse: the longitudinal force is clipped to ``mu F_z`` and leaves the lateral
+  capacity ``F_max = sqrt((mu F_z)^2 - F_l^2)``.
 
 Departures from the printed paper (see docs/dynamics.md):
 
@@ -16,7 +31,7 @@ Departures from the printed paper (see docs/dynamics.md):
 * (4a) ``alpha = v_c*/v_l*`` is singular at ``v_l* -> 0``. The denominator is regularised as
   ``sqrt(v_l*^2 + V_SLIP^2)``: identical to (4a) within 0.5 % above 10 m/s, finite and damping
   (not driving) at a standstill.
-* A braking force cannot push a car backwards: a negative ``F_lf`` fades out as
+* A braking force cannot push a car backwards: a negative ``F_l`` fades out as
   ``tanh(v_l / V_BRAKE)`` near a standstill, and the integrators clamp ``v_l >= 0`` (after every
   step and every RK4 stage).
 """
@@ -29,19 +44,40 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-# Indices into the parameter vector handed to the compiled functions.
-P_A, P_B, P_I, P_M, P_CF, P_CR, P_VSLIP, P_VBRAKE = range(8)
-N_PARAMS = 8
+G = 9.81  # [m/s^2] gravitational acceleration
+
+# Indices into the parameter vector handed to the compiled functions. The first eight are the
+# paper's model (RightTurn-v0); the rest extend it for RightTurn-v1.
+(P_A, P_B, P_I, P_M, P_CF, P_CR, P_VSLIP, P_VBRAKE,
+ P_TYRE, P_MU, P_FZF, P_FZR, P_BRAKE_FRONT, P_HCG, P_STEER_RATE, P_FORCE_RATE) = range(16)
+N_PARAMS = 16
+
+TYRE_LINEAR = 0
+TYRE_FIALA = 1
+TYRE_MODELS = {"linear": TYRE_LINEAR, "fiala": TYRE_FIALA}
 
 # State indices.
 VL, VC, OMEGA, XE, YE, THETA = range(6)
 N_STATE = 6
 N_INPUT = 2
 
+# Output of tyre_forces (per tyre, tyre frame: l along the wheel, c across it).
+(TF_LF, TF_CF, TF_LR, TF_CR, TF_ZF, TF_ZR, TF_UTIL_F, TF_UTIL_R) = range(8)
+N_TYRE_OUT = 8
+
+# Smallest lateral capacity a fully braking tyre keeps [N]: avoids 0/0 in the Fiala curve.
+_F_MAX_FLOOR = 1.0
+# Smallest vertical load under load transfer, as a fraction of the static load.
+_FZ_FLOOR = 0.05
+
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Mercedes CLS 63 AMG, paper Sec. IV (per-tyre stiffness; see SPEC section 2)."""
+    """Mercedes CLS 63 AMG, paper Sec. IV (per-tyre stiffness; see SPEC section 2).
+
+    The defaults are the paper's car in RightTurn-v0 (linear tyres, ideal actuators, all
+    braking on the front axle, the paper's input bounds). :func:`v1_vehicle` gives
+    RightTurn-v1's car; docs/dynamics.md cites the sources of its values."""
 
     a: float = 1.105  # [m] CoG to front axle (Fig. 2)
     b: float = 1.738  # [m] CoG to rear axle (Fig. 2)
@@ -51,11 +87,17 @@ class VehicleParams:
     c_r: float = 34704.6  # [N/rad] rear cornering stiffness per tyre C_r, eq (5a)
     half_length: float = 2.5  # [m] d_sl (Sec. IV)
     half_width: float = 1.0  # [m] d_sc (Sec. IV)
-    force_min: float = -14000.0  # [N] lower bound on F_lf, eq (11)
-    force_max: float = 8000.0  # [N] upper bound on F_lf, eq (11)
+    force_min: float = -14000.0  # [N] lower bound on F_l, eq (11)
+    force_max: float = 8000.0  # [N] upper bound on F_l, eq (11)
     steer_max: float = math.pi / 3  # [rad] |delta_f| bound, eq (11)
     v_slip: float = 1.0  # [m/s] slip-angle regularisation speed (our addition to (4a))
     v_brake: float = 0.1  # [m/s] speed below which braking fades out (no reversing)
+    tyre_model: str = "linear"  # "linear" (paper eq 5a) or "fiala" (brush tyre, saturating)
+    mu: float = 1.0  # tyre-road friction coefficient (dry asphalt; fiala only limits forces)
+    brake_balance: float = 1.0  # front axle's share of the braking force (paper: all front)
+    cg_height: float = 0.0  # [m] CoG height for longitudinal load transfer; 0 = static loads
+    steer_rate: float | None = None  # [rad/s] |d delta / dt| limit; None = instantaneous
+    force_rate: float | None = None  # [N/s] |d F_l / dt| limit; None = instantaneous
 
     def __post_init__(self) -> None:
         for name in ("a", "b", "inertia", "mass", "c_f", "c_r", "half_length", "half_width",
@@ -70,6 +112,18 @@ class VehicleParams:
             )
         if self.steer_max >= math.pi / 2:
             raise ValueError(f"steer_max must be in (0, pi/2), got {self.steer_max!r}")
+        if self.tyre_model not in TYRE_MODELS:
+            raise ValueError(f"tyre_model must be one of {sorted(TYRE_MODELS)}, "
+                             f"got {self.tyre_model!r}")
+        _check_range("mu", self.mu, 0.05, 2.0)
+        _check_range("brake_balance", self.brake_balance, 0.0, 1.0)
+        _check_range("cg_height", self.cg_height, 0.0, 2.0)
+        for name in ("steer_rate", "force_rate"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float))
+                                          and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0 or null "
+                                 f"(instantaneous), got {value!r}")
 
     @property
     def wheelbase(self) -> float:
@@ -77,9 +131,19 @@ class VehicleParams:
         return self.a + self.b
 
     @property
+    def static_loads(self) -> tuple[float, float]:
+        """Static vertical load per tyre, front and rear [N]: m g b / (2L), m g a / (2L)."""
+        w = self.mass * G / (2.0 * self.wheelbase)
+        return w * self.b, w * self.a
+
+    @property
     def max_decel(self) -> float:
-        """Largest deceleration the force bound allows, 2 |F_min| / m [m/s^2] (a_e,max)."""
-        return 2.0 * -self.force_min / self.mass
+        """Largest deceleration the car can reach [m/s^2] (a_e,max): 2 |F_min| / m, and with
+        saturating tyres at most mu g."""
+        decel = 2.0 * -self.force_min / self.mass
+        if self.tyre_model != "linear":
+            decel = min(decel, self.mu * G)
+        return decel
 
     @property
     def understeer_gradient(self) -> float:
@@ -87,10 +151,12 @@ class VehicleParams:
         return self.mass * (self.b / (2 * self.c_f) - self.a / (2 * self.c_r)) / self.wheelbase
 
     def as_array(self) -> np.ndarray:
-        """Parameter vector for the compiled functions (order: P_A ... P_VBRAKE)."""
+        """Parameter vector for the compiled functions (order: P_A ... P_FORCE_RATE)."""
+        fzf, fzr = self.static_loads
         return np.array(
             [self.a, self.b, self.inertia, self.mass, self.c_f, self.c_r, self.v_slip,
-             self.v_brake],
+             self.v_brake, TYRE_MODELS[self.tyre_model], self.mu, fzf, fzr, self.brake_balance,
+             self.cg_height, self.steer_rate or 0.0, self.force_rate or 0.0],
             dtype=np.float64,
         )
 
@@ -103,17 +169,56 @@ class VehicleParams:
         return np.array([self.force_max, self.steer_max])
 
 
-@nb.njit(cache=True, fastmath=False)
-def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Continuous-time model x_dot = f(x, u), eq (7), with the (2c) sign corrected."""
-    v_l, v_c, omega, theta = x[VL], x[VC], x[OMEGA], x[THETA]
-    f_lf, delta = u[0], u[1]
-    a, b, inertia, mass = p[P_A], p[P_B], p[P_I], p[P_M]
+def _check_range(name: str, value: float, lo: float, hi: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} must be a finite number in [{lo}, {hi}], got {value!r}")
+
+
+def v1_vehicle() -> VehicleParams:
+    """RightTurn-v1's car: the paper's CLS 63 AMG with saturating tyres, transmittable forces
+    and actuator limits. Values and their sources: docs/dynamics.md."""
+    return VehicleParams(
+        tyre_model="fiala", mu=1.0,
+        brake_balance=0.65,  # front-biased, so the front axle locks first (stable under braking)
+        force_min=-11000.0,  # total 22 kN = 1.01 m g: full braking saturates at about mu g
+        force_max=6000.0,  # front drive, 12 kN total = 5.4 m/s^2, under the front's 2 mu F_zf
+        steer_max=0.6,  # [rad] road-wheel angle at full lock
+        steer_rate=0.6,  # [rad/s]
+        force_rate=55500.0,  # [N/s] per tyre-equivalent: 50 m/s^3 of jerk, 0 -> full brake 0.2 s
+    )
+
+
+@nb.njit(cache=True)
+def _fiala(c: float, z: float, f_max: float) -> float:
+    """Brush-tyre lateral force for slip z = tan(alpha) and capacity f_max (Pacejka 3.2)."""
+    z_sl = 3.0 * f_max / c
+    if abs(z) >= z_sl:
+        return -f_max if z > 0.0 else f_max
+    return -c * z + c * c * z * abs(z) / (3.0 * f_max) - c * c * c * z * z * z / (
+        27.0 * f_max * f_max)
+
+
+@nb.njit(cache=True)
+def _clip_abs(value: float, limit: float) -> float:
+    return min(max(value, -limit), limit)
+
+
+@nb.njit(cache=True)
+def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray
+           ) -> tuple[float, float, float, float, float, float]:
+    """Per-tyre forces in the tyre frame and loads: (F_lf, F_cf, F_lr, F_cr, F_zf, F_zr)."""
+    v_l, v_c, omega = x[VL], x[VC], x[OMEGA]
+    f_l, delta = u[0], u[1]
+    a, b = p[P_A], p[P_B]
     cf, cr, v_slip, v_brake = p[P_CF], p[P_CR], p[P_VSLIP], p[P_VBRAKE]
 
     # Braking holds a stopped car rather than reversing it.
-    if f_lf < 0.0:
-        f_lf = f_lf * math.tanh(max(v_l, 0.0) / v_brake)
+    if f_l < 0.0:
+        f_l = f_l * math.tanh(max(v_l, 0.0) / v_brake)
+    f_lf, f_lr = f_l, 0.0
+    if f_l < 0.0:  # brake balance; driving is on the front axle only
+        beta = p[P_BRAKE_FRONT]
+        f_lf, f_lr = beta * f_l, (1.0 - beta) * f_l
 
     sd, cd = math.sin(delta), math.cos(delta)
     v_yf = v_c + a * omega  # (3b)
@@ -124,13 +229,45 @@ def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     v_cr = v_yr  # (3e), delta_r = 0
     alpha_f = v_cf / math.sqrt(v_lf * v_lf + v_slip * v_slip)  # (4a), regularised
     alpha_r = v_cr / math.sqrt(v_lr * v_lr + v_slip * v_slip)
-    f_cf = -cf * alpha_f  # (5a)
-    f_cr = -cr * alpha_r
+    f_zf, f_zr = p[P_FZF], p[P_FZR]
+    if p[P_TYRE] == TYRE_FIALA:
+        mu = p[P_MU]
+        h = p[P_HCG]
+        if h > 0.0:
+            # Quasi-static longitudinal load transfer from the transmittable force command
+            # (static-load friction limit): an explicit estimate of m a_x, no algebraic loop.
+            f_x = 2.0 * (_clip_abs(f_lf, mu * f_zf) * cd + _clip_abs(f_lr, mu * f_zr))
+            dz = f_x * h / (2.0 * (a + b))
+            f_zf, f_zr = max(f_zf - dz, _FZ_FLOOR * f_zf), max(f_zr + dz, _FZ_FLOOR * f_zr)
+        cap_f, cap_r = mu * f_zf, mu * f_zr
+        f_lf = _clip_abs(f_lf, cap_f)  # a tyre transmits at most mu F_z
+        f_lr = _clip_abs(f_lr, cap_r)
+        # Friction ellipse: the longitudinal force uses up lateral capacity.
+        f_cf = _fiala(cf, alpha_f, max(math.sqrt(cap_f * cap_f - f_lf * f_lf), _F_MAX_FLOOR))
+        f_cr = _fiala(cr, alpha_r, max(math.sqrt(cap_r * cap_r - f_lr * f_lr), _F_MAX_FLOOR))
+    else:
+        f_cf = -cf * alpha_f  # (5a)
+        f_cr = -cr * alpha_r
+    return f_lf, f_cf, f_lr, f_cr, f_zf, f_zr
+
+
+@nb.njit(cache=True)
+def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray
+                 ) -> tuple[float, float, float, float]:
+    """Per-tyre forces in the body frame, (F_xf, F_yf, F_xr, F_yr), eqs (5b-c)."""
+    f_lf, f_cf, f_lr, f_cr, _, _ = _tyres(x, u, p)
+    sd, cd = math.sin(u[1]), math.cos(u[1])
     f_xf = f_lf * cd - f_cf * sd  # (5b)
     f_yf = f_lf * sd + f_cf * cd  # (5c)
-    f_xr = 0.0  # rear: F_lr = 0, delta_r = 0
-    f_yr = f_cr
+    return f_xf, f_yf, f_lr, f_cr  # rear: delta_r = 0
 
+
+@nb.njit(cache=True, fastmath=False)
+def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Continuous-time model x_dot = f(x, u), eq (7), with the (2c) sign corrected."""
+    v_l, v_c, omega, theta = x[VL], x[VC], x[OMEGA], x[THETA]
+    a, b, inertia, mass = p[P_A], p[P_B], p[P_I], p[P_M]
+    f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p)
     st, ct = math.sin(theta), math.cos(theta)
     out = np.empty(6)
     out[VL] = v_c * omega + (2.0 * f_xf + 2.0 * f_xr) / mass  # (2a)
@@ -139,6 +276,34 @@ def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     out[XE] = v_l * ct - v_c * st  # (6a)
     out[YE] = v_l * st + v_c * ct  # (6b)
     out[THETA] = omega  # (6c)
+    return out
+
+
+@nb.njit(cache=True)
+def tyre_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Per-tyre forces [N] in the tyre frame, loads [N] and friction utilisation, indexed by
+    ``TF_*``: ``util = sqrt(F_l^2 + F_c^2) / (mu F_z)`` (> 1 only with linear tyres)."""
+    f_lf, f_cf, f_lr, f_cr, f_zf, f_zr = _tyres(x, u, p)
+    mu = p[P_MU]
+    out = np.empty(N_TYRE_OUT)
+    out[TF_LF], out[TF_CF], out[TF_LR], out[TF_CR] = f_lf, f_cf, f_lr, f_cr
+    out[TF_ZF], out[TF_ZR] = f_zf, f_zr
+    out[TF_UTIL_F] = math.sqrt(f_lf * f_lf + f_cf * f_cf) / (mu * f_zf)
+    out[TF_UTIL_R] = math.sqrt(f_lr * f_lr + f_cr * f_cr) / (mu * f_zr)
+    return out
+
+
+@nb.njit(cache=True)
+def accelerations(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Body-frame acceleration of the CoG from the tyre forces: [a_lon, a_lat] [m/s^2]
+    (= (2F_xf + 2F_xr)/m, (2F_yf + 2F_yr)/m, what an accelerometer reads) and yaw
+    acceleration [rad/s^2], eq (2c)."""
+    a, b, inertia, mass = p[P_A], p[P_B], p[P_I], p[P_M]
+    f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p)
+    out = np.empty(3)
+    out[0] = (2.0 * f_xf + 2.0 * f_xr) / mass
+    out[1] = (2.0 * f_yf + 2.0 * f_yr) / mass
+    out[2] = (2.0 * a * f_yf - 2.0 * b * f_yr) / inertia
     return out
 
 
@@ -193,6 +358,37 @@ def integrate(
 
 
 @nb.njit(cache=True)
+def actuate(applied: np.ndarray, command: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
+    """The actuators after one substep of ``dt``: ``applied`` moves towards ``command`` at most
+    ``P_FORCE_RATE dt`` (force) and ``P_STEER_RATE dt`` (steer); a rate of 0 is instantaneous."""
+    out = command.copy()
+    force_rate, steer_rate = p[P_FORCE_RATE], p[P_STEER_RATE]
+    if force_rate > 0.0:
+        out[0] = applied[0] + _clip_abs(command[0] - applied[0], force_rate * dt)
+    if steer_rate > 0.0:
+        out[1] = applied[1] + _clip_abs(command[1] - applied[1], steer_rate * dt)
+    return out
+
+
+@nb.njit(cache=True)
+def integrate_actuated(
+    x: np.ndarray, applied: np.ndarray, command: np.ndarray, p: np.ndarray, dt: float,
+    n_steps: int, method: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hold the *command* for ``n_steps`` substeps; every substep the actuators first move
+    towards it within their rate limits (:func:`actuate`), then the state advances under the
+    applied input. Returns the final state and applied input. With no rate limits this is
+    :func:`integrate` (the applied input equals the command)."""
+    for _ in range(n_steps):
+        applied = actuate(applied, command, p, dt)
+        if method == RK4:
+            x = rk4_step(x, applied, p, dt)
+        else:
+            x = euler_step(x, applied, p, dt)
+    return x, applied
+
+
+@nb.njit(cache=True)
 def wrap_angle(angle: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -204,3 +400,19 @@ def integrator_code(name: str) -> int:
     if name not in codes:
         raise ValueError(f"integrator must be one of {sorted(codes)}, got {name!r}")
     return codes[name]
+
+
+# Output of vehicle_report.
+(VR_A_LON, VR_A_LAT, VR_YAW_ACC, VR_UTIL_F, VR_UTIL_R) = range(5)
+
+
+@nb.njit(cache=True)
+def vehicle_report(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`accelerations` and the two axles' friction utilisation in one call (the env's
+    per-step info), indexed by ``VR_*``."""
+    acc = accelerations(x, u, p)
+    tf = tyre_forces(x, u, p)
+    out = np.empty(5)
+    out[VR_A_LON], out[VR_A_LAT], out[VR_YAW_ACC] = acc[0], acc[1], acc[2]
+    out[VR_UTIL_F], out[VR_UTIL_R] = tf[TF_UTIL_F], tf[TF_UTIL_R]
+    return out

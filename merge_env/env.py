@@ -1,4 +1,7 @@
-"""RightTurn-v0: the Huang & Panagou (ACC 2017) right-turn and merge as a Gymnasium env."""
+"""RightTurn-v0 and -v1: the Huang & Panagou (ACC 2017) right-turn and merge as a Gymnasium env.
+
+v0 is the paper's model; v1 the same world with saturating tyres and actuator limits (SPEC §7).
+"""
 
 from __future__ import annotations
 
@@ -11,12 +14,32 @@ from gymnasium import spaces
 
 from merge_env import geometry as geo
 from merge_env import metrics as met
-from merge_env.config import EnvConfig, Scenario, load_env_config, load_scenario
-from merge_env.dynamics import N_STATE, integrate, integrator_code
+from merge_env.actions import ActionMap
+from merge_env.config import (
+    ENV_VERSIONS,
+    EnvConfig,
+    Scenario,
+    default_vehicle,
+    load_env_config,
+    load_scenario,
+)
+from merge_env.dynamics import (
+    N_STATE,
+    P_MU,
+    VR_A_LAT,
+    VR_A_LON,
+    VR_UTIL_F,
+    VR_UTIL_R,
+    VR_YAW_ACC,
+    integrate_actuated,
+    integrator_code,
+    vehicle_report,
+)
 from merge_env.observation import (
     build_observation,
     observation_bounds,
     observation_table,
+    sense_targets,
 )
 from merge_env.reward import reward_terms
 from merge_env.traffic import (
@@ -44,17 +67,34 @@ class RightTurnEnv(gym.Env):
     selectable). Targets keep their lane and follow the paper's Gaussian velocity model,
     seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See SPEC.md and ``docs/``.
 
+    Two worlds share this class (``version``; one registered id each):
+
+    * ``merge_env/RightTurn-v0``: the paper's model exactly (linear tyres without a friction
+      limit, instantaneous actuators, the paper's input bounds). For reproduction.
+    * ``merge_env/RightTurn-v1``: the benchmark. The same geometry, traffic, observation and
+      metrics, with Fiala brush tyres (the paper's cornering stiffness at zero slip, friction
+      μ = 1, static axle loads, friction ellipse), braking on both axles (65 % front),
+      driving on the front axle, and actuator limits: |δ_f| ≤ 0.6 rad, |δ̇_f| ≤ 0.6 rad/s and
+      |Ḟ_l| ≤ 55.5 kN/s, applied every 0.005 s substep (docs/dynamics.md).
+
     ## Action Space
 
-    ``Box(-1, 1, (2,), float32)``, mapped linearly onto the input bounds:
+    ``Box(-1, 1, (2,), float32)``, mapped linearly onto the car's command bounds by
+    :class:`merge_env.actions.ActionMap`. v0:
 
-    | index | input | physical range |
-    |---|---|---|
-    | 0 | F_lf, front longitudinal force per tyre | [-14000, 8000] N |
-    | 1 | δ_f, front steering angle | [-π/3, π/3] rad |
+    {action_table_v0}
 
-    Values outside [-1, 1] act exactly like the bound they exceed (``info["input_clipped"]``);
-    NaN or inf raises ``ValueError``.
+    v1:
+
+    {action_table_v1}
+
+    ``F_l`` is the longitudinal force per tyre-equivalent (the total is 2 F_l): on v0 all of it
+    acts on the front tyres (the paper's F_lf); on v1 driving acts on the front tyres and
+    braking is split 65/35 front/rear, and each tyre transmits at most μ F_z. On v1 the
+    commanded values are the actuators' targets; they move towards them within their rate
+    limits, and ``info["input"]`` reports the applied values. Values outside [-1, 1] act
+    exactly like the bound they exceed (``info["input_clipped"]``); NaN or inf raises
+    ``ValueError``.
 
     ## Observation Space
 
@@ -65,6 +105,9 @@ class RightTurnEnv(gym.Env):
     Target slots hold the targets inside the sensing radius (35 m), nearest first; empty slots
     are all zeros. Target velocity is the tracker's estimate of the target's mean velocity W′
     (lane-aligned), heading the lane tangent. ``merge_env.decode_observation`` names the fields.
+    Options (``EnvConfig.sensors``, default off): Gaussian noise on the sensed target position
+    and velocity (the heading is then that of the noisy velocity) and random detection
+    dropouts; they change what the ego senses, never the simulator state.
 
     ## Rewards
 
@@ -91,19 +134,28 @@ class RightTurnEnv(gym.Env):
     ``collision``, ``offroad``, ``success``, ``eta`` (per target), ``min_eta``,
     ``collision_probability``, ``ttc`` [s] (inf if none within 10 s), ``lateral_offset`` [m],
     ``lateral_accel`` [m/s²] (ω·|v|, the paper's a_c), ``speed`` [m/s], ``region``,
-    ``input_clipped``, ``input`` (F_lf [N], δ_f [rad] applied), ``targets_ahead``, ``time`` [s],
-    ``route_s`` [m], ``reward_terms``.
+    ``input_clipped``, ``input`` (F_l [N], δ_f [rad] applied after the actuator limits),
+    ``targets_ahead``, ``time`` [s], ``route_s`` [m], ``reward_terms``; from the tyre forces:
+    ``accel_lon``, ``accel_lat`` [m/s², body frame], ``yaw_accel`` [rad/s²],
+    ``tyre_utilisation`` (front, rear: combined tyre force / (μ F_z); above 1 only on v0's
+    linear tyres) and ``mu``, this episode's friction coefficient.
 
     ## Arguments
 
-    ``gym.make("merge_env/RightTurn-v0", scenario="paper-1", render_mode=None,
+    ``gym.make("merge_env/RightTurn-v1", scenario="paper-1", render_mode=None,
     env_config=None)``: ``scenario`` is a name, a YAML path, a mapping or a ``Scenario``;
-    ``env_config`` an ``EnvConfig``, mapping or YAML path. ``reset(options={"scenario": ...})``
-    switches scenario.
+    ``env_config`` an ``EnvConfig``, mapping or YAML path (a mapping's ``vehicle:`` overrides
+    fields of the id's car, see ``merge_env.config.load_env_config``).
+    ``reset(options={"scenario": ...})`` switches scenario. Friction: a scenario's ``mu`` (e.g.
+    ``random-wet``, μ = 0.5) wins over ``EnvConfig.mu_range`` (μ ~ U(range) per episode, from
+    the seeded generator), which wins over ``vehicle.mu``.
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release, the paper's model.
+    * v1: saturating Fiala tyres with a friction ellipse and μ, braking on both axles,
+      road-wheel steering ±0.6 rad at ≤ 0.6 rad/s, force rate limit; options for sensor noise,
+      dropouts and per-episode μ. Same observation layout, metrics and info keys.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -113,19 +165,25 @@ class RightTurnEnv(gym.Env):
         scenario: str | Scenario | dict = "paper-1",
         render_mode: str | None = None,
         env_config: EnvConfig | dict | str | None = None,
+        version: int = 0,
     ) -> None:
         super().__init__()
+        if version not in ENV_VERSIONS:
+            raise ValueError(f"version must be one of {list(ENV_VERSIONS)}, got {version!r}")
+        self.version = version
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}")
         self.render_mode = render_mode
-        self.config = load_env_config(env_config)
+        self.config = load_env_config(env_config, version)
         self.scenario = load_scenario(scenario)
         cfg = self.config
         veh = cfg.vehicle
-        self._params = veh.as_array()
-        self._u_low, self._u_high = veh.input_low, veh.input_high
+        self._base_params = veh.as_array()
+        self._params = self._base_params.copy()  # this episode's (mu may be drawn per episode)
+        self.action_map = ActionMap.from_vehicle(veh)
+        self._applied = np.zeros(2)  # actuator state: the applied [F_l, delta_f]
         self._method = integrator_code(cfg.integrator)
         self._n_sub = cfg.substeps_per_step
         self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
@@ -198,12 +256,15 @@ class RightTurnEnv(gym.Env):
             self._configure_scenario()
         self._ego = self._initial_ego()
         self._targets = self._initial_targets()
+        self._params = self._base_params.copy()
+        self._params[P_MU] = self._episode_mu()
+        self._applied = np.zeros(2)
         self._time, self._steps = 0.0, 0
         self.overlay = {}
         m = self._metrics()
         self._route_s = m["route_s"]
         obs = self._observation(m["_route"])
-        info = self._info(m, np.zeros(2), False, {}, False, False, False)
+        info = self._info(m, self._applied, False, {}, False, False, False)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -216,10 +277,11 @@ class RightTurnEnv(gym.Env):
             raise ValueError(f"action must be finite (NaN/inf are rejected), got {a.tolist()}")
         clipped = np.minimum(np.maximum(a, -1.0), 1.0)
         input_clipped = bool(np.any(clipped != a))
-        u = self._u_low + 0.5 * (clipped + 1.0) * (self._u_high - self._u_low)
+        u = self.action_map.to_physical(clipped)
         cfg = self.config
 
-        self._ego = integrate(self._ego, u, self._params, cfg.substep, self._n_sub, self._method)
+        self._ego, self._applied = integrate_actuated(
+            self._ego, self._applied, u, self._params, cfg.substep, self._n_sub, self._method)
         ego = self._ego
         if self._targets.shape[0]:
             noise = self.np_random.standard_normal((self._targets.shape[0], 2))
@@ -249,16 +311,28 @@ class RightTurnEnv(gym.Env):
         reward = float(sum(terms.values()))
         terminated = bool(collision or offroad or success)
         truncated = bool(not terminated and self._steps >= self._max_steps)
-        info = self._info(m, u, input_clipped, terms, collision, offroad, success)
+        info = self._info(m, self._applied, input_clipped, terms, collision, offroad, success)
         if self.render_mode == "human":
             self.render()
         return self._observation(m["_route"]), reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ internals
 
+    def _episode_mu(self) -> float:
+        """Friction of this episode: the scenario's, else drawn from ``mu_range``, else the
+        car's."""
+        if self.scenario.mu is not None:
+            return float(self.scenario.mu)
+        if self.config.mu_range is not None:
+            return float(self.np_random.uniform(*self.config.mu_range))
+        return float(self._base_params[P_MU])
+
     def _observation(self, route: tuple) -> np.ndarray:
         cfg = self.config
-        return build_observation(self._ego, self._targets, cfg.n_target_slots,
+        targets = self._targets
+        if cfg.sensors.active and targets.shape[0]:
+            targets = sense_targets(targets, cfg.sensors, self.np_random)
+        return build_observation(self._ego, targets, cfg.n_target_slots,
                                  cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
                                  route)
 
@@ -287,6 +361,11 @@ class RightTurnEnv(gym.Env):
     def _info(self, m: dict[str, Any], u: np.ndarray, input_clipped: bool,
               terms: dict[str, float], collision: bool, offroad: bool, success: bool) -> dict:
         info = {k: v for k, v in m.items() if k != "_route"}
+        rep = vehicle_report(self._ego, u, self._params)
+        info.update(accel_lon=float(rep[VR_A_LON]), accel_lat=float(rep[VR_A_LAT]),
+                    yaw_accel=float(rep[VR_YAW_ACC]),
+                    tyre_utilisation=np.array([rep[VR_UTIL_F], rep[VR_UTIL_R]]),
+                    mu=float(self._params[P_MU]))
         info.update(collision=bool(collision), offroad=bool(offroad), success=bool(success),
                     input_clipped=input_clipped, input=np.asarray(u, dtype=np.float64).copy(),
                     time=round(self._time, 10), reward_terms=terms)
@@ -333,5 +412,10 @@ class RightTurnEnv(gym.Env):
 
 
 if RightTurnEnv.__doc__:
-    RightTurnEnv.__doc__ = RightTurnEnv.__doc__.replace(
-        "{observation_table}", observation_table(6).replace("\n", "\n    "))
+    RightTurnEnv.__doc__ = (
+        RightTurnEnv.__doc__
+        .replace("{observation_table}", observation_table(6).replace("\n", "\n    "))
+        .replace("{action_table_v0}",
+                 ActionMap.from_vehicle(default_vehicle(0)).table().replace("\n", "\n    "))
+        .replace("{action_table_v1}",
+                 ActionMap.from_vehicle(default_vehicle(1)).table().replace("\n", "\n    ")))

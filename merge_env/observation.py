@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -17,6 +18,9 @@ import numpy as np
 from merge_env import geometry as geo
 from merge_env.dynamics import wrap_angle
 from merge_env.traffic import T_HEADING, T_VMEAN, T_X, T_Y
+
+if TYPE_CHECKING:
+    from merge_env.config import SensorConfig
 
 # (name, unit, low, high)
 EGO_FIELDS = (
@@ -109,6 +113,28 @@ def build_observation(
             slot += 1
     for i in range(out.shape[0]):
         out[i] = min(max(out[i], low[i]), high[i])
+    return out
+
+
+def sense_targets(targets: np.ndarray, sensors: SensorConfig, rng: np.random.Generator
+                  ) -> np.ndarray:
+    """What the ego's sensors report of ``targets`` (a noisy copy; the simulator state is not
+    touched): each target is missed with probability ``dropout``; the others get white
+    Gaussian noise on position (std ``position_noise`` [m]) and velocity (std
+    ``velocity_noise`` [m/s], per world axis; the heading becomes that of the noisy velocity).
+    The draws are the same in number every step, so the stream stays aligned."""
+    n = targets.shape[0]
+    noise = rng.standard_normal((n, 4))
+    keep = rng.random(n) >= sensors.dropout
+    out = targets[keep].copy()
+    noise = noise[keep]
+    out[:, T_X] += sensors.position_noise * noise[:, 0]
+    out[:, T_Y] += sensors.position_noise * noise[:, 1]
+    if sensors.velocity_noise > 0:
+        vx = out[:, T_VMEAN] * np.cos(out[:, T_HEADING]) + sensors.velocity_noise * noise[:, 2]
+        vy = out[:, T_VMEAN] * np.sin(out[:, T_HEADING]) + sensors.velocity_noise * noise[:, 3]
+        out[:, T_VMEAN] = np.hypot(vx, vy)
+        out[:, T_HEADING] = np.arctan2(vy, vx)
     return out
 
 
