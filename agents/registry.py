@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from agents.base import Policy
+from merge_env.dynamics import VehicleParams
 from merge_env.road_map import RoadMap
 
 POLICY_NAMES = ("mpc", "rule", "idle", "random")
@@ -46,13 +47,15 @@ def check_policy_spec(spec: str) -> None:
                      "or a path to a trained RL model)")
 
 
-def make_policy(spec: str, road_map: RoadMap, seed: int = 0) -> Policy:
-    """A fresh policy for ``spec``; ``seed`` seeds stochastic policies (``random``)."""
+def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
+                vehicle: VehicleParams | None = None) -> Policy:
+    """A fresh policy for ``spec``; ``seed`` seeds stochastic policies (``random``).
+    ``vehicle`` is the env's car (its command bounds and geometry; default the paper's)."""
     check_policy_spec(spec)
     if spec == "rule":
         from agents.rule import RulePolicy
 
-        return RulePolicy(road_map)
+        return RulePolicy(road_map, vehicle=vehicle)
     if spec == "idle":
         from agents.base import IdlePolicy
 
@@ -64,7 +67,7 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0) -> Policy:
     if spec == "mpc" or spec.startswith("mpc:"):
         from agents.mpc import MPCPolicy
 
-        return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec))
+        return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec), vehicle=vehicle)
     from agents.rl import load_rl_policy
 
     return load_rl_policy(spec)

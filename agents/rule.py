@@ -30,6 +30,7 @@ import numpy as np
 
 from agents.base import Policy
 from merge_env import geometry as geo
+from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import N_EGO, N_ROUTE, N_TARGET
 from merge_env.road_map import RoadMap
@@ -100,6 +101,7 @@ class RulePolicy(Policy):
         # The policy's knowledge of its own car (not of the simulator state).
         self.vehicle = vehicle or VehicleParams()
         self._wheelbase = self.vehicle.wheelbase
+        self._action_map = ActionMap.from_vehicle(self.vehicle)
         self.last_decision: _Slot | None = None
 
     def new_slot(self) -> _Slot:
@@ -221,6 +223,4 @@ class RulePolicy(Policy):
         force = 0.5 * veh.mass * accel
         force = min(max(force, veh.force_min), veh.force_max)
         delta = self._steer(x, y, theta, s, speed)
-        lo, hi = veh.input_low, veh.input_high
-        return np.array([2.0 * (force - lo[0]) / (hi[0] - lo[0]) - 1.0,
-                         2.0 * (delta - lo[1]) / (hi[1] - lo[1]) - 1.0])
+        return self._action_map.to_normalised(np.array([force, delta]))

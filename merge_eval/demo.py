@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from merge_env.config import load_scenario
+from merge_env.registration import RIGHT_TURN_V0
 from merge_eval.artifacts import REFERENCE_SCENARIO
 from merge_eval.evaluation import EpisodeRunner, build_result
 from merge_eval.io import write_json_atomic, write_text_atomic
@@ -23,8 +24,10 @@ from merge_eval.video import write_video
 SCENARIOS = ("paper-1", "paper-2")
 
 
-def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True) -> list[Path]:
-    """Everything the README shows; returns the files written."""
+def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True,
+             env_id: str = RIGHT_TURN_V0) -> list[Path]:
+    """Everything the README shows, on world ``env_id`` (default the paper's, v0); returns the
+    files written."""
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     results: list[dict[str, Any]] = []
@@ -32,17 +35,19 @@ def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True) -> 
     policy = None
     for name in (*SCENARIOS, REFERENCE_SCENARIO):
         t0 = time.perf_counter()
-        runner = EpisodeRunner(policy_spec, name, seed, policy=policy)
+        runner = EpisodeRunner(policy_spec, name, seed, policy=policy, env_id=env_id)
         policy = runner.policy
         record, trace = runner.run(seed, trace=True)
         runner.close()
         wall = time.perf_counter() - t0
         results.append(build_result(policy_spec, name, seed, [record],
-                                    [(runner.env_setup_s, runner.policy_setup_s)], wall, 1))
+                                    [(runner.env_setup_s, runner.policy_setup_s)], wall, 1,
+                                    env_id=env_id))
         traces[name] = (trace, runner.env.unwrapped.config)
     rows = [summary_row(r) for r in results]
     print(text_table(rows))
-    written.append(write_json_atomic(out / "metrics.json", {"seed": seed, "results": results}))
+    written.append(write_json_atomic(out / "metrics.json",
+                                     {"env_id": env_id, "seed": seed, "results": results}))
     written.append(write_text_atomic(
         out / "metrics.md", f"# {results[0]['policy']} on the paper's scenarios (seed {seed})\n\n"
         + markdown_table(rows)))
@@ -55,7 +60,7 @@ def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True) -> 
     if video:
         for name in SCENARIOS:
             runner = EpisodeRunner(policy_spec, name, seed, render_mode="rgb_array",
-                                   policy=policy)
+                                   policy=policy, env_id=env_id)
             _, trace = runner.run(seed, trace=True, frames=True)
             runner.close()
             written.append(write_video(trace.frames, out / f"{label}-{name}.gif"))

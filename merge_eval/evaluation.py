@@ -24,10 +24,11 @@ import numpy as np
 
 from agents.registry import check_policy_spec, make_policy, policy_label
 from merge_env.config import load_scenario
+from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 from merge_eval.episode import EPISODE_FIELDS, TIMING_FIELDS, run_episode
 from merge_eval.stats import mean_summary, percentiles_ms, rate_summary
 
-ENV_ID = "merge_env/RightTurn-v0"
+ENV_ID = DEFAULT_ENV_ID  # the world evaluations run on unless told otherwise
 
 RATE_FIELDS = ("success", "collision", "offroad", "timeout")
 MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "final_speed_mps",
@@ -39,23 +40,34 @@ MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "f
 # --------------------------------------------------------------------------- one process
 
 
+def check_env_id(env_id: str) -> None:
+    """Raise ValueError unless ``env_id`` is one of this package's env ids."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env id must be one of {list(ENV_IDS)}, got {env_id!r}")
+
+
 class EpisodeRunner:
     """An env and a policy, built once, that run episodes by seed."""
 
     def __init__(self, policy_spec: str, scenario: str, seed: int = 0,
-                 render_mode: str | None = None, policy: Any = None) -> None:
+                 render_mode: str | None = None, policy: Any = None,
+                 env_id: str = ENV_ID) -> None:
         import gymnasium as gym
 
         import merge_env  # noqa: F401  (registers the env id)
         from merge_env.road_map import RoadMap
 
         t0 = time.perf_counter()
-        self.env = gym.make(ENV_ID, scenario=scenario, render_mode=render_mode)
+        check_env_id(env_id)
+        self.env_id = env_id
+        self.env = gym.make(env_id, scenario=scenario, render_mode=render_mode)
         self.env_setup_s = time.perf_counter() - t0
         road_map = RoadMap.from_env_config(self.env.unwrapped.config)
         t0 = time.perf_counter()
         # A caller may share one (expensive to build) policy between runners.
-        self.policy = policy if policy is not None else make_policy(policy_spec, road_map, seed)
+        vehicle = self.env.unwrapped.config.vehicle  # the world's car: its command bounds
+        self.policy = (policy if policy is not None
+                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle))
         self.policy_setup_s = time.perf_counter() - t0
 
     def run(self, seed: int, *, trace: bool = False, frames: bool = False
@@ -90,12 +102,12 @@ _INIT_ERROR: BaseException | None = None
 _SETUP_REPORTED = False
 
 
-def _init_worker(policy_spec: str, scenario: str, seed: int) -> None:
+def _init_worker(policy_spec: str, scenario: str, seed: int, env_id: str = ENV_ID) -> None:
     global _RUNNER, _INIT_ERROR
     # The parent handles Ctrl-C and stops the pool; workers must not die mid-episode first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        _RUNNER = EpisodeRunner(policy_spec, scenario, seed)
+        _RUNNER = EpisodeRunner(policy_spec, scenario, seed, env_id=env_id)
     except Exception as exc:  # noqa: BLE001
         # An initializer that raises breaks the whole pool with an anonymous BrokenProcessPool;
         # keep the error and raise it from the first task instead, so the caller sees it.
@@ -172,12 +184,15 @@ def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wa
 
 def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, workers: int = 1,
              *, progress: bool | None = None,
-             on_episode: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+             on_episode: Callable[[dict[str, Any]], None] | None = None,
+             env_id: str = ENV_ID) -> dict[str, Any]:
     """Run ``episodes`` episodes (seeds ``seed + k``) of ``policy_spec`` on ``scenario``.
 
-    Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
-    defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad argument."""
+    Returns ``{"policy", "env_id", "scenario", "seed", "episodes", "summary", "timing"}``.
+    ``progress`` defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad
+    argument."""
     check_policy_spec(policy_spec)
+    check_env_id(env_id)
     scen = load_scenario(scenario)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -203,7 +218,7 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
 
     try:
         if workers == 1:
-            runner = EpisodeRunner(policy_spec, scenario, seed)
+            runner = EpisodeRunner(policy_spec, scenario, seed, env_id=env_id)
             setups.append((runner.env_setup_s, runner.policy_setup_s))
             try:
                 for s in seeds:
@@ -211,22 +226,23 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
             finally:
                 runner.close()
         else:
-            _run_pool(policy_spec, scenario, seed, seeds, workers, collect)
+            _run_pool(policy_spec, scenario, seed, seeds, workers, collect, env_id)
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
     return build_result(policy_spec, scen.name, seed, [by_seed[s] for s in seeds], setups, wall,
-                        workers)
+                        workers, env_id=env_id)
 
 
 def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[str, Any]],
-                 setups: list[tuple[float, float]], wall: float, workers: int
-                 ) -> dict[str, Any]:
+                 setups: list[tuple[float, float]], wall: float, workers: int,
+                 env_id: str = ENV_ID) -> dict[str, Any]:
     """The evaluation JSON from full episode records (run_episode with ``step_times=True``)."""
     episodes_out = [{k: r[k] for k in EPISODE_FIELDS} for r in records]
     return {
         "policy": policy_label(policy_spec),
         "policy_spec": policy_spec,
+        "env_id": env_id,
         "scenario": scenario,
         "seed": seed,
         "episodes": episodes_out,
@@ -252,7 +268,7 @@ def _pool_context() -> mp.context.BaseContext:
 
 
 def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], workers: int,
-              collect: Callable[[dict[str, Any]], None]) -> None:
+              collect: Callable[[dict[str, Any]], None], env_id: str = ENV_ID) -> None:
     """Run ``seeds`` on this process plus ``workers - 1`` pool processes.
 
     This process is a worker too: it has everything imported already, so it starts on the first
@@ -274,7 +290,8 @@ def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], work
             return queue.popleft() if queue else None
 
     pool = ProcessPoolExecutor(max_workers=workers - 1, mp_context=_pool_context(),
-                               initializer=_init_worker, initargs=(policy_spec, scenario, seed))
+                               initializer=_init_worker,
+                               initargs=(policy_spec, scenario, seed, env_id))
 
     def feeder() -> None:
         in_flight: set = set()
@@ -334,7 +351,7 @@ def _run_pool(policy_spec: str, scenario: str, seed: int, seeds: list[int], work
 
     try:
         thread.start()
-        runner = EpisodeRunner(policy_spec, scenario, seed)
+        runner = EpisodeRunner(policy_spec, scenario, seed, env_id=env_id)
         setup: tuple[float, float] | None = (runner.env_setup_s, runner.policy_setup_s)
         while len(done) < len(seeds):
             drain(block=False)

@@ -39,11 +39,12 @@ import numpy as np
 import yaml
 
 from merge_env.config import EnvConfig, config_dir, from_dict, load_scenario
+from merge_env.registration import ENV_IDS
 from merge_eval.io import write_json_atomic, write_text_atomic
 
 ALGOS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
-ENV_ID = "merge_env/RightTurn-v0"
+ENV_ID = "merge_env/RightTurn-v0"  # the shipped agents' world; configs name theirs (env.id)
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
@@ -231,7 +232,7 @@ class EnvSection:
     env_config: EnvConfig = field(default_factory=EnvConfig)
 
     def __post_init__(self) -> None:
-        _one_of("id", self.id, (ENV_ID,))
+        _one_of("id", self.id, ENV_IDS)
         try:
             load_scenario(self.scenario)
         except ValueError as exc:

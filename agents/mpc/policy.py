@@ -47,6 +47,7 @@ from agents.mpc.cost import (
 )
 from agents.mpc.solver import SOLVERS, SolveResult, evaluate, objective
 from merge_env import geometry as geo
+from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import decode_observation
 from merge_env.road_map import RoadMap
@@ -99,7 +100,8 @@ class MPCPolicy(Policy):
         self.vehicle = vehicle or VehicleParams()
         cfg, veh, rm = self.config, self.vehicle, self.road_map
         self._p = veh.as_array()
-        self._u_low, self._u_high = veh.input_low, veh.input_high
+        self._action_map = ActionMap.from_vehicle(veh)
+        self._u_low, self._u_high = self._action_map.low, self._action_map.high
         self._cp = self._cost_params(cfg, rm)
         k = cfg.n_samples
         n = np.arange(1, k + 1)
@@ -193,11 +195,10 @@ class MPCPolicy(Policy):
         return per_step[idx].reshape(m, r, 2).mean(axis=1).reshape(-1)
 
     def _to_physical(self, z: np.ndarray) -> np.ndarray:
-        zz = np.asarray(z).reshape(-1, 2)
-        return self._u_low + 0.5 * (zz + 1.0) * (self._u_high - self._u_low)
+        return self._action_map.to_physical(np.asarray(z).reshape(-1, 2))
 
     def _normalise(self, u: np.ndarray) -> np.ndarray:
-        return 2.0 * (np.asarray(u) - self._u_low) / (self._u_high - self._u_low) - 1.0
+        return self._action_map.to_normalised(u)
 
     # ------------------------------------------------------------------ policy API
 

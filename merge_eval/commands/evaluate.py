@@ -7,6 +7,9 @@
 * ``demo [--out DIR]``: the MPC on paper-1 and paper-2, its metrics table, the paper's figures
   and videos (the README's main job).
 
+``--env ID`` picks the world: ``merge_env/RightTurn-v1`` (default of evaluate and compare) or
+``-v0`` (the paper's model, the demo's default). Result JSON records ``env_id``.
+
 Bad input (unknown policy or scenario, missing model file, --episodes 0, ...) is one line on
 stderr naming it, exit code 2. Results are written atomically at the end, so an interrupted run
 leaves no partial JSON (and an older file of the same name intact).
@@ -46,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="policy to demonstrate (default mpc; any evaluate --policy value)")
     demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     demo.add_argument("--no-video", action="store_true", help="skip the videos")
+    _env_arg(demo, "merge_env/RightTurn-v0, the paper's world")
     demo.set_defaults(func=_run_demo)
 
 
@@ -62,6 +66,24 @@ def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (default 0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
+    _env_arg(p, "merge_env/RightTurn-v1, the benchmark")
+
+
+def _env_arg(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--env", metavar="ID", default=None,
+                   help=f"env id: merge_env/RightTurn-v0 (the paper's model) or -v1 (the "
+                        f"physically honest world); default {default}")
+
+
+def _env_id(args: argparse.Namespace, default: str | None = None) -> str:
+    """The validated ``--env`` (its default is the registration's DEFAULT_ENV_ID)."""
+    from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
+    from merge_eval.cli import CliError
+
+    env_id = args.env or default or DEFAULT_ENV_ID
+    if env_id not in ENV_IDS:
+        raise CliError(f"--env must be one of {list(ENV_IDS)}, got {env_id!r}")
+    return env_id
 
 
 # --------------------------------------------------------------------------- validation
@@ -79,6 +101,7 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
+    args.env = _env_id(args)
     for flag in ("json", "markdown"):
         target = getattr(args, flag, None)
         if target is not None and Path(target).is_dir():
@@ -101,7 +124,8 @@ def _evaluate(spec: str, args: argparse.Namespace) -> dict[str, Any]:
     from merge_eval.evaluation import evaluate
 
     try:
-        return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers)
+        return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers,
+                        env_id=args.env)
     except (ImportError, ValueError) as exc:
         # e.g. the MPC's or RL's back end missing, or a model file that will not load
         raise CliError(f"policy {spec!r}: {exc}") from None
@@ -133,21 +157,21 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     print(text_table([summary_row(result)]))
     print(_overhead_line(result))
     seed = args.seed + args.plot_episode
-    _artifacts(args.policy, args.scenario, seed, args.plots, args.video)
+    _artifacts(args.policy, args.scenario, seed, args.plots, args.video, args.env)
     print(f"wrote {args.json}")
     return 0
 
 
-def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: str | None
-               ) -> None:
+def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: str | None,
+               env_id: str) -> None:
     from merge_eval.artifacts import episode_figures, episode_video
 
     trace = None
     if video:
-        path, trace = episode_video(spec, scenario, seed, video)
+        path, trace = episode_video(spec, scenario, seed, video, env_id=env_id)
         print(f"wrote {path}")
     if plots:
-        for path in episode_figures(spec, scenario, seed, plots, trace=trace):
+        for path in episode_figures(spec, scenario, seed, plots, trace=trace, env_id=env_id):
             print(f"wrote {path}")
 
 
@@ -164,7 +188,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     scenario = _check_common(args, policies)
     results = [_evaluate(p, args) for p in policies]
     rows = [summary_row(r) for r in results]
-    out = {"scenario": scenario, "seed": args.seed, "episodes": args.episodes,
+    out = {"env_id": args.env, "scenario": scenario, "seed": args.seed, "episodes": args.episodes,
            "policies": [r["policy"] for r in results], "results": results}
     write_json_atomic(args.json, out)
     print(text_table(rows))
@@ -178,7 +202,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     if args.plots:
         from merge_eval.artifacts import overlay_figure
 
-        print(f"wrote {overlay_figure(policies, args.scenario, args.seed, args.plots)}")
+        print(f"wrote {overlay_figure(policies, args.scenario, args.seed, args.plots, args.env)}")
     print(f"wrote {args.json}")
     return 0
 
@@ -192,9 +216,13 @@ def _run_demo(args: argparse.Namespace) -> int:
         check_policy_spec(args.policy)
     except ValueError as exc:
         raise CliError(f"--policy: {exc}") from None
+    from merge_env.registration import RIGHT_TURN_V0
+
+    env_id = _env_id(args, RIGHT_TURN_V0)
     t0 = time.perf_counter()
     try:
-        paths = run_demo(args.policy, Path(args.out), seed=args.seed, video=not args.no_video)
+        paths = run_demo(args.policy, Path(args.out), seed=args.seed, video=not args.no_video,
+                         env_id=env_id)
     except ImportError as exc:
         raise CliError(f"policy {args.policy!r} is not available: {exc}") from None
     for p in paths:
