@@ -358,15 +358,25 @@ def integrate(
 
 
 @nb.njit(cache=True)
-def actuate(applied: np.ndarray, command: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
-    """The actuators after one substep of ``dt``: ``applied`` moves towards ``command`` at most
+def _actuate(applied: np.ndarray, command: np.ndarray, p: np.ndarray, dt: float) -> None:
+    """One substep of the actuators, in place: ``applied`` moves towards ``command`` by at most
     ``P_FORCE_RATE dt`` (force) and ``P_STEER_RATE dt`` (steer); a rate of 0 is instantaneous."""
-    out = command.copy()
     force_rate, steer_rate = p[P_FORCE_RATE], p[P_STEER_RATE]
     if force_rate > 0.0:
-        out[0] = applied[0] + _clip_abs(command[0] - applied[0], force_rate * dt)
+        applied[0] += _clip_abs(command[0] - applied[0], force_rate * dt)
+    else:
+        applied[0] = command[0]
     if steer_rate > 0.0:
-        out[1] = applied[1] + _clip_abs(command[1] - applied[1], steer_rate * dt)
+        applied[1] += _clip_abs(command[1] - applied[1], steer_rate * dt)
+    else:
+        applied[1] = command[1]
+
+
+@nb.njit(cache=True)
+def actuate(applied: np.ndarray, command: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
+    """The applied input after one substep of ``dt`` towards ``command`` (a new array)."""
+    out = applied.copy()
+    _actuate(out, command, p, dt)
     return out
 
 
@@ -377,15 +387,16 @@ def integrate_actuated(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hold the *command* for ``n_steps`` substeps; every substep the actuators first move
     towards it within their rate limits (:func:`actuate`), then the state advances under the
-    applied input. Returns the final state and applied input. With no rate limits this is
-    :func:`integrate` (the applied input equals the command)."""
+    applied input. Returns the final state and applied input (new arrays). With no rate limits
+    this is :func:`integrate` (the applied input equals the command)."""
+    u = applied.copy()
     for _ in range(n_steps):
-        applied = actuate(applied, command, p, dt)
+        _actuate(u, command, p, dt)
         if method == RK4:
-            x = rk4_step(x, applied, p, dt)
+            x = rk4_step(x, u, p, dt)
         else:
-            x = euler_step(x, applied, p, dt)
-    return x, applied
+            x = euler_step(x, u, p, dt)
+    return x, u
 
 
 @nb.njit(cache=True)

@@ -1,4 +1,5 @@
-"""Env throughput: merge_env RightTurn-v0 vs highway-env's intersection-v0, same process.
+"""Env throughput: a merge_env id (RightTurn-v1 by default, or -v0) vs highway-env's
+intersection-v0, same process.
 
 Both run random actions from a seeded generator, resetting on episode end; the figure of merit
 is simulated seconds per wall second (our step is 0.1 s; highway-env's step is
@@ -15,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 import merge_env  # noqa: F401  (registers the ids)
+from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 
 HIGHWAY_ID = "intersection-v0"
 
@@ -47,9 +49,11 @@ def _time_env(env: gym.Env, steps: int, seed: int, warmup: int) -> tuple[float, 
     return steps / wall, wall
 
 
-def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | None = None
-                      ) -> dict:
-    ours = gym.make(merge_env.ENV_IDS[0], scenario="random")
+def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | None = None,
+                      env_id: str = DEFAULT_ENV_ID) -> dict:
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env id must be one of {list(ENV_IDS)}, got {env_id!r}")
+    ours = gym.make(env_id, scenario="random")
     dt = ours.unwrapped.config.dt
     sps, _ = _time_env(ours, steps, seed, warmup=min(500, steps))
     ours.close()
@@ -65,7 +69,7 @@ def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | No
     hw_sps, _ = _time_env(hw, n_hw, seed, warmup=20)
     hw.close()
     result = {
-        "merge_env": {"id": merge_env.ENV_IDS[0], "scenario": "random", "steps": steps,
+        "merge_env": {"id": env_id, "scenario": "random", "steps": steps,
                       "step_s": dt, "steps_per_s": sps, "sim_seconds_per_s": sps * dt},
         "highway_env": {"id": HIGHWAY_ID, "steps": n_hw, "step_s": hw_dt,
                         "steps_per_s": hw_sps, "sim_seconds_per_s": hw_sps * hw_dt},

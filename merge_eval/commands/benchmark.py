@@ -11,10 +11,12 @@ from merge_eval.io import write_json_atomic
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("benchmark", help="speed benchmarks (JSON)")
     which = p.add_subparsers(dest="which", required=True, parser_class=type(p))
-    env = which.add_parser("env", help="env steps/s vs highway-env intersection-v0")
+    env = which.add_parser("env", help="env steps/s (--id) vs highway-env intersection-v0")
     env.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
     env.add_argument("--steps", type=int, default=20000, help="env steps to time (default 20000)")
     env.add_argument("--seed", type=int, default=0)
+    env.add_argument("--id", default=None, metavar="ID",
+                     help="env id to time: merge_env/RightTurn-v1 (default) or -v0")
     env.set_defaults(func=_run_env)
     mpc = which.add_parser("mpc", help="closed-loop MPC solve times on paper-1 and paper-2")
     mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
@@ -31,12 +33,16 @@ def _emit(result: dict, path: str | None) -> int:
 
 
 def _run_env(args: argparse.Namespace) -> int:
+    from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
     from merge_eval.bench_env import run_env_benchmark
     from merge_eval.cli import CliError
 
     if args.steps < 100:
         raise CliError(f"--steps must be >= 100, got {args.steps}")
-    return _emit(run_env_benchmark(steps=args.steps, seed=args.seed), args.json)
+    env_id = args.id or DEFAULT_ENV_ID
+    if env_id not in ENV_IDS:
+        raise CliError(f"--id must be one of {list(ENV_IDS)}, got {env_id!r}")
+    return _emit(run_env_benchmark(steps=args.steps, seed=args.seed, env_id=env_id), args.json)
 
 
 def _run_mpc(args: argparse.Namespace) -> int:
