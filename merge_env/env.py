@@ -184,6 +184,7 @@ class RightTurnEnv(gym.Env):
         self._params = self._base_params.copy()  # this episode's (mu may be drawn per episode)
         self.action_map = ActionMap.from_vehicle(veh)
         self._applied = np.zeros(2)  # actuator state: the applied [F_l, delta_f]
+        self._option_rng = np.random.default_rng(0)  # replaced at every reset
         self._method = integrator_code(cfg.integrator)
         self._n_sub = cfg.substeps_per_step
         self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
@@ -256,6 +257,8 @@ class RightTurnEnv(gym.Env):
             self._configure_scenario()
         self._ego = self._initial_ego()
         self._targets = self._initial_targets()
+        if self.config.sensors.active or self.config.mu_range is not None:
+            self._option_rng = self._spawn_option_rng()
         self._params = self._base_params.copy()
         self._params[P_MU] = self._episode_mu()
         self._applied = np.zeros(2)
@@ -318,20 +321,30 @@ class RightTurnEnv(gym.Env):
 
     # ------------------------------------------------------------------ internals
 
+    def _spawn_option_rng(self) -> np.random.Generator:
+        """The options' generator (sensor noise, dropouts, drawn mu): a child of the seed of
+        ``self.np_random``, so it is fixed by ``reset(seed=...)`` but does not consume the
+        traffic's stream. Switching an option on therefore leaves the traffic of a seed as it
+        is (paired comparisons with and without noise)."""
+        seed_seq = getattr(self.np_random.bit_generator, "seed_seq", None)
+        if seed_seq is None:  # a generator set by hand: fall back to one draw from it
+            return np.random.default_rng(int(self.np_random.integers(2**63)))
+        return np.random.default_rng(seed_seq.spawn(1)[0])
+
     def _episode_mu(self) -> float:
         """Friction of this episode: the scenario's, else drawn from ``mu_range``, else the
         car's."""
         if self.scenario.mu is not None:
             return float(self.scenario.mu)
         if self.config.mu_range is not None:
-            return float(self.np_random.uniform(*self.config.mu_range))
+            return float(self._option_rng.uniform(*self.config.mu_range))
         return float(self._base_params[P_MU])
 
     def _observation(self, route: tuple) -> np.ndarray:
         cfg = self.config
         targets = self._targets
         if cfg.sensors.active and targets.shape[0]:
-            targets = sense_targets(targets, cfg.sensors, self.np_random)
+            targets = sense_targets(targets, cfg.sensors, self._option_rng)
         return build_observation(self._ego, targets, cfg.n_target_slots,
                                  cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
                                  route)
