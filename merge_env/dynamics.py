@@ -65,8 +65,6 @@ N_INPUT = 2
 (TF_LF, TF_CF, TF_LR, TF_CR, TF_ZF, TF_ZR, TF_UTIL_F, TF_UTIL_R) = range(8)
 N_TYRE_OUT = 8
 
-# Smallest lateral capacity a fully braking tyre keeps [N]: avoids 0/0 in the Fiala curve.
-_F_MAX_FLOOR = 1.0
 # Smallest vertical load under load transfer, as a fraction of the static load.
 _FZ_FLOOR = 0.05
 
@@ -190,7 +188,10 @@ def v1_vehicle() -> VehicleParams:
 
 @nb.njit(cache=True)
 def _fiala(c: float, z: float, f_max: float) -> float:
-    """Brush-tyre lateral force for slip z = tan(alpha) and capacity f_max (Pacejka 3.2)."""
+    """Brush-tyre lateral force for slip z = tan(alpha) and capacity f_max (Pacejka 3.2).
+
+    f_max = 0 (a tyre that transmits mu F_z longitudinally) gives 0 through the saturated
+    branch; for tiny f_max the polynomial's terms stay below c |z| (|z| < 3 f_max / c)."""
     z_sl = 3.0 * f_max / c
     if abs(z) >= z_sl:
         return -f_max if z > 0.0 else f_max
@@ -243,8 +244,8 @@ def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray
         f_lf = _clip_abs(f_lf, cap_f)  # a tyre transmits at most mu F_z
         f_lr = _clip_abs(f_lr, cap_r)
         # Friction ellipse: the longitudinal force uses up lateral capacity.
-        f_cf = _fiala(cf, alpha_f, max(math.sqrt(cap_f * cap_f - f_lf * f_lf), _F_MAX_FLOOR))
-        f_cr = _fiala(cr, alpha_r, max(math.sqrt(cap_r * cap_r - f_lr * f_lr), _F_MAX_FLOOR))
+        f_cf = _fiala(cf, alpha_f, math.sqrt(max(cap_f * cap_f - f_lf * f_lf, 0.0)))
+        f_cr = _fiala(cr, alpha_r, math.sqrt(max(cap_r * cap_r - f_lr * f_lr, 0.0)))
     else:
         f_cf = -cf * alpha_f  # (5a)
         f_cr = -cr * alpha_r
