@@ -1,0 +1,287 @@
+"""The RightTurn-v1 env (issue 8): registration, action mapping and actuators, info keys,
+friction and sensing options, and determinism / pickling / vector envs with every option on."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.vector import AsyncVectorEnv, SyncVectorEnv
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import merge_env
+from merge_env.actions import ActionMap
+from merge_env.config import EnvConfig, load_env_config
+from merge_env.dynamics import VehicleParams, accelerations, v1_vehicle
+from merge_env.registration import ENV_IDS, RIGHT_TURN_V0, RIGHT_TURN_V1
+from merge_env.traffic import N_TARGET_COLS, T_HEADING, T_VMEAN, T_X, T_Y
+
+ALL_OPTIONS = {
+    "sensors": {"position_noise": 0.5, "velocity_noise": 0.3, "dropout": 0.2},
+    "mu_range": [0.4, 1.0],
+    "vehicle": {"cg_height": 0.55},
+}
+V1 = v1_vehicle()
+MAP1 = ActionMap.from_vehicle(V1)
+
+
+def _keeper(obs: np.ndarray, noise: np.ndarray, speed: float = 3.0) -> np.ndarray:
+    """A lane keeper for v1's action mapping (slow, so that episodes last 200+ steps)."""
+    v_l, offset, heading_err, kappa = obs[0], obs[6], obs[7], obs[8]
+    steer = kappa * V1.wheelbase - 1.2 * heading_err - 0.25 * offset + 0.05 * noise[1]
+    force = 1500.0 * (speed - v_l) + 400.0 + 1500.0 * noise[0]
+    a = MAP1.to_normalised(np.array([force, steer]))
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def _rollout(env: gym.Env, seed: int, n_steps: int = 200) -> list:
+    rng = np.random.default_rng(3)
+    obs, info = env.reset(seed=seed)
+    record = [("reset", obs, info)]
+    for _ in range(n_steps):
+        action = _keeper(obs, rng.uniform(-1, 1, 2))
+        obs, reward, terminated, truncated, info = env.step(action)
+        record.append(("step", action, obs, reward, terminated, truncated, info))
+        if terminated or truncated:
+            obs, info = env.reset()
+            record.append(("reset", obs, info))
+    return record
+
+
+# --------------------------------------------------------------------------- registration
+
+
+def test_both_ids_are_registered_and_v1_is_the_honest_car():
+    assert ENV_IDS == (RIGHT_TURN_V0, RIGHT_TURN_V1) == merge_env.ENV_IDS
+    v0 = gym.make(RIGHT_TURN_V0).unwrapped
+    v1 = gym.make(RIGHT_TURN_V1).unwrapped
+    assert v0.config == EnvConfig() and v0.config.vehicle == VehicleParams()
+    assert v1.config.vehicle == V1 and v1.version == 1
+    assert v1.observation_space == v0.observation_space
+    assert v1.action_space == v0.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    doc = merge_env.RightTurnEnv.__doc__
+    assert "{action_table" not in doc and MAP1.table().splitlines()[2] in doc
+
+
+def test_v1_config_mappings_override_fields_of_the_v1_car():
+    cfg = load_env_config({"vehicle": {"mu": 0.7}}, version=1)
+    assert cfg.vehicle.tyre_model == "fiala" and cfg.vehicle.mu == 0.7
+    assert cfg.vehicle.steer_rate == V1.steer_rate
+    assert load_env_config(EnvConfig(), version=1).vehicle == V1
+    assert load_env_config({"vehicle": {"mu": 0.7}}, version=0).vehicle.tyre_model == "linear"
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"sensors": {"dropout": 1.5}}, "env_config.sensors.dropout"),
+    ({"sensors": {"lidar": 1}}, "env_config.sensors.lidar"),
+    ({"mu_range": [0.9, 0.1]}, "env_config.mu_range"),
+    ({"vehicle": {"tyre_model": "magic"}}, "env_config.vehicle.tyre_model"),
+    ({"vehicle": {"steer_rate": -1.0}}, "env_config.vehicle.steer_rate"),
+    ({"vehicle": {"mu": 5.0}}, "env_config.vehicle.mu"),
+    ({"vehicle": {"brake_balance": 1.2}}, "env_config.vehicle.brake_balance"),
+])
+def test_bad_v1_options_name_their_field(change, field):
+    with pytest.raises(ValueError) as exc:
+        load_env_config(change, version=1)
+    assert field in str(exc.value)
+
+
+def test_bad_scenario_mu_names_its_field():
+    with pytest.raises(ValueError, match="scenario.mu"):
+        gym.make(RIGHT_TURN_V1, scenario={"name": "x", "mu": 0.0})
+
+
+# --------------------------------------------------------------------------- actions
+
+
+def test_v1_action_maps_to_its_bounds_and_the_actuators_limit_what_is_applied():
+    env = gym.make(RIGHT_TURN_V1, scenario="paper-1-empty")
+    env.reset(seed=0)
+    np.testing.assert_allclose(MAP1.to_physical(np.array([-1.0, -1.0])), [-11000.0, -0.6])
+    np.testing.assert_allclose(MAP1.to_physical(np.array([1.0, 1.0])), [6000.0, 0.6])
+    _, _, _, _, info = env.step(np.array([1.0, 1.0]))
+    # 0.1 s at 0.6 rad/s and 55.5 kN/s from the reset's (0, 0).
+    np.testing.assert_allclose(info["input"], [V1.force_rate * 0.1, V1.steer_rate * 0.1])
+    steers = [info["input"][1]]
+    for _ in range(15):
+        _, _, _, _, info = env.step(np.array([1.0, -1.0]))
+        steers.append(info["input"][1])
+    assert np.abs(np.diff(steers)).max() <= V1.steer_rate * 0.1 + 1e-12
+    assert steers[-1] == pytest.approx(-0.6)  # reached the commanded lock
+    assert info["input"][0] == pytest.approx(6000.0)
+
+
+def test_v0_applies_the_command_at_once():
+    env = gym.make(RIGHT_TURN_V0, scenario="paper-1-empty")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1.0, 1.0]))
+    np.testing.assert_array_equal(info["input"], [8000.0, math.pi / 3])
+
+
+# --------------------------------------------------------------------------- info
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_info_reports_accelerations_utilisation_and_mu(env_id):
+    env = gym.make(env_id, scenario="random")
+    _, info = env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, 2))
+        for key in ("accel_lon", "accel_lat", "yaw_accel", "mu"):
+            assert isinstance(info[key], float) and math.isfinite(info[key])
+        util = info["tyre_utilisation"]
+        assert isinstance(util, np.ndarray) and util.shape == (2,) and np.all(util >= 0)
+        unwrapped = env.unwrapped
+        acc = accelerations(unwrapped.ego_state, info["input"], unwrapped._params)
+        assert (info["accel_lon"], info["accel_lat"], info["yaw_accel"]) == tuple(acc)
+        if env_id == RIGHT_TURN_V1:
+            assert util.max() <= 1.0 + 1e-12
+        if term or trunc:
+            break
+    assert info["mu"] == 1.0
+
+
+# --------------------------------------------------------------------------- options
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_wet_scenario_sets_mu(env_id):
+    env = gym.make(env_id, scenario="random-wet")
+    _, info = env.reset(seed=0)
+    assert info["mu"] == 0.5
+
+
+def test_mu_range_draws_per_episode_from_the_seed_and_the_scenario_wins():
+    env = gym.make(RIGHT_TURN_V1, scenario="random", env_config={"mu_range": [0.4, 0.9]})
+    mus = [env.reset(seed=s)[1]["mu"] for s in range(8)]
+    assert all(0.4 <= m <= 0.9 for m in mus) and len(set(mus)) == 8
+    assert env.reset(seed=3)[1]["mu"] == mus[3]
+    wet = gym.make(RIGHT_TURN_V1, scenario="random-wet", env_config={"mu_range": [0.4, 0.9]})
+    assert wet.reset(seed=3)[1]["mu"] == 0.5
+
+
+def test_options_change_what_is_sensed_not_the_simulator():
+    """Same seed, same open-loop actions, with and without sensor noise: identical simulator
+    (the options draw from their own child of the seed), different observations."""
+    plain = gym.make(RIGHT_TURN_V1, scenario="random")
+    noisy = gym.make(RIGHT_TURN_V1, scenario="random", env_config={"sensors": ALL_OPTIONS[
+        "sensors"]})
+    actions = np.random.default_rng(1).uniform(-0.2, 0.2, (40, 2))
+    o1, _ = plain.reset(seed=9)
+    o2, _ = noisy.reset(seed=9)
+    diffs, present = [], [0, 0]
+    for a in actions:
+        o1, *_ = plain.step(a)
+        o2, *_ = noisy.step(a)
+        np.testing.assert_array_equal(plain.unwrapped.target_states,
+                                      noisy.unwrapped.target_states)
+        np.testing.assert_array_equal(plain.unwrapped.ego_state, noisy.unwrapped.ego_state)
+        np.testing.assert_array_equal(o1[:14], o2[:14])  # the ego's own state is not noisy
+        present[0] += int(o1[14::8].sum())
+        present[1] += int(o2[14::8].sum())
+        if o1[14] and o2[14]:
+            diffs.append(o2[17:19] - o1[17:19])
+    assert present[1] < present[0]  # dropouts
+    if diffs:
+        assert np.abs(np.array(diffs)).max() > 0.0
+
+
+def test_sensed_targets_are_a_noisy_copy():
+    from merge_env.config import SensorConfig
+    from merge_env.observation import sense_targets
+
+    rng = np.random.default_rng(0)
+    targets = np.zeros((2000, N_TARGET_COLS))
+    targets[:, T_VMEAN] = 10.0
+    before = targets.copy()
+    sensed = sense_targets(targets, SensorConfig(position_noise=0.5, velocity_noise=0.3,
+                                                 dropout=0.25), rng)
+    np.testing.assert_array_equal(targets, before)
+    vy = sensed[:, T_VMEAN] * np.sin(sensed[:, T_HEADING])
+    assert np.std(vy) == pytest.approx(0.3, rel=0.1)
+    assert 0.70 < sensed.shape[0] / 2000 < 0.80
+    assert np.std(sensed[:, T_X]) == pytest.approx(0.5, rel=0.1)
+    assert np.std(sensed[:, T_Y]) == pytest.approx(0.5, rel=0.1)
+
+
+# --------------------------------------------------------------------------- API contracts
+
+
+@pytest.mark.parametrize("checker", [gym_check_env, sb3_check_env], ids=["gymnasium", "sb3"])
+def test_checkers_pass_on_v1_with_every_option_on(checker):
+    env = gym.make(RIGHT_TURN_V1, scenario="random", env_config=ALL_OPTIONS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        checker(env.unwrapped)
+
+
+def test_v1_with_every_option_is_deterministic(assert_identical):
+    make = lambda: gym.make(RIGHT_TURN_V1, scenario="random", env_config=ALL_OPTIONS)  # noqa: E731
+    first = _rollout(make(), 2)
+    second = _rollout(make(), 2)
+    assert_identical(first, second, "rollout")
+    assert sum(1 for r in first if r[0] == "step") == 200
+
+
+def test_v1_with_every_option_pickles_mid_episode(assert_identical):
+    env = gym.make(RIGHT_TURN_V1, scenario="random", env_config=ALL_OPTIONS)
+    rng = np.random.default_rng(2)
+    obs, _ = env.reset(seed=21)
+    for _ in range(20):
+        obs, *_ = env.step(_keeper(obs, rng.uniform(-1, 1, 2)))
+    clone = pickle.loads(pickle.dumps(env))
+    noise = rng.uniform(-1, 1, (200, 2))
+    traces = []
+    for e in (env, clone):
+        o, trace = obs, []
+        for n in noise:
+            step = e.step(_keeper(o, n))
+            trace.append(step)
+            o = step[0]
+            if step[2] or step[3]:
+                o, info = e.reset()
+                trace.append((o, info))
+        traces.append(trace)
+    assert_identical(traces[0], traces[1], "rollout")
+
+
+def test_v1_vector_envs_with_every_option_match(assert_identical):
+    seeds = [2, 3]
+    fns = [lambda: gym.make(RIGHT_TURN_V1, scenario="random", env_config=ALL_OPTIONS)
+           for _ in seeds]
+    records = []
+    for cls in (SyncVectorEnv, AsyncVectorEnv):
+        vec = cls(fns)
+        try:
+            rng = np.random.default_rng(5)
+            obs, info = vec.reset(seed=seeds)
+            rec = [(obs, info)]
+            for _ in range(120):
+                noise = rng.uniform(-1, 1, (2, 2))
+                actions = np.stack([_keeper(o, n) for o, n in zip(obs, noise, strict=True)])
+                obs, rewards, terms, truncs, info = vec.step(actions)
+                rec.append((actions, obs, rewards, terms, truncs, info))
+            records.append(rec)
+        finally:
+            vec.close()
+    assert_identical(records[0], records[1], "sync vs async")
+    single = gym.make(RIGHT_TURN_V1, scenario="random", env_config=ALL_OPTIONS)
+    obs, _ = single.reset(seed=seeds[0])
+    np.testing.assert_array_equal(records[0][0][0][0], obs)
+
+
+def test_target_positions_in_the_plain_observation_are_exact():
+    env = gym.make(RIGHT_TURN_V1, scenario="paper-1")
+    obs, _ = env.reset(seed=0)
+    for _ in range(15):
+        obs, *_ = env.step(np.zeros(2))
+    t = env.unwrapped.target_states
+    near = t[np.argmin(np.hypot(t[:, T_X] - obs[3], t[:, T_Y] - obs[4]))]
+    assert obs[14] == 1.0
+    np.testing.assert_allclose(obs[17:19], [near[T_X], near[T_Y]], rtol=1e-6)
