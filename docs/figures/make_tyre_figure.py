@@ -3,7 +3,7 @@ tyre (RightTurn-v0) against v1's Fiala brush tyre (dry and wet), front and rear 
 
 Run from the repository root: ``PYTHONPATH=. python docs/figures/make_tyre_figure.py``. The
 curves come from ``merge_env.dynamics.tyre_forces`` itself (a straight-running car with lateral
-speed v_c has the same slip on both axles), so the figure shows the simulator's tyres, not a re-implementation.
+speed v_c has the same slip on both axles), so the figure shows the simulator's tyres.
 """
 
 from __future__ import annotations
