@@ -252,7 +252,7 @@ def plot_inputs(trace: Trace, path: str | Path, config: EnvConfig | None = None,
         ax_d.axhline(b, color="#d62728", ls="--", lw=1.0)
     ax_d.set_ylabel("δ_f [rad]")
     ax_d.set_ylim(-veh.steer_max * 1.15, veh.steer_max * 1.15)
-    ax_d.text(0.01, 0.92, "bounds ±π/3 rad", transform=ax_d.transAxes, fontsize=8,
+    ax_d.text(0.01, 0.92, f"bounds ±{veh.steer_max:.3g} rad", transform=ax_d.transAxes, fontsize=8,
               color="#d62728", va="top")
     ax_d.set_xlabel("time [s]")
     for ax in (ax_f, ax_d):
