@@ -285,3 +285,41 @@ def test_target_positions_in_the_plain_observation_are_exact():
     near = t[np.argmin(np.hypot(t[:, T_X] - obs[3], t[:, T_Y] - obs[4]))]
     assert obs[14] == 1.0
     np.testing.assert_allclose(obs[17:19], [near[T_X], near[T_Y]], rtol=1e-6)
+
+
+@pytest.mark.parametrize("scenario", ["random", "random-wet"])
+def test_random_actions_on_v1_never_corner_beyond_mu_g(scenario):
+    env = gym.make(RIGHT_TURN_V1, scenario=scenario)
+    rng = np.random.default_rng(6)
+    _, info = env.reset(seed=1)
+    peak = 0.0
+    for k in range(300):
+        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, 2))
+        peak = max(peak, abs(info["accel_lat"]) / (info["mu"] * 9.81))
+        if term or trunc:
+            _, info = env.reset(seed=100 + k)
+    assert 0.0 < peak <= 1.05
+
+
+# --------------------------------------------------------------------------- tools
+
+
+def test_cli_rejects_an_unknown_env_id(capsys):
+    from merge_eval.cli import main
+
+    assert main(["benchmark", "env", "--id", "merge_env/RightTurn-v9"]) == 2
+    assert "--id" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "idle", "--scenario", "paper-1", "--episodes", "1",
+                 "--json", "x.json", "--env", "nope"]) == 2
+    assert "--env" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_evaluation_records_its_env_id_and_gives_policies_the_worlds_car(env_id):
+    from merge_eval.evaluation import EpisodeRunner, evaluate
+
+    result = evaluate("rule", "paper-1-empty", episodes=1, env_id=env_id, progress=False)
+    assert result["env_id"] == env_id
+    runner = EpisodeRunner("rule", "paper-1-empty", env_id=env_id)
+    assert runner.policy.vehicle == runner.env.unwrapped.config.vehicle
+    runner.close()
