@@ -598,7 +598,8 @@ def validate_candidates(run_dir: str | Path, episodes: int = 200,
     for which in ("best", "final"):
         path = run_dir / which / "model.zip"
         if path.exists():
-            res = evaluate_suite(load_rl_policy(str(path)), cfg.env.scenario, seeds)["summary"]
+            res = evaluate_suite(load_rl_policy(str(path)), cfg.env.scenario, seeds,
+                                 env_id=cfg.env.id)["summary"]
             res["score"] = res["success_rate"] - 2.0 * res["collision_rate"]
             out[which] = res
     scored = [w for w in ("best", "final") if w in out]
@@ -650,7 +651,8 @@ def export_policy(run_dir: str | Path, dest: str | Path, which: str = "best") ->
 
 
 def evaluate_suite(policy: Any, scenario: str, seeds: list[int] | range,
-                   env_config: EnvConfig | None = None) -> dict[str, Any]:
+                   env_config: EnvConfig | None = None, env_id: str = ENV_ID
+                   ) -> dict[str, Any]:
     """Run ``policy`` on ``scenario`` for each seed (merge_eval.episode.run_episode) and
     aggregate the shared metrics; returns the summary and the per-episode records."""
     import gymnasium as gym
@@ -658,7 +660,7 @@ def evaluate_suite(policy: Any, scenario: str, seeds: list[int] | range,
     import merge_env  # noqa: F401
     from merge_eval.episode import run_episode
 
-    env = gym.make(ENV_ID, scenario=scenario, env_config=env_config)
+    env = gym.make(env_id, scenario=scenario, env_config=env_config)
     records = []
     try:
         for s in seeds:
@@ -831,7 +833,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, log: _Sink, session_start_st
             policy = RLPolicy(self.model, normalize_stats(vn), name=cfg.algo)
             seeds = range(cfg.eval.seed_start, cfg.eval.seed_start + cfg.eval.episodes)
             res = evaluate_suite(policy, cfg.eval.scenario or cfg.env.scenario, seeds,
-                                 cfg.env.env_config)["summary"]
+                                 cfg.env.env_config, env_id=cfg.env.id)["summary"]
             dt = time.perf_counter() - t
             self.eval_time += dt
             n = self.num_timesteps
