@@ -1,6 +1,7 @@
 """merge_env: the Huang & Panagou (ACC 2017) right-turn / merge benchmark for Gymnasium.
 
-``import merge_env`` registers the environment ids (all in :mod:`merge_env.registration`).
+``import merge_env`` registers the environment ids (all in :mod:`merge_env.registration`):
+``merge_env/RightTurn-v0`` (the paper's model) and ``merge_env/RightTurn-v1`` (the benchmark).
 """
 
 from pathlib import Path
@@ -9,6 +10,7 @@ from merge_env.numba_cache import purge_stale_cache
 
 purge_stale_cache(Path(__file__).parent)
 
+from merge_env.actions import ActionMap  # noqa: E402
 from merge_env.config import (  # noqa: E402
     EnvConfig,
     RewardConfig,
@@ -27,6 +29,7 @@ register_envs()
 
 __all__ = [
     "ENV_IDS",
+    "ActionMap",
     "DecodedObservation",
     "EnvConfig",
     "RewardConfig",

@@ -46,8 +46,8 @@ from agents.mpc.cost import (
     N_COST_PARAMS,
 )
 from agents.mpc.solver import SOLVERS, SolveResult, evaluate, objective
+from merge_env import ActionMap  # the package's public action-mapping contract
 from merge_env import geometry as geo
-from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import decode_observation
 from merge_env.road_map import RoadMap
