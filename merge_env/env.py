@@ -145,10 +145,11 @@ class RightTurnEnv(gym.Env):
     ``gym.make("merge_env/RightTurn-v1", scenario="paper-1", render_mode=None,
     env_config=None)``: ``scenario`` is a name, a YAML path, a mapping or a ``Scenario``;
     ``env_config`` an ``EnvConfig``, mapping or YAML path (a mapping's ``vehicle:`` overrides
-    fields of the id's car, see ``merge_env.config.load_env_config``).
-    ``reset(options={"scenario": ...})`` switches scenario. Friction: a scenario's ``mu`` (e.g.
-    ``random-wet``, μ = 0.5) wins over ``EnvConfig.mu_range`` (μ ~ U(range) per episode, from
-    the seeded generator), which wins over ``vehicle.mu``.
+    fields of the id's car, see ``merge_env.config.load_env_config``); ``version`` (0 or 1)
+    is set by the registered id. ``reset(options={"scenario": ...})`` switches scenario.
+    Friction: a scenario's ``mu`` (e.g. ``random-wet``, μ = 0.5) wins over
+    ``EnvConfig.mu_range`` (μ ~ U(range) per episode, from the seeded generator), which wins
+    over ``vehicle.mu``.
 
     ## Version History
 
