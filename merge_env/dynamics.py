@@ -204,12 +204,15 @@ def _clip_abs(value: float, limit: float) -> float:
     return min(max(value, -limit), limit)
 
 
-@nb.njit(cache=True)
-def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray
+# Inlined at the IR level: as separate calls returning tuples they made the linear (v0) path
+# ~50 % slower than the paper-only kernel; inlined it is as fast as before (docs/dynamics.md).
+@nb.njit(cache=True, inline="always")
+def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray, sd: float, cd: float
            ) -> tuple[float, float, float, float, float, float]:
-    """Per-tyre forces in the tyre frame and loads: (F_lf, F_cf, F_lr, F_cr, F_zf, F_zr)."""
+    """Per-tyre forces in the tyre frame and loads: (F_lf, F_cf, F_lr, F_cr, F_zf, F_zr);
+    ``sd, cd`` are sin and cos of the steer u[1] (computed once by the caller)."""
     v_l, v_c, omega = x[VL], x[VC], x[OMEGA]
-    f_l, delta = u[0], u[1]
+    f_l = u[0]
     a, b = p[P_A], p[P_B]
     cf, cr, v_slip, v_brake = p[P_CF], p[P_CR], p[P_VSLIP], p[P_VBRAKE]
 
@@ -221,7 +224,6 @@ def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray
         beta = p[P_BRAKE_FRONT]
         f_lf, f_lr = beta * f_l, (1.0 - beta) * f_l
 
-    sd, cd = math.sin(delta), math.cos(delta)
     v_yf = v_c + a * omega  # (3b)
     v_yr = v_c - b * omega  # (3c)
     v_lf = v_yf * sd + v_l * cd  # (3d), delta_f
@@ -252,12 +254,12 @@ def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray
     return f_lf, f_cf, f_lr, f_cr, f_zf, f_zr
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray
                  ) -> tuple[float, float, float, float]:
     """Per-tyre forces in the body frame, (F_xf, F_yf, F_xr, F_yr), eqs (5b-c)."""
-    f_lf, f_cf, f_lr, f_cr, _, _ = _tyres(x, u, p)
     sd, cd = math.sin(u[1]), math.cos(u[1])
+    f_lf, f_cf, f_lr, f_cr, _, _ = _tyres(x, u, p, sd, cd)
     f_xf = f_lf * cd - f_cf * sd  # (5b)
     f_yf = f_lf * sd + f_cf * cd  # (5c)
     return f_xf, f_yf, f_lr, f_cr  # rear: delta_r = 0
@@ -284,7 +286,7 @@ def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
 def tyre_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Per-tyre forces [N] in the tyre frame, loads [N] and friction utilisation, indexed by
     ``TF_*``: ``util = sqrt(F_l^2 + F_c^2) / (mu F_z)`` (> 1 only with linear tyres)."""
-    f_lf, f_cf, f_lr, f_cr, f_zf, f_zr = _tyres(x, u, p)
+    f_lf, f_cf, f_lr, f_cr, f_zf, f_zr = _tyres(x, u, p, math.sin(u[1]), math.cos(u[1]))
     mu = p[P_MU]
     out = np.empty(N_TYRE_OUT)
     out[TF_LF], out[TF_CF], out[TF_LR], out[TF_CR] = f_lf, f_cf, f_lr, f_cr
