@@ -65,8 +65,9 @@ class Policy(ABC):
 
 
 class IdlePolicy(Policy):
-    """The zero action of the normalised space: straight wheels and F_lf = -3000 N, the middle
-    of [-14000, 8000] N, i.e. a gentle brake (about 2.7 m/s^2): the floor for "do nothing"."""
+    """The zero action of the normalised space: straight wheels and the middle of the force
+    range, a gentle brake: -3000 N on v0 (about 2.7 m/s^2), -2500 N on v1 (about 2.3 m/s^2;
+    merge_env.actions.ActionMap): the floor for "do nothing"."""
 
     name = "idle"
 
