@@ -19,12 +19,12 @@ import numpy as np
 
 from agents.registry import check_policy_spec, make_policy, policy_label
 from merge_env.config import load_scenario
-from merge_env.registration import RIGHT_TURN_V0
+from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 from merge_eval.backends import Backend, TaskSpec, open_backend
 from merge_eval.episode import EPISODE_FIELDS, TIMING_FIELDS, run_episode
 from merge_eval.stats import mean_summary, percentiles_ms, rate_summary
 
-ENV_ID = RIGHT_TURN_V0
+ENV_ID = DEFAULT_ENV_ID  # the world evaluations run on unless told otherwise
 
 RATE_FIELDS = ("success", "collision", "offroad", "timeout")
 MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "final_speed_mps",
@@ -34,6 +34,12 @@ MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "f
 
 
 # --------------------------------------------------------------------------- one process
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise ValueError unless ``env_id`` is one of this package's env ids."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env id must be one of {list(ENV_IDS)}, got {env_id!r}")
 
 
 class EpisodeRunner:
@@ -48,18 +54,22 @@ class EpisodeRunner:
         from merge_env.road_map import RoadMap
 
         t0 = time.perf_counter()
+        check_env_id(env_id)
+        self.env_id = env_id
         self.env = gym.make(env_id, scenario=scenario, render_mode=render_mode)
         self.env_setup_s = time.perf_counter() - t0
         road_map = RoadMap.from_env_config(self.env.unwrapped.config)
         t0 = time.perf_counter()
         # A caller may share one (expensive to build) policy between runners.
+        vehicle = self.env.unwrapped.config.vehicle  # the world's car: its command bounds
         if policy is None and mpc_overrides:
             from agents.mpc import MPCPolicy
             from merge_eval.sweep_spec import mpc_config_with
 
-            policy = MPCPolicy(road_map=road_map,
+            policy = MPCPolicy(road_map=road_map, vehicle=vehicle,
                                config=mpc_config_with(policy_spec, mpc_overrides))
-        self.policy = policy if policy is not None else make_policy(policy_spec, road_map, seed)
+        self.policy = (policy if policy is not None
+                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle))
         self.policy_setup_s = time.perf_counter() - t0
 
     def run(self, seed: int, *, trace: bool = False, frames: bool = False
@@ -157,6 +167,7 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
     defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad argument."""
     check_policy_spec(policy_spec)
+    check_env_id(env_id)
     scen = load_scenario(scenario)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -200,12 +211,14 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     name = backend if isinstance(backend, str) else backend.name
     return build_result(policy_spec, scen.name, seed, records, setups, wall, stats.workers,
                         execution={"backend": name, "backend_startup_s": backend_startup,
-                                   "worker_startup_s": stats.startup_s})
+                                   "worker_startup_s": stats.startup_s},
+                        env_id=env_id)
 
 
 def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[str, Any]],
                  setups: list[tuple[float, float]], wall: float, workers: int,
-                 execution: dict[str, Any] | None = None) -> dict[str, Any]:
+                 execution: dict[str, Any] | None = None, env_id: str = ENV_ID
+                 ) -> dict[str, Any]:
     """The evaluation JSON from full episode records (run_episode with ``step_times=True``).
 
     ``execution`` (backend name and start-up times) goes into ``timing.summary``."""
@@ -213,6 +226,7 @@ def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[
     return {
         "policy": policy_label(policy_spec),
         "policy_spec": policy_spec,
+        "env_id": env_id,
         "scenario": scenario,
         "seed": seed,
         "episodes": episodes_out,

@@ -6,7 +6,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from merge_env.registration import RIGHT_TURN_V0
+from merge_env.registration import DEFAULT_ENV_ID
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class TaskSpec:
     policy: str
     scenario: Any  # a scenario name, YAML path or merge_env.config.Scenario
     seed: int = 0
-    env_id: str = RIGHT_TURN_V0
+    env_id: str = DEFAULT_ENV_ID
     mpc_overrides: tuple[tuple[str, Any], ...] = field(default=())
 
     @staticmethod
