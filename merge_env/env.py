@@ -290,6 +290,7 @@ class RightTurnEnv(gym.Env):
         info.update(collision=bool(collision), offroad=bool(offroad), success=bool(success),
                     input_clipped=input_clipped, input=np.asarray(u, dtype=np.float64).copy(),
                     time=round(self._time, 10), reward_terms=terms)
+        info.update(met.vehicle_info(self._ego, u, self._params))  # accel_lon ... mu
         return info
 
     # ------------------------------------------------------------------ access for tools

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from merge_env import geometry as geo
+from merge_env.scoring import ScoringParams, Trajectory, episode_metrics
 
 # Deterministic fields of an episode record, in the order they are written: a function of the
 # policy, the scenario and the seed only (docs/evaluation.md).
@@ -18,11 +19,14 @@ EPISODE_FIELDS = (
     "input_bound_violations", "final_speed_mps", "min_distance_m", "max_collision_probability",
     "time_to_goal_s", "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
     "steps", "return",
+    # Closed-loop score, comfort and surrogate safety (merge_env/scoring.py, docs/metrics.md).
+    "score", "score_terms", "comfortable", "comfort_terms", "speeding_s", "max_overspeed_mps",
+    "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation",
 )
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.
 TIMING_FIELDS = ("solve_time_ms", "policy_time_s", "env_step_time_s", "harness_time_s",
-                 "wall_time_s")
+                 "metrics_time_s", "wall_time_s")
 
 
 @dataclass
@@ -43,6 +47,35 @@ class Trace:
     region: list[int] = field(default_factory=list)
     plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
     frames: list[np.ndarray] = field(default_factory=list)
+
+
+class _Recorder:
+    """The per-sample arrays of a :class:`merge_env.scoring.Trajectory`, appended as the
+    episode runs (sample 0 at reset)."""
+
+    def __init__(self) -> None:
+        self.time: list[float] = []
+        self.ego: list[np.ndarray] = []
+        self.targets: list[np.ndarray] = []
+        self.scalars: list[tuple[float, float, int, float, float, float]] = []
+        self.util: list[np.ndarray] = []
+
+    def add(self, info: dict[str, Any], ego: np.ndarray, targets: np.ndarray) -> None:
+        self.time.append(info["time"])
+        self.ego.append(ego)
+        self.targets.append(targets)
+        self.scalars.append((info["route_s"], info["speed"], info["region"], info["accel_lon"],
+                             info["accel_lat"], info["yaw_accel"]))
+        self.util.append(info["tyre_utilisation"])
+
+    def trajectory(self, collision: bool, offroad: bool) -> Trajectory:
+        sc = np.array(self.scalars, dtype=float)
+        return Trajectory(time=np.array(self.time), ego=np.array(self.ego),
+                          targets=np.array(self.targets), route_s=sc[:, 0], speed=sc[:, 1],
+                          region=sc[:, 2].astype(np.int64), accel_lon=sc[:, 3],
+                          accel_lat=sc[:, 4], yaw_accel=sc[:, 5],
+                          tyre_utilisation=np.array(self.util, dtype=float),
+                          collision=bool(collision), offroad=bool(offroad))
 
 
 def _plan_of(policy: Any) -> np.ndarray | None:
@@ -69,9 +102,11 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
 
     Returns the episode's metrics (:data:`EPISODE_FIELDS`) and, if asked, its :class:`Trace`.
     Timing (:data:`TIMING_FIELDS`): ``policy_time_s`` is the wall time inside ``predict``,
-    ``env_step_time_s`` inside ``reset``/``step``, ``harness_time_s`` the rest of the episode's
-    wall time (metric bookkeeping, tracing, rendering). With ``step_times``, the record also
-    carries ``step_times_s`` (every per-step policy time) so callers can pool percentiles.
+    ``env_step_time_s`` inside ``reset``/``step``, ``metrics_time_s`` recording the trajectory
+    and reducing it to the score and safety figures, ``harness_time_s`` the rest of the
+    episode's wall time (other bookkeeping, tracing, rendering). With ``step_times``, the
+    record also carries ``step_times_s`` (every per-step policy time) so callers can pool
+    percentiles.
     """
     t_start = time.perf_counter()
     base = env.unwrapped
@@ -80,6 +115,10 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     t_env = time.perf_counter()
     obs, info = env.reset(seed=seed)
     env_time = time.perf_counter() - t_env
+    t_met = time.perf_counter()
+    rec = _Recorder()
+    rec.add(info, base.ego_state, base.target_states)
+    metrics_time = time.perf_counter() - t_met
     tr = Trace() if (trace or frames) else None
     episode_start = np.ones(1, dtype=bool)
     compute: list[float] = []
@@ -114,7 +153,11 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         comfort_steps += int(abs(info["lateral_accel"]) > comfort)
         offsets_sq.append(info["lateral_offset"] ** 2)
         ego = base.ego_state
-        tpos = base.target_states[:, :2]
+        tstates = base.target_states
+        tpos = tstates[:, :2]
+        t_met = time.perf_counter()
+        rec.add(info, ego, tstates)
+        metrics_time += time.perf_counter() - t_met
         if len(tpos):
             min_dist = min(min_dist, float(np.min(np.hypot(tpos[:, 0] - ego[3],
                                                            tpos[:, 1] - ego[4]))))
@@ -136,6 +179,10 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     if tr is not None and frames:
         base.overlay = {}
         tr.frames.append(env.render())  # the final state
+    t_met = time.perf_counter()
+    scores = episode_metrics(rec.trajectory(info["collision"], info["offroad"]),
+                             ScoringParams.from_env_config(base.config, base.scenario))
+    metrics_time += time.perf_counter() - t_met
     wall = time.perf_counter() - t_start
     policy_time = float(sum(compute))
 
@@ -160,10 +207,12 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "comfort_violation_s": float(comfort_steps * dt),
         "steps": int(steps),
         "return": float(reward_sum),
+        **{k: scores[k] for k in EPISODE_FIELDS[EPISODE_FIELDS.index("score"):]},
         "solve_time_ms": _percentiles_ms(compute),
         "policy_time_s": policy_time,
         "env_step_time_s": float(env_time),
-        "harness_time_s": float(max(wall - policy_time - env_time, 0.0)),
+        "metrics_time_s": float(metrics_time),
+        "harness_time_s": float(max(wall - policy_time - env_time - metrics_time, 0.0)),
         "wall_time_s": float(wall),
     }
     if step_times:
