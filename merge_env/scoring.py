@@ -9,13 +9,14 @@ code. nuPlan's values are those of its closed-loop challenge configuration (nupl
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numba as nb
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs
 
 from merge_env import geometry as geo
 from merge_env import surrogate_safety as ss
@@ -63,6 +64,7 @@ class ScoringParams:
     target_half_width: float = 1.0  # [m]
     reaction_time: float = 0.7  # [s] RSS response time rho
     ttc_horizon: float = 10.0  # [s] min_ttc_s's horizon (the env's info["ttc"])
+    shoulder: float = 0.5  # [m] the env's offroad_margin: paved beyond the lane edge
 
     @classmethod
     def from_env_config(cls, config: Any, scenario: Any) -> ScoringParams:
@@ -72,7 +74,8 @@ class ScoringParams:
                    s_goal=geo.ARC_LENGTH + (config.x_goal - geo.C2[0]),
                    ego_half_length=veh.half_length, ego_half_width=veh.half_width,
                    target_half_length=tr.half_length, target_half_width=tr.half_width,
-                   reaction_time=config.reaction_time, ttc_horizon=config.ttc_horizon)
+                   reaction_time=config.reaction_time, ttc_horizon=config.ttc_horizon,
+                   shoulder=config.offroad_margin)
 
 
 @dataclass
@@ -82,7 +85,9 @@ class Trajectory:
     ``ego`` (N, 6) and ``targets`` (N, n, 7) are simulator states; ``route_s``, ``speed`` and
     ``region`` the env's info; ``accel_lon``, ``accel_lat``, ``yaw_accel`` (N,) and
     ``tyre_utilisation`` (N, 2) the info's vehicle metrics (sample 0, taken before any input is
-    applied, is left out of comfort). ``collision`` and ``offroad`` are the final flags."""
+    applied, is left out of comfort). ``collision`` and ``offroad`` are the final flags.
+    ``ttc``, if given, is the env's ``info["ttc"]``, which :func:`surrogate_safety.ttc_series`
+    reproduces (tests/test_scoring.py); passing it saves recomputing it."""
 
     time: np.ndarray
     ego: np.ndarray
@@ -96,21 +101,47 @@ class Trajectory:
     tyre_utilisation: np.ndarray
     collision: bool
     offroad: bool
+    ttc: np.ndarray | None = None  # the env's info["ttc"] per sample (None: computed here)
 
 
 # --------------------------------------------------------------------------- comfort
 
 
+@functools.lru_cache(maxsize=64)
+def _savgol_operators(window: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear maps of ``scipy.signal.savgol_filter(y, window, 2, deriv=1, delta=dt)`` (mode
+    'interp'): the interior convolution kernel, and for the first and last window // 2 samples
+    the derivative of the quadratic least-squares fit to the first / last ``window`` samples.
+    Cached, so a call costs a convolution instead of savgol_filter's fresh least-squares fits
+    (tests/test_scoring.py checks the two agree)."""
+    kernel = savgol_coeffs(window, JERK_POLY, deriv=1, delta=dt)
+    x = np.arange(window) * dt
+    fit = np.linalg.pinv(np.vander(x, JERK_POLY + 1))  # coefficients [x^2, x, 1] from samples
+    half = window // 2
+
+    def slope_rows(xs: np.ndarray) -> np.ndarray:
+        return np.stack([2.0 * xs, np.ones_like(xs), np.zeros_like(xs)], axis=1) @ fit
+
+    return kernel, slope_rows(x[:half]), slope_rows(x[window - half:])
+
+
 def _savgol_derivative(y: np.ndarray, dt: float) -> np.ndarray:
-    """First derivative by nuPlan's Savitzky-Golay filter (window 15, quadratic), the window
-    shrunk to the longest odd length the series allows; a finite difference below 3 samples."""
+    """First derivative by nuPlan's Savitzky-Golay filter (window 15, quadratic; mode
+    'interp'), the window shrunk to the longest odd length the series allows; a finite
+    difference below 3 samples."""
     n = y.size
     if n < 2:
         return np.zeros(n)
     window = min(JERK_WINDOW, n if n % 2 else n - 1)
     if window <= JERK_POLY:
         return np.gradient(y, dt)
-    return savgol_filter(y, window_length=window, polyorder=JERK_POLY, deriv=1, delta=dt)
+    kernel, head, tail = _savgol_operators(window, float(dt))
+    half = window // 2
+    out = np.empty(n)
+    out[half:n - half] = np.convolve(y, kernel, mode="valid")
+    out[:half] = head @ y[:window]
+    out[n - half:] = tail @ y[n - window:]
+    return out
 
 
 def comfort_terms(traj: Trajectory, dt: float) -> dict[str, float]:
@@ -206,15 +237,18 @@ def reference_progress(s0: float, v0: float, duration: float, p: ScoringParams) 
 
 
 @nb.njit(cache=True)
-def _outside_depth(x: float, y: float) -> float:
+def _outside_depth(x: float, y: float, shoulder: float) -> float:
     """How far [m] a point lies outside the drivable area: the union of road zeta's lane
-    (|x| <= 1.5, up to road gamma's far edge), road gamma's lane (|y - 7| <= 1.5) and the
-    turn's 3 m band around the arc."""
-    half = 0.5 * geo.LANE_WIDTH
+    (|x| <= 1.5 + shoulder, up to road gamma's far edge), road gamma's lane (|y - 7| <= 1.5 +
+    shoulder) and the band of the same half width around the turn's arc. The shoulder is the
+    env's offroad_margin: the env itself counts a centre within it as on the road."""
+    half = 0.5 * geo.LANE_WIDTH + shoulder
     dxz = max(abs(x) - half, 0.0)
     top = geo.GAMMA_Y + half
     d_zeta = dxz if y <= top else math.hypot(dxz, y - top)
     d_gamma = max(abs(y - geo.GAMMA_Y) - half, 0.0)
+    if d_zeta == 0.0 or d_gamma == 0.0:
+        return 0.0  # on a straight: no need for the (costlier) closest point of the arc
     t = geo.arc_closest_t(x, y)
     px, py = geo.arc_point(t)
     d_arc = max(math.hypot(x - px, y - py) - half, 0.0)
@@ -222,7 +256,7 @@ def _outside_depth(x: float, y: float) -> float:
 
 
 @nb.njit(cache=True)
-def max_outside_depth(ego: np.ndarray, half_l: float, half_w: float) -> float:
+def max_outside_depth(ego: np.ndarray, half_l: float, half_w: float, shoulder: float) -> float:
     """Largest depth [m] of any footprint corner outside the drivable area over the samples."""
     worst = 0.0
     for k in range(ego.shape[0]):
@@ -231,7 +265,7 @@ def max_outside_depth(ego: np.ndarray, half_l: float, half_w: float) -> float:
             for sw in (-1.0, 1.0):
                 x = ego[k, 3] + sl * half_l * c - sw * half_w * s
                 y = ego[k, 4] + sl * half_l * s + sw * half_w * c
-                worst = max(worst, _outside_depth(x, y))
+                worst = max(worst, _outside_depth(x, y, shoulder))
     return worst
 
 
@@ -245,7 +279,7 @@ def score_terms(traj: Trajectory, p: ScoringParams, comfortable: bool,
                         p.target_half_length, p.target_half_width, TTC_HORIZON_S, True,
                         traj.region.astype(np.int64))
     ttc_min = float(ttc.min())
-    depth = max_outside_depth(traj.ego, p.ego_half_length, p.ego_half_width)
+    depth = max_outside_depth(traj.ego, p.ego_half_length, p.ego_half_width, p.shoulder)
     duration = float(traj.time[-1] - traj.time[0])
     progress = float(traj.route_s[-1] - traj.route_s[0])
     reference = reference_progress(float(traj.route_s[0]), float(traj.speed[0]), duration, p)
@@ -279,10 +313,10 @@ def episode_metrics(traj: Trajectory, p: ScoringParams) -> dict[str, Any]:
     comfortable = is_comfortable(comfort)
     speeding, overspeed, compliance = speed_terms(traj.time, traj.speed, p.speed_limit, p.dt)
     terms, raw = score_terms(traj, p, comfortable, compliance)
-    ttc = ss.ttc_series(traj.ego, traj.targets, p.ego_half_length, p.ego_half_width,
-                        p.target_half_length, p.target_half_width, p.ttc_horizon, False,
-                        traj.region.astype(np.int64))
-    min_ttc = float(ttc.min())
+    ttc = traj.ttc if traj.ttc is not None else ss.ttc_series(
+        traj.ego, traj.targets, p.ego_half_length, p.ego_half_width, p.target_half_length,
+        p.target_half_width, p.ttc_horizon, False, traj.region.astype(np.int64))
+    min_ttc = float(np.min(ttc))
     neighbours = ss.lane_neighbours(traj.ego, traj.targets, p.ego_half_length,
                                     p.ego_half_width, p.target_half_length)
     pet = ss.post_encroachment_time(traj.time, traj.ego, traj.targets, p.ego_half_length,
@@ -297,7 +331,7 @@ def episode_metrics(traj: Trajectory, p: ScoringParams) -> dict[str, Any]:
         "max_overspeed_mps": overspeed,
         "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
         "pet_s": pet,
-        "max_drac_mps2": ss.max_drac(neighbours),
+        "max_drac_mps2": float(ss.max_drac(neighbours)),
         "rss_violation_s": ss.rss_violation_time(neighbours, p.dt, p.reaction_time),
         "max_tyre_utilisation": float(util.max()) if util.size else 0.0,
         "progress_m": raw["progress_m"],

@@ -123,12 +123,14 @@ def lane_neighbours(ego: np.ndarray, targets: np.ndarray, ego_l: float, ego_w: f
     return out
 
 
+@nb.njit(cache=True)
 def pair_ttc(gap: float, v_follower: float, v_leader: float) -> float:
     """Same-lane TTC [s] = s / (v_f - v_l) while closing (v_f > v_l), else inf."""
     closing = v_follower - v_leader
     return gap / closing if closing > 0.0 and gap >= 0.0 else math.inf
 
 
+@nb.njit(cache=True)
 def drac(gap: float, v_follower: float, v_leader: float) -> float:
     """Deceleration rate to avoid a crash [m/s^2] = (v_f - v_l)^2 / (2 s) while closing, else
     0 (Archer 2005)."""
@@ -136,6 +138,7 @@ def drac(gap: float, v_follower: float, v_leader: float) -> float:
     return closing * closing / (2.0 * gap) if closing > 0.0 and gap > 0.0 else 0.0
 
 
+@nb.njit(cache=True)
 def rss_min_distance(v_rear: float, v_front: float, rho: float, a_accel: float = RSS_A_ACCEL,
                      b_min: float = RSS_B_MIN, b_max: float = RSS_B_MAX) -> float:
     """RSS safe longitudinal distance [m] (Shalev-Shwartz et al. 2017, Def. 1), clipped at 0:
@@ -146,6 +149,7 @@ def rss_min_distance(v_rear: float, v_front: float, rho: float, a_accel: float =
     return max(d, 0.0)
 
 
+@nb.njit(cache=True)
 def max_drac(neighbours: np.ndarray) -> float:
     """Largest DRAC [m/s^2] a follower needs to avoid the ego (0 if none ever closes)."""
     best = 0.0
@@ -155,6 +159,7 @@ def max_drac(neighbours: np.ndarray) -> float:
     return best
 
 
+@nb.njit(cache=True)
 def rss_violation_time(neighbours: np.ndarray, dt: float, rho: float) -> float:
     """Time [s] during which the ego, in the lane, is closer to its leader (ego rear) or its
     follower (ego front) than the RSS safe distance."""
@@ -163,10 +168,12 @@ def rss_violation_time(neighbours: np.ndarray, dt: float, rho: float) -> float:
         if neighbours[k, 0] < 0.5:
             continue
         v_e = neighbours[k, 1]
-        lead_gap, lead_v, fol_gap, fol_v = neighbours[k, 2:6]
+        lead_gap, lead_v = neighbours[k, 2], neighbours[k, 3]
+        fol_gap, fol_v = neighbours[k, 4], neighbours[k, 5]
         bad = (not math.isnan(lead_gap) and lead_gap < rss_min_distance(v_e, lead_v, rho)) or (
             not math.isnan(fol_gap) and fol_gap < rss_min_distance(fol_v, v_e, rho))
-        steps += int(bad)
+        if bad:
+            steps += 1
     return steps * dt
 
 
@@ -196,10 +203,12 @@ def post_encroachment_time(time: np.ndarray, ego: np.ndarray, targets: np.ndarra
     extrapolated at constant speed."""
     if targets.shape[1] == 0:
         return None
-    inside = [ego_in_lane(e[3], e[4]) for e in ego]
-    if not any(inside):
+    # ego_in_lane, vectorised
+    inside = np.flatnonzero((ego[:, 3] > -geo.LANE_WIDTH)
+                            & (np.abs(ego[:, 4] - geo.GAMMA_Y) < geo.LANE_WIDTH))
+    if inside.size == 0:
         return None
-    k_m = inside.index(True)
+    k_m = int(inside[0])
     t_m, x_m = float(time[k_m]), float(ego[k_m, 3])
     lo, hi = x_m - ego_l, x_m + ego_l
     ex = ego[k_m:, 3]

@@ -57,7 +57,7 @@ class _Recorder:
         self.time: list[float] = []
         self.ego: list[np.ndarray] = []
         self.targets: list[np.ndarray] = []
-        self.scalars: list[tuple[float, float, int, float, float, float]] = []
+        self.scalars: list[tuple[float, float, int, float, float, float, float]] = []
         self.util: list[np.ndarray] = []
 
     def add(self, info: dict[str, Any], ego: np.ndarray, targets: np.ndarray) -> None:
@@ -65,7 +65,7 @@ class _Recorder:
         self.ego.append(ego)
         self.targets.append(targets)
         self.scalars.append((info["route_s"], info["speed"], info["region"], info["accel_lon"],
-                             info["accel_lat"], info["yaw_accel"]))
+                             info["accel_lat"], info["yaw_accel"], info["ttc"]))
         self.util.append(info["tyre_utilisation"])
 
     def trajectory(self, collision: bool, offroad: bool) -> Trajectory:
@@ -75,7 +75,7 @@ class _Recorder:
                           region=sc[:, 2].astype(np.int64), accel_lon=sc[:, 3],
                           accel_lat=sc[:, 4], yaw_accel=sc[:, 5],
                           tyre_utilisation=np.array(self.util, dtype=float),
-                          collision=bool(collision), offroad=bool(offroad))
+                          collision=bool(collision), offroad=bool(offroad), ttc=sc[:, 6])
 
 
 def _plan_of(policy: Any) -> np.ndarray | None:
