@@ -65,6 +65,7 @@ class ScoringParams:
     reaction_time: float = 0.7  # [s] RSS response time rho
     ttc_horizon: float = 10.0  # [s] min_ttc_s's horizon (the env's info["ttc"])
     shoulder: float = 0.5  # [m] the env's offroad_margin: paved beyond the lane edge
+    time_limit: float = 20.0  # [s] the scenario's duration, over which progress is compared
 
     @classmethod
     def from_env_config(cls, config: Any, scenario: Any) -> ScoringParams:
@@ -75,7 +76,7 @@ class ScoringParams:
                    ego_half_length=veh.half_length, ego_half_width=veh.half_width,
                    target_half_length=tr.half_length, target_half_width=tr.half_width,
                    reaction_time=config.reaction_time, ttc_horizon=config.ttc_horizon,
-                   shoulder=config.offroad_margin)
+                   shoulder=config.offroad_margin, time_limit=scenario.time_limit)
 
 
 @dataclass
@@ -85,7 +86,8 @@ class Trajectory:
     ``ego`` (N, 6) and ``targets`` (N, n, 7) are simulator states; ``route_s``, ``speed`` and
     ``region`` the env's info; ``accel_lon``, ``accel_lat``, ``yaw_accel`` (N,) and
     ``tyre_utilisation`` (N, 2) the info's vehicle metrics (sample 0, taken before any input is
-    applied, is left out of comfort). ``collision`` and ``offroad`` are the final flags.
+    applied, is left out of comfort). ``collision``, ``offroad`` and ``success`` are the final
+    flags.
     ``ttc``, if given, is the env's ``info["ttc"]``, which :func:`surrogate_safety.ttc_series`
     reproduces (tests/test_scoring.py); passing it saves recomputing it."""
 
@@ -101,6 +103,7 @@ class Trajectory:
     tyre_utilisation: np.ndarray
     collision: bool
     offroad: bool
+    success: bool = False
     ttc: np.ndarray | None = None  # the env's info["ttc"] per sample (None: computed here)
 
 
@@ -224,13 +227,26 @@ def reference_progress(s0: float, v0: float, duration: float, p: ScoringParams) 
     """Route distance [m] the reference covers in ``duration``: nuPlan's expert, for us a drive
     on an empty road from the ego's start (route coordinate s0, speed v0) along the centre line
     at v_ref(s) = min(speed limit, v_cap(s)) (eq 17), accelerating at nuPlan's comfortable
-    2.40 m/s^2 and braking at 4.05 m/s^2 for the turn, and stopping at the goal."""
+    2.40 m/s^2 and braking at 4.05 m/s^2 for the turn; past the goal it drives on along road
+    gamma at the speed limit."""
     if p.s_goal <= s0:
-        return 0.0
+        return p.speed_limit * duration
     s, t = _reference_profile(s0, v0, p.s_goal, p.speed_limit, p.comfort_accel,
                               COMFORT_BOUNDS["max_lon_accel"],
                               -COMFORT_BOUNDS["min_lon_accel"], 0.25)
+    if duration >= t[-1]:
+        return float(s[-1] - s0 + p.speed_limit * (duration - t[-1]))
     return float(np.interp(duration, t, s) - s0)
+
+
+def ego_progress(traj: Trajectory, p: ScoringParams) -> float:
+    """Route distance [m] the ego covers over the scenario's duration: the episode's, plus,
+    if it ended in success before the time limit, the rest of the duration at the speed limit
+    (nuPlan's scenarios run for a fixed time; ours stop at the goal)."""
+    progress = float(traj.route_s[-1] - traj.route_s[0])
+    if traj.success:
+        progress += p.speed_limit * max(p.time_limit - float(traj.time[-1] - traj.time[0]), 0.0)
+    return progress
 
 
 # --------------------------------------------------------------------------- drivable area
@@ -280,9 +296,9 @@ def score_terms(traj: Trajectory, p: ScoringParams, comfortable: bool,
                         traj.region.astype(np.int64))
     ttc_min = float(ttc.min())
     depth = max_outside_depth(traj.ego, p.ego_half_length, p.ego_half_width, p.shoulder)
-    duration = float(traj.time[-1] - traj.time[0])
-    progress = float(traj.route_s[-1] - traj.route_s[0])
-    reference = reference_progress(float(traj.route_s[0]), float(traj.speed[0]), duration, p)
+    progress = ego_progress(traj, p)
+    reference = reference_progress(float(traj.route_s[0]), float(traj.speed[0]), p.time_limit,
+                                   p)
     ratio = min(1.0, max(0.0, progress / max(reference, PROGRESS_MIN_M)))
     terms = {
         "no_collision": 0.0 if traj.collision else 1.0,

@@ -68,14 +68,15 @@ class _Recorder:
                              info["accel_lat"], info["yaw_accel"], info["ttc"]))
         self.util.append(info["tyre_utilisation"])
 
-    def trajectory(self, collision: bool, offroad: bool) -> Trajectory:
+    def trajectory(self, collision: bool, offroad: bool, success: bool) -> Trajectory:
         sc = np.array(self.scalars, dtype=float)
         return Trajectory(time=np.array(self.time), ego=np.array(self.ego),
                           targets=np.array(self.targets), route_s=sc[:, 0], speed=sc[:, 1],
                           region=sc[:, 2].astype(np.int64), accel_lon=sc[:, 3],
                           accel_lat=sc[:, 4], yaw_accel=sc[:, 5],
                           tyre_utilisation=np.array(self.util, dtype=float),
-                          collision=bool(collision), offroad=bool(offroad), ttc=sc[:, 6])
+                          collision=bool(collision), offroad=bool(offroad),
+                          success=bool(success), ttc=sc[:, 6])
 
 
 def _plan_of(policy: Any) -> np.ndarray | None:
@@ -180,7 +181,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         base.overlay = {}
         tr.frames.append(env.render())  # the final state
     t_met = time.perf_counter()
-    scores = episode_metrics(rec.trajectory(info["collision"], info["offroad"]),
+    scores = episode_metrics(rec.trajectory(info["collision"], info["offroad"], info["success"]),
                              ScoringParams.from_env_config(base.config, base.scenario))
     metrics_time += time.perf_counter() - t_met
     wall = time.perf_counter() - t_start

@@ -24,16 +24,20 @@ import numpy as np
 
 from agents.registry import check_policy_spec, make_policy, policy_label
 from merge_env.config import load_scenario
+from merge_env.scoring import COMFORT_TERMS, SCORE_TERMS
 from merge_eval.episode import EPISODE_FIELDS, TIMING_FIELDS, run_episode
 from merge_eval.stats import mean_summary, percentiles_ms, rate_summary
 
 ENV_ID = "merge_env/RightTurn-v0"
 
-RATE_FIELDS = ("success", "collision", "offroad", "timeout")
+RATE_FIELDS = ("success", "collision", "offroad", "timeout", "comfortable")
 MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "final_speed_mps",
                "min_distance_m", "max_collision_probability", "time_to_goal_s",
                "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s", "steps",
-               "return")
+               "return", "score", "speeding_s", "max_overspeed_mps", "min_ttc_s", "pet_s",
+               "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation")
+# Dict-valued episode fields: each entry is summarised as "<field>.<key>" in summary.means.
+NESTED_MEAN_FIELDS = {"score_terms": SCORE_TERMS, "comfort_terms": COMFORT_TERMS}
 
 
 # --------------------------------------------------------------------------- one process
@@ -127,7 +131,9 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "rates": {f: rate_summary([e[f] for e in episodes]) for f in RATE_FIELDS}
         | {"input_bound_violation": rate_summary(
             [e["input_bound_violations"] > 0 for e in episodes])},
-        "means": {f: mean_summary([e[f] for e in episodes]) for f in MEAN_FIELDS},
+        "means": {f: mean_summary([e[f] for e in episodes]) for f in MEAN_FIELDS}
+        | {f"{f}.{k}": mean_summary([e[f][k] for e in episodes])
+           for f, keys in NESTED_MEAN_FIELDS.items() for k in keys},
     }
 
 
@@ -137,6 +143,7 @@ def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wa
     policy_s = float(sum(r["policy_time_s"] for r in records))
     env_s = float(sum(r["env_step_time_s"] for r in records))
     harness_s = float(sum(r["harness_time_s"] for r in records))
+    metrics_s = float(sum(r["metrics_time_s"] for r in records))
     env_setup = float(sum(s[0] for s in setups))
     policy_setup = float(sum(s[1] for s in setups))
     capacity = wall * workers  # process-seconds the run had available
@@ -155,6 +162,10 @@ def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wa
             "env_step_s": env_s,
             "env_setup_s": env_setup,
             "harness_s": harness_s,
+            # Recording the trajectory and computing the score and safety figures
+            # (merge_env/scoring.py), and its share of the run's capacity wall * workers.
+            "metrics_s": metrics_s,
+            "metrics_fraction": metrics_s / capacity if capacity > 0 else 0.0,
             "overhead_s": beyond,
             # Everything that is not the policy thinking (the simulator, bookkeeping, process
             # start-up, idle workers at the tail), as a share of the capacity wall * workers.
@@ -164,8 +175,9 @@ def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wa
                                           if capacity > 0 else 0.0),
             # Steady state, inside episodes only (no start-up, no idle tail): env + bookkeeping
             # as a share of episode time.
-            "episode_overhead_fraction": ((env_s + harness_s) / (policy_s + env_s + harness_s)
-                                          if policy_s + env_s + harness_s > 0 else 0.0),
+            "episode_overhead_fraction": (
+                (env_s + harness_s + metrics_s) / (policy_s + env_s + harness_s + metrics_s)
+                if policy_s + env_s + harness_s + metrics_s > 0 else 0.0),
         },
     }
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 COLUMNS = (
-    "policy", "scenario", "episodes", "success", "collision", "offroad", "timeout",
-    "min_eta (worst)", "ahead_at_merge", "bound_viol", "time_to_goal_s", "comfort_violation_s",
-    "max_lat_accel", "rms_offset_m",
+    "policy", "scenario", "episodes", "score", "success", "collision", "offroad", "timeout",
+    "comfortable", "speeding_s", "min_ttc_s (worst)", "pet_s (worst)", "min_eta (worst)",
+    "ahead_at_merge", "bound_viol", "time_to_goal_s", "max_lat_accel",
     "compute_ms median/p95", "overhead",
 )
 
@@ -26,25 +26,31 @@ def _mean(m: dict[str, Any], fmt: str = ".2f") -> str:
     return f"{m['mean']:{fmt}}±{half:{fmt}}"
 
 
+def _mean_worst(m: dict[str, Any]) -> str:
+    """Mean (worst = smallest episode value), for figures where small is dangerous."""
+    return "-" if m["mean"] is None else f"{m['mean']:.2f} ({m['min']:.2f})"
+
+
 def summary_row(result: dict[str, Any]) -> dict[str, str]:
     """The table row of one ``evaluate`` result."""
     s, t = result["summary"], result["timing"]["summary"]
     rates, means = s["rates"], s["means"]
-    eta = means["min_eta"]
-    eta_txt = "-" if eta["mean"] is None else f"{eta['mean']:.2f} ({eta['min']:.2f})"
     st = t["solve_time_ms"]
     return {
         "policy": result["policy"], "scenario": result["scenario"],
         "episodes": str(s["episodes"]),
         "success": _pct(rates["success"]), "collision": _pct(rates["collision"]),
         "offroad": _pct(rates["offroad"]), "timeout": _pct(rates["timeout"]),
-        "min_eta (worst)": eta_txt,
+        "score": _mean(means["score"], ".3f"),
+        "comfortable": _pct(rates["comfortable"]),
+        "speeding_s": _mean(means["speeding_s"], ".2f"),
+        "min_ttc_s (worst)": _mean_worst(means["min_ttc_s"]),
+        "pet_s (worst)": _mean_worst(means["pet_s"]),
+        "min_eta (worst)": _mean_worst(means["min_eta"]),
         "ahead_at_merge": _mean(means["targets_ahead_at_merge"], ".1f"),
         "bound_viol": _mean(means["input_bound_violations"], ".1f"),
         "time_to_goal_s": _mean(means["time_to_goal_s"], ".1f"),
-        "comfort_violation_s": _mean(means["comfort_violation_s"], ".2f"),
         "max_lat_accel": _mean(means["max_lateral_accel_mps2"], ".2f"),
-        "rms_offset_m": _mean(means["rms_lateral_offset_m"], ".2f"),
         "compute_ms median/p95": f"{st['median']:.2f}/{st['p95']:.2f}",
         "overhead": f"{100 * t['overhead_fraction']:.0f}%",
     }
@@ -62,6 +68,8 @@ def markdown_table(rows: list[dict[str, str]]) -> str:
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(r[c] for c in COLUMNS) + " |" for r in rows]
     note = ("\nRates: value [95 % Wilson interval]. Means: value ± half-width of the 95 % t "
-            "interval. min_eta: mean (worst episode). overhead: wall time not spent in the "
-            "policy (docs/evaluation.md).\n")
+            "interval. min_ttc_s, pet_s, min_eta: mean (worst episode), over the episodes where "
+            "they are defined. score: nuPlan-style closed-loop score (docs/metrics.md). "
+            "compute_ms: policy time per step. overhead: wall time not spent in the policy "
+            "(docs/evaluation.md).\n")
     return "\n".join(lines) + "\n" + note

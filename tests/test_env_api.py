@@ -18,7 +18,8 @@ from merge_env.traffic import T_V0, T_X, T_Y
 
 SCENARIOS = merge_env.scenario_names()
 INFO_KEYS = {"collision", "eta", "min_eta", "collision_probability", "ttc", "lateral_offset",
-             "lateral_accel", "speed", "region", "input_clipped", "reward_terms"}
+             "lateral_accel", "speed", "region", "input_clipped", "reward_terms",
+             "accel_lon", "accel_lat", "yaw_accel", "tyre_utilisation", "mu"}
 
 
 def test_every_documented_scenario_is_registered():
