@@ -101,6 +101,12 @@ def test_compare_one_row_per_policy_same_seeds(tmp_path: Path, capsys) -> None:
     table = md.read_text()
     assert sum(line.startswith("| rule ") or line.startswith("| idle ")
                for line in table.splitlines()) == 2
+    header = next(line for line in table.splitlines() if line.startswith("| policy"))
+    for column in ("score", "success", "collision", "comfortable", "speeding_s", "min_ttc_s",
+                   "pet_s", "compute_ms"):
+        assert column in header
+    idle_row = next(line for line in table.splitlines() if line.startswith("| idle "))
+    assert "| 0.000" in idle_row  # idle makes no progress: score 0
     printed = capsys.readouterr().out.splitlines()
     assert sum(line.startswith(("rule ", "idle ")) for line in printed) == 2
     assert list(tmp_path.glob("overlay-*.png"))

@@ -33,8 +33,15 @@ def test_result_layout_and_timing_section() -> None:
     for field in ("success", "collision", "min_eta", "targets_ahead_at_merge",
                   "input_bound_violations", "final_speed_mps", "offroad", "timeout",
                   "min_distance_m", "max_collision_probability", "time_to_goal_s",
-                  "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s"):
+                  "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
+                  "score", "score_terms", "comfortable", "comfort_terms", "speeding_s",
+                  "max_overspeed_mps", "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s",
+                  "max_tyre_utilisation"):
         assert field in ep
+    means = res["summary"]["means"]
+    for field in ("score", "score_terms.progress", "comfort_terms.max_lon_accel", "pet_s"):
+        assert means[field]["n"] == 2 and means[field]["ci95"] is not None
+    assert "comfortable" in res["summary"]["rates"]
     # Measurements live apart from the deterministic episode list.
     assert "solve_time_ms" not in ep
     t_ep = res["timing"]["episodes"][0]
@@ -42,6 +49,7 @@ def test_result_layout_and_timing_section() -> None:
     t = res["timing"]["summary"]
     assert t["policy_compute_s"] > 0 and t["wall_s"] > 0
     assert 0.0 <= t["overhead_fraction"] <= 1.0
+    assert 0.0 < t["metrics_s"] and 0.0 < t["metrics_fraction"] < 1.0
     assert res["summary"]["rates"]["success"]["rate"] == 1.0
     lo, hi = res["summary"]["rates"]["collision"]["ci95"]
     assert lo == 0.0 and 0.0 < hi < 1.0
