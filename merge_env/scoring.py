@@ -20,6 +20,7 @@ from scipy.signal import savgol_coeffs
 
 from merge_env import geometry as geo
 from merge_env import surrogate_safety as ss
+from merge_env.traffic import N_TARGET_COLS
 
 # --- nuPlan closed_loop_*_weighted_average.yaml: weights of the weighted average -------------
 WEIGHTS = {"ttc_within_bound": 5.0, "speed_limit_compliance": 4.0, "progress": 5.0,
@@ -105,6 +106,25 @@ class Trajectory:
     offroad: bool
     success: bool = False
     ttc: np.ndarray | None = None  # the env's info["ttc"] per sample (None: computed here)
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.time)[0] if np.ndim(self.time) == 1 else -1
+        if n < 1:
+            raise ValueError(f"trajectory.time: must be a non-empty 1-D array, got shape "
+                             f"{np.shape(self.time)}")
+        shapes = {"ego": (n, 6), "route_s": (n,), "speed": (n,), "region": (n,),
+                  "accel_lon": (n,), "accel_lat": (n,), "yaw_accel": (n,),
+                  "tyre_utilisation": (n, 2)}
+        if self.ttc is not None:
+            shapes["ttc"] = (n,)
+        for name, shape in shapes.items():
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(f"trajectory.{name}: must have shape {shape} (one row per "
+                                 f"sample of time), got {np.shape(getattr(self, name))}")
+        t = np.shape(self.targets)
+        if len(t) != 3 or t[0] != n or t[2] != N_TARGET_COLS:
+            raise ValueError(f"trajectory.targets: must have shape ({n}, n_targets, "
+                             f"{N_TARGET_COLS}), got {t}")
 
 
 # --------------------------------------------------------------------------- comfort
@@ -323,8 +343,6 @@ def combine(terms: dict[str, float]) -> float:
 
 def episode_metrics(traj: Trajectory, p: ScoringParams) -> dict[str, Any]:
     """Every per-episode figure of docs/metrics.md, JSON-ready (``None`` for undefined)."""
-    if traj.time.size < 1:
-        raise ValueError("trajectory: needs at least the reset sample")
     comfort = comfort_terms(traj, p.dt)
     comfortable = is_comfortable(comfort)
     speeding, overspeed, compliance = speed_terms(traj.time, traj.speed, p.speed_limit, p.dt)

@@ -22,6 +22,7 @@ EPISODE_FIELDS = (
     # Closed-loop score, comfort and surrogate safety (merge_env/scoring.py, docs/metrics.md).
     "score", "score_terms", "comfortable", "comfort_terms", "speeding_s", "max_overspeed_mps",
     "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation",
+    "progress_m", "reference_progress_m",
 )
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.

@@ -342,3 +342,15 @@ def test_mpc_scores_above_0_7_on_paper_1():
     # It is not comfortable by nuPlan's bounds (docs/metrics.md): 8 kN per front tyre.
     assert rec["comfort_terms"]["max_lon_accel"] > sc.COMFORT_BOUNDS["max_lon_accel"]
     assert rec["max_collision_probability"] < 1e-6
+
+
+def test_malformed_trajectory_names_the_field():
+    n = 5
+    ego = _lane_ego(np.arange(n) * 1.0, 10.0)
+    good = _traj(ego)
+    with pytest.raises(ValueError, match="trajectory.speed"):
+        sc.Trajectory(**{**good.__dict__, "speed": np.zeros(n + 1)})
+    with pytest.raises(ValueError, match="trajectory.targets"):
+        sc.Trajectory(**{**good.__dict__, "targets": np.zeros((n, 2, 3))})
+    with pytest.raises(ValueError, match="trajectory.time"):
+        sc.Trajectory(**{**good.__dict__, "time": np.zeros(0)})
