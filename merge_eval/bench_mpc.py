@@ -16,7 +16,9 @@ what an idle machine would show; wall clock includes other processes' load):
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import os
 import subprocess
 import sys
@@ -24,6 +26,8 @@ import tempfile
 import time
 
 import numpy as np
+
+from agents.mpc.config import MPCConfig, NewtonSettings
 
 SCENARIOS = ("paper-1", "paper-2")
 SEED = 0
@@ -59,39 +63,110 @@ def _setup_time(config: str | None, cache_dir: str) -> tuple[float, float]:
     return float(figures["wall"]), float(figures["cpu"])
 
 
-def run_mpc_benchmark(config: str | None = None) -> dict:
-    """Closed-loop solves over paper-1 and paper-2 (seed 0): solve-time percentiles [ms],
-    iterations, and the set-up time (cold and cached) [s]."""
+def _solve_figures(times_s: list[float], iterations: list[int], converged: list[bool],
+                   kkt: list[float]) -> dict:
+    """Time percentiles [ms], iteration percentiles, the fraction of solves that met the
+    solver's tolerance before its cap, and the projected gradient at the results."""
+    ms = np.asarray(times_s, dtype=float) * 1e3
+    it = np.asarray(iterations, dtype=float)
+    pg = np.asarray(kkt, dtype=float)
+    pg = pg[np.isfinite(pg)]
+    return {
+        "solves": int(ms.size),
+        "median_ms": float(np.median(ms)),
+        "p95_ms": float(np.percentile(ms, 95)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+        "iterations_median": float(np.median(it)),
+        "iterations_p95": float(np.percentile(it, 95)),
+        "iterations_max": int(it.max()),
+        "converged_fraction": float(np.mean(converged)),
+        "projected_gradient_median": float(np.median(pg)) if pg.size else math.nan,
+        "projected_gradient_p95": float(np.percentile(pg, 95)) if pg.size else math.nan,
+    }
+
+
+def replay_solvers(records: list, config: MPCConfig, solvers: list[str],
+                   reference: bool = True) -> dict:
+    """Solve every recorded closed-loop problem again with each solver in ``solvers`` from
+    the same warm start, interleaved (all solvers on a problem before the next problem, so
+    the load of a shared machine falls on all alike). Per solver: the figures of
+    :func:`_solve_figures` and the final cost relative to the best any solver found,
+    (J - J_best) / max(|J_best|, 1). With ``reference``, an untimed tight Newton solve
+    (200 iterations, gtol 1e-9) joins the best-found pool."""
+    from agents.mpc.solver import make_solver
+
+    problems = [(r.problem.copy(), r.warm_start.copy()) for r in records
+                if r.problem is not None and r.warm_start is not None]
+    built = {name: make_solver(name, config) for name in solvers}
+    pool = dict(built)
+    if reference:
+        tight = dataclasses.replace(config, newton=NewtonSettings(max_iterations=200, gtol=1e-9))
+        pool["reference"] = make_solver("newton", tight)
+    raw: dict[str, dict[str, list]] = {
+        name: {"t": [], "it": [], "conv": [], "pg": [], "cost": []} for name in pool}
+    if problems:  # compile (or load) every solver's kernels before timing anything
+        for solver in pool.values():
+            solver.solve(problems[0][0], problems[0][1])
+    for prob, z0 in problems:
+        for name, solver in pool.items():
+            t0 = time.perf_counter()
+            res = solver.solve(prob, z0)
+            elapsed = time.perf_counter() - t0
+            r = raw[name]
+            r["t"].append(elapsed)
+            r["it"].append(res.iterations)
+            r["conv"].append(res.converged)
+            r["pg"].append(res.projected_gradient)
+            r["cost"].append(res.cost if res.success else math.inf)
+    best = np.min(np.array([raw[n]["cost"] for n in pool]), axis=0)
+    scale = np.maximum(np.abs(best), 1.0)
+    out: dict[str, dict] = {}
+    for name in built:
+        r = raw[name]
+        fig = _solve_figures(r["t"], r["it"], r["conv"], r["pg"])
+        excess = (np.asarray(r["cost"]) - best) / scale
+        fig["cost_excess_median"] = float(np.median(excess))
+        fig["cost_excess_p95"] = float(np.percentile(excess, 95))
+        fig["cost_excess_max"] = float(excess.max())
+        out[name] = fig
+    return {"problems": len(problems), "solvers": out}
+
+
+def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = None,
+                      setup: bool = True) -> dict:
+    """Closed-loop solves over paper-1 and paper-2 (seed 0) with the configured solver:
+    solve-time percentiles [ms], iterations, converged fraction and the set-up time (cold and
+    cached) [s]; then the same problems replayed with every solver in ``solvers`` (default:
+    the configured one and ``bfgs``), side by side, with the median-time ratios."""
     import gymnasium as gym
 
     import merge_env  # noqa: F401  (registers the env)
     from agents.mpc import MPCPolicy
     from merge_eval.episode import run_episode
 
-    with tempfile.TemporaryDirectory(prefix="mpc-numba-cache-") as cache:
-        setup_cold = _setup_time(config, cache)
-        setup_cached = _setup_time(config, cache)
-    with tempfile.TemporaryDirectory(prefix="mpc-numba-cache-") as cache:
-        _run_python(_ENV_SNIPPET, cache)
-        setup_mpc_cold = _setup_time(config, cache)
+    figures: dict = {}
+    if setup:
+        with tempfile.TemporaryDirectory(prefix="mpc-numba-cache-") as cache:
+            setup_cold = _setup_time(config, cache)
+            setup_cached = _setup_time(config, cache)
+        with tempfile.TemporaryDirectory(prefix="mpc-numba-cache-") as cache:
+            _run_python(_ENV_SNIPPET, cache)
+            setup_mpc_cold = _setup_time(config, cache)
+        figures = {
+            "setup_s": setup_mpc_cold[0],
+            "setup_cpu_s": setup_mpc_cold[1],
+            "setup_with_env_kernels_s": setup_cold[0],
+            "setup_with_env_kernels_cpu_s": setup_cold[1],
+            "setup_cached_s": setup_cached[0],
+            "setup_cached_cpu_s": setup_cached[1],
+        }
 
     policy = MPCPolicy(None, config)
-    times: list[float] = []
-    iterations: list[int] = []
-    fallbacks = 0
+    cfg = policy.config
+    names = list(dict.fromkeys(solvers or [cfg.solver, "bfgs"]))
+    policy.solve_log = []
     outcomes = {}
-    act = policy.act
-
-    def timed_act(obs, slot):
-        action = act(obs, slot)
-        ls = policy.last_solve
-        times.append(ls.solve_time_s)
-        iterations.append(ls.iterations)
-        nonlocal fallbacks
-        fallbacks += int(ls.fallback)
-        return action
-
-    policy.act = timed_act  # type: ignore[method-assign]
     t0 = time.perf_counter()
     for name in SCENARIOS:
         env = gym.make("merge_env/RightTurn-v0", scenario=name)
@@ -100,119 +175,37 @@ def run_mpc_benchmark(config: str | None = None) -> dict:
                                                  "targets_ahead_at_merge")}
         env.close()
     wall = time.perf_counter() - t0
-    ms = np.asarray(times) * 1e3
+    log = policy.solve_log
+    policy.solve_log = None
+    closed = _solve_figures([r.solve_time_s for r in log], [r.iterations for r in log],
+                            [r.converged for r in log], [r.projected_gradient for r in log])
+    replay = replay_solvers(log, cfg, names)
+    base = replay["solvers"][names[0]]["median_ms"]
+    ratios = {f"{n}_over_{names[0]}": replay["solvers"][n]["median_ms"] / base
+              for n in names[1:]}
     return {
-        "solves": int(ms.size),
-        "median_ms": float(np.median(ms)),
-        "p95_ms": float(np.percentile(ms, 95)),
-        "max_ms": float(ms.max()),
-        "setup_s": setup_mpc_cold[0],
-        "setup_cpu_s": setup_mpc_cold[1],
-        "setup_with_env_kernels_s": setup_cold[0],
-        "setup_with_env_kernels_cpu_s": setup_cold[1],
-        "setup_cached_s": setup_cached[0],
-        "setup_cached_cpu_s": setup_cached[1],
-        "iterations_median": float(np.median(iterations)),
-        "fallbacks": int(fallbacks),
+        "solver": cfg.solver,
+        **closed,
+        **figures,
+        "fallbacks": int(sum(r.fallback for r in log)),
         "closed_loop_wall_s": wall,
         "load_average_1min": os.getloadavg()[0],
         "scenarios": outcomes,
         "config": config or "configs/mpc/paper.yaml",
+        "replay": {**replay, "median_ratio": ratios,
+                   "load_average_1min": os.getloadavg()[0]},
     }
-
-
-def compare_solvers(config: str | None = None, fd_samples: int = 10) -> dict:
-    """The solver comparison of docs/mpc-solver.md: record every problem (initial state,
-    predictions, warm start) of the closed-loop paper-1 and paper-2 runs, then solve each one
-    again with every candidate from the same warm start, and report time, iterations and the
-    cost reached relative to the best of all candidates."""
-    import gymnasium as gym
-    from scipy.optimize import minimize
-
-    import merge_env  # noqa: F401
-    from agents.mpc import MPCPolicy
-    from agents.mpc.solver import LbfgsbSolver, ProjectedBfgsSolver, SlsqpSolver, objective
-    from merge_eval.episode import run_episode
-
-    policy = MPCPolicy(None, config)
-    cfg = policy.config
-    problems: list[tuple[tuple, np.ndarray]] = []
-    solve = policy._solver.solve
-
-    def recording_solve(args: tuple, z0: np.ndarray):
-        problems.append((tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args),
-                         z0.copy()))
-        return solve(args, z0)
-
-    policy._solver.solve = recording_solve  # type: ignore[method-assign]
-    for name in SCENARIOS:
-        env = gym.make("merge_env/RightTurn-v0", scenario=name)
-        run_episode(env, policy, seed=SEED)
-        env.close()
-
-    def value(z: np.ndarray, args: tuple) -> float:
-        return objective(np.asarray(z, dtype=np.float64), *args, False)[0]
-
-    bounds = [(-1.0, 1.0)] * (2 * cfg.n_blocks)
-    pbfgs = ProjectedBfgsSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
-    lbfgsb = LbfgsbSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
-    slsqp = SlsqpSolver(cfg.max_iterations, cfg.ftol, cfg.gtol)
-    pbfgs_200 = ProjectedBfgsSolver(200, 1e-12, 1e-8)
-    candidates = {
-        "projected-bfgs (compiled, exact gradient)": lambda a, z0: pbfgs.solve(a, z0).z,
-        "scipy L-BFGS-B (exact gradient)": lambda a, z0: lbfgsb.solve(a, z0).z,
-        "scipy SLSQP (exact gradient)": lambda a, z0: slsqp.solve(a, z0).z,
-        "projected-bfgs, 200 iterations (reference optimum)": lambda a, z0: pbfgs_200.solve(
-            a, z0).z,
-    }
-    # Interleaved (every candidate on a problem before the next problem), so that the load of
-    # a shared machine falls on all candidates alike.
-    times: dict[str, list[float]] = {label: [] for label in candidates}
-    costs: dict[str, list[float]] = {label: [] for label in candidates}
-    for args, z0 in problems:
-        for label, run in candidates.items():
-            t = time.perf_counter()
-            z = run(args, z0)
-            times[label].append(time.perf_counter() - t)
-            costs[label].append(value(z, args))
-    results: dict[str, dict] = {}
-    for label in candidates:
-        ms = np.asarray(times[label]) * 1e3
-        results[label] = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-                          "max_ms": float(ms.max())}
-    # Finite differences: far slower, so only on a few problems.
-    fd_times, fd_vals, fd_best = [], [], []
-    step = max(1, len(problems) // fd_samples)
-    for args, z0 in problems[::step][:fd_samples]:
-        t = time.perf_counter()
-        z = minimize(lambda zz, a=args: value(zz, a), z0, method="L-BFGS-B", bounds=bounds,
-                     options={"maxiter": cfg.max_iterations, "ftol": cfg.ftol}).x
-        fd_times.append(time.perf_counter() - t)
-        fd_vals.append(value(z, args))
-    best = np.min(np.array(list(costs.values())), axis=0)
-    scale = np.maximum(np.abs(best), 1.0)
-    for label, vals in costs.items():
-        excess = (np.asarray(vals) - best) / scale
-        results[label]["cost_excess_median"] = float(np.median(excess))
-        results[label]["cost_excess_p95"] = float(np.percentile(excess, 95))
-    fd_idx = list(range(0, len(problems), step))[:fd_samples]
-    fd_best = best[fd_idx]
-    ms = np.asarray(fd_times) * 1e3
-    results["scipy L-BFGS-B (finite-difference gradient)"] = {
-        "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-        "max_ms": float(ms.max()), "problems": len(fd_times),
-        "cost_excess_median": float(np.median((np.asarray(fd_vals) - fd_best)
-                                              / np.maximum(np.abs(fd_best), 1.0)))}
-    return {"problems": len(problems), "load_average_1min": os.getloadavg()[0],
-            "solvers": results}
 
 
 if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--compare", action="store_true", help="the solver comparison")
     parser.add_argument("--config", default=None)
+    parser.add_argument("--solvers", default=None,
+                        help="comma-separated solvers to replay the problems with")
+    parser.add_argument("--no-setup", action="store_true", help="skip the set-up timings")
     ns = parser.parse_args()
-    out = compare_solvers(ns.config) if ns.compare else run_mpc_benchmark(ns.config)
+    out = run_mpc_benchmark(ns.config, ns.solvers.split(",") if ns.solvers else None,
+                            setup=not ns.no_setup)
     print(json.dumps(out, indent=2))

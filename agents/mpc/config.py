@@ -8,7 +8,7 @@ field), and ``__post_init__`` checks ranges, so a bad value names the field and 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from merge_env.config import config_dir, from_dict, load_yaml
@@ -25,6 +25,38 @@ def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False)
 def _check_int(name: str, value: int, lo: int, hi: int) -> None:
     if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
         raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+
+
+SOLVER_NAMES = ("newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp")
+
+
+@dataclass(frozen=True)
+class NewtonSettings:
+    """Projected Gauss-Newton (``solver: newton``, agents/mpc/newton.py)."""
+
+    max_iterations: int = 30  # Gauss-Newton iterations (one model + box QP each)
+    # Converged when the projected gradient ||z - P(z - dJ/dz)||_inf, the first-order KKT
+    # residual of the box problem on the normalised inputs z in [-1, 1]^2M, is at most this.
+    gtol: float = 1.0e-4
+
+    def __post_init__(self) -> None:
+        _check_int("max_iterations", self.max_iterations, 1, 10000)
+        _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class BfgsSettings:
+    """Projected BFGS (``solver: bfgs``) and the scipy comparison back ends
+    (``scipy-lbfgsb``, ``scipy-slsqp``)."""
+
+    max_iterations: int = 40
+    ftol: float = 1.0e-7  # stop when an iteration cuts J by less than this fraction
+    gtol: float = 1.0e-6  # or when the projected gradient's largest entry is below this
+
+    def __post_init__(self) -> None:
+        _check_int("max_iterations", self.max_iterations, 1, 100000)
+        _check("ftol", self.ftol, 0.0, 1.0, lo_open=True)
+        _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -64,11 +96,11 @@ class MPCConfig:
     sigma_x2: float = 3.0  # [m^2/s^2] sigma_x^2 of the target velocity model
     sigma_y2: float = 0.707  # [m^2/s^2] sigma_y^2
     covariance_dt: float = 0.1  # [s] T of eq (20) per sample (the simulator redraws W at 10 Hz)
-    # Solver on the normalised inputs, exact adjoint gradient (docs/mpc-solver.md).
-    solver: str = "projected-bfgs"  # or "scipy-lbfgsb", "scipy-slsqp"
-    max_iterations: int = 60
-    ftol: float = 1.0e-9
-    gtol: float = 1.0e-6
+    # Solver on the normalised inputs, exact derivatives (docs/mpc-solver.md): one of
+    # SOLVER_NAMES, each with its own settings below.
+    solver: str = "newton"
+    newton: NewtonSettings = field(default_factory=NewtonSettings)
+    bfgs: BfgsSettings = field(default_factory=BfgsSettings)
     # [s] a solve slower than this is discarded (fallback); None: no wall-clock limit, so the
     # closed loop is reproducible whatever the machine's load (the iteration cap bounds work).
     time_budget: float | None = None
@@ -108,12 +140,12 @@ class MPCConfig:
         _check("sigma_x2", self.sigma_x2, 0.0, 100.0)
         _check("sigma_y2", self.sigma_y2, 0.0, 100.0)
         _check("covariance_dt", self.covariance_dt, 0.0, 1.0, lo_open=True)
-        solvers = ("projected-bfgs", "scipy-lbfgsb", "scipy-slsqp")
-        if self.solver not in solvers:
-            raise ValueError(f"solver must be one of {list(solvers)}, got {self.solver!r}")
-        _check_int("max_iterations", self.max_iterations, 1, 100000)
-        _check("ftol", self.ftol, 0.0, 1.0, lo_open=True)
-        _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)
+        if self.solver not in SOLVER_NAMES:
+            raise ValueError(f"solver must be one of {list(SOLVER_NAMES)}, got {self.solver!r}")
+        for name, cls in (("newton", NewtonSettings), ("bfgs", BfgsSettings)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__} (a mapping in YAML), got "
+                                 f"{getattr(self, name)!r}")
         if self.time_budget is not None:
             _check("time_budget", self.time_budget, 0.0, 10.0, lo_open=True)
         _check_int("max_failures", self.max_failures, 1, 1000)

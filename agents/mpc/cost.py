@@ -34,6 +34,18 @@ def barrier(eta: float, big_p: float, c: float, d: float) -> tuple[float, float]
 
 
 @nb.njit(cache=True)
+def barrier_curvature(eta: float, big_p: float, c: float, d: float) -> float:
+    """d^2 h / d eta^2 of eq (22) (0 where :func:`barrier` is clamped): with
+    q = (eta - c)^5 + d (eta - c) + c^5 + d c, h'' = P (2 q'^2 - q q'') / q^3."""
+    if eta <= 1.0e-3:
+        return 0.0
+    q = (eta - c) ** 5 + d * (eta - c) + c ** 5 + d * c
+    dq = 5.0 * (eta - c) ** 4 + d
+    d2q = 20.0 * (eta - c) ** 3
+    return big_p * (2.0 * dq * dq - q * d2q) / (q * q * q)
+
+
+@nb.njit(cache=True)
 def _arc_kc_gradient(x: float, y: float) -> tuple[float, float]:
     """d k_c / d(x, y) in the turn: k_c(t*(x, y)) with t* the closest-point parameter."""
     t = geo.arc_closest_t(x, y)
@@ -52,35 +64,37 @@ def _arc_kc_gradient(x: float, y: float) -> tuple[float, float]:
     return dk_dt * d1x / h, dk_dt * d1y / h
 
 
-@nb.njit(cache=True)
-def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, float]:
-    """g_fol (16) and g_per (18) of one sampled state; adds d/ds to ``g``.
+N_RESIDUALS = 4  # least-squares residuals per sample: offset, curvature, speed, comfort
 
-    Returns (fol, per)."""
+
+@nb.njit(cache=True)
+def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndarray) -> None:
+    """g_fol (16) and g_per (18) of one sampled state as least squares: the cost is
+    sum_k r_k^2 with r = sqrt(w) * (D, k_v - k_c, |v| - v_cap, max(0, a_c - alpha)).
+
+    Writes the residuals into ``r`` (4,) and their exact derivatives d r_k / d s into ``dr``
+    (4, 6); the Gauss-Newton solver uses both, the gradient only needs 2 r_k dr_k."""
     v_l, v_c, omega, x, y = s[0], s[1], s[2], s[3], s[4]
     offset, _, heading, kc, s_route, region = geo.route_features(x, y)
     dkx, dky = 0.0, 0.0
     if region == geo.REGION_TURN:
         dkx, dky = _arc_kc_gradient(x, y)
-    # D^2: the closest point slides with the position, so dD/dq is the unit normal.
-    nx, ny = -math.sin(heading), math.cos(heading)
-    w3, w4, w5 = cp[C_W3], cp[C_W4], cp[C_W5]
-    fol = w3 * offset * offset
-    g[3] += 2.0 * w3 * offset * nx
-    g[4] += 2.0 * w3 * offset * ny
+    dr[:, :] = 0.0
+    # D: the closest point slides with the position, so dD/dq is the unit normal.
+    q3 = math.sqrt(cp[C_W3])
+    r[0] = q3 * offset
+    dr[0, 3] = -q3 * math.sin(heading)
+    dr[0, 4] = q3 * math.cos(heading)
     # Curvature of the followed path, k_v = omega / |v|, regularised near a standstill.
     eps = cp[C_EPS]
     vr = math.sqrt(v_l * v_l + v_c * v_c + eps * eps)
-    kv = omega / vr
-    e = kv - kc
-    fol += w4 * e * e
-    dkv_vl = -omega * v_l / (vr * vr * vr)
-    dkv_vc = -omega * v_c / (vr * vr * vr)
-    g[0] += 2.0 * w4 * e * dkv_vl
-    g[1] += 2.0 * w4 * e * dkv_vc
-    g[2] += 2.0 * w4 * e / vr
-    g[3] -= 2.0 * w4 * e * dkx
-    g[4] -= 2.0 * w4 * e * dky
+    q4 = math.sqrt(cp[C_W4])
+    r[1] = q4 * (omega / vr - kc)
+    dr[1, 0] = -q4 * omega * v_l / (vr * vr * vr)
+    dr[1, 1] = -q4 * omega * v_c / (vr * vr * vr)
+    dr[1, 2] = q4 / vr
+    dr[1, 3] = -q4 * dkx
+    dr[1, 4] = -q4 * dky
     # g_per: (|v| - v_cap)^2 with v_cap from (17).
     speed = math.sqrt(v_l * v_l + v_c * v_c + 1e-12)
     vcap = geo.v_cap(kc, region, cp[C_ALPHA], cp[C_VLIM])
@@ -96,24 +110,84 @@ def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, 
         if v_prev < vcap:
             vcap = v_prev
             dvc_dy = -a_prev / v_prev if s_route < 0.0 else 0.0  # s = y on road zeta
-    ev = speed - vcap
-    per = w5 * ev * ev
-    g[0] += 2.0 * w5 * ev * v_l / speed
-    g[1] += 2.0 * w5 * ev * v_c / speed
-    g[3] -= 2.0 * w5 * ev * dvc_dk * dkx
-    g[4] -= 2.0 * w5 * ev * (dvc_dk * dky + dvc_dy)
+    q5 = math.sqrt(cp[C_W5])
+    r[2] = q5 * (speed - vcap)
+    dr[2, 0] = q5 * v_l / speed
+    dr[2, 1] = q5 * v_c / speed
+    dr[2, 3] = -q5 * dvc_dk * dkx
+    dr[2, 4] = -q5 * (dvc_dk * dky + dvc_dy)
     # Soft form of a_c = |omega| |v| <= alpha, the bound (17) derives v_cap from: v_cap alone
     # cannot see a plan that cuts the corner or accelerates while still yawing out of the turn.
-    a_c = abs(omega) * speed
-    over = a_c - cp[C_ALPHA]
+    over = abs(omega) * speed - cp[C_ALPHA]
+    r[3] = 0.0
     if over > 0.0:
-        w7 = cp[C_W7]
-        per += w7 * over * over
+        q7 = math.sqrt(cp[C_W7])
         sgn = 1.0 if omega >= 0.0 else -1.0
-        g[0] += 2.0 * w7 * over * abs(omega) * v_l / speed
-        g[1] += 2.0 * w7 * over * abs(omega) * v_c / speed
-        g[2] += 2.0 * w7 * over * sgn * speed
-    return fol, per
+        r[3] = q7 * over
+        dr[3, 0] = q7 * abs(omega) * v_l / speed
+        dr[3, 1] = q7 * abs(omega) * v_c / speed
+        dr[3, 2] = q7 * sgn * speed
+
+
+@nb.njit(cache=True)
+def curvature_residual_hessian(s: np.ndarray, cp: np.ndarray, k: np.ndarray) -> None:
+    """d^2 r_1 / d(v_l, v_c, omega)^2 of the curvature residual r_1 = sqrt(w4) (k_v - k_c),
+    k_v = omega / sqrt(v_l^2 + v_c^2 + eps^2), into ``k`` (3, 3). The Newton model keeps
+    r_1 times this (k_v couples yaw rate and speed: on the benchmark's problems it is the
+    second-order term Gauss-Newton misses most; k_c's own curvature is dropped)."""
+    v_l, v_c, omega = s[0], s[1], s[2]
+    eps = cp[C_EPS]
+    vr2 = v_l * v_l + v_c * v_c + eps * eps
+    vr = math.sqrt(vr2)
+    q4 = math.sqrt(cp[C_W4])
+    i3 = q4 / (vr2 * vr)
+    i5 = i3 / vr2
+    k[0, 0] = omega * (3.0 * v_l * v_l - vr2) * i5
+    k[1, 1] = omega * (3.0 * v_c * v_c - vr2) * i5
+    k[0, 1] = k[1, 0] = 3.0 * omega * v_l * v_c * i5
+    k[0, 2] = k[2, 0] = -v_l * i3
+    k[1, 2] = k[2, 1] = -v_c * i3
+    k[2, 2] = 0.0
+
+
+@nb.njit(cache=True)
+def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, float]:
+    """g_fol (16) and g_per (18) of one sampled state; adds d/ds to ``g``.
+
+    Returns (fol, per)."""
+    r = np.empty(N_RESIDUALS)
+    dr = np.empty((N_RESIDUALS, 6))
+    tracking_residuals(s, cp, r, dr)
+    for k in range(N_RESIDUALS):
+        for i in range(6):
+            g[i] += 2.0 * r[k] * dr[k, i]
+    return r[0] * r[0] + r[1] * r[1], r[2] * r[2] + r[3] * r[3]
+
+
+@nb.njit(cache=True)
+def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
+                  p_cc: float, cp: np.ndarray, de: np.ndarray) -> float:
+    """eta of one sample and one target (merge_env.safety's safe region with the propagated
+    3-sigma axes); writes d eta / d s into ``de`` (6,)."""
+    v_l, x, y = max(s[0], 0.0), s[3], s[4]
+    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v_l, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
+                                cp[C_TR], cp[C_AE], cp[C_AT])
+    c, sn = math.cos(th), math.sin(th)
+    dx, dy = x - tx, y - ty
+    dl = c * dx + sn * dy
+    dc = -sn * dx + c * dy
+    de[:] = 0.0
+    de[3] = 2.0 * dl * c / (d_l * d_l) - 2.0 * dc * sn / (d_c * d_c)
+    de[4] = 2.0 * dl * sn / (d_l * d_l) + 2.0 * dc * c / (d_c * d_c)
+    # d_l grows with the ego's speed through the braking space d_bl.
+    ddl = 0.0
+    if s[0] > 0.0:
+        if v_l > vt:
+            ddl += cp[C_TR]
+        gap = v_l * v_l / (2.0 * cp[C_AE]) - vt * vt / (2.0 * cp[C_AT])
+        ddl += (1.0 if gap >= 0.0 else -1.0) * v_l / cp[C_AE]
+    de[0] = -2.0 * dl * dl / (d_l * d_l * d_l) * ddl
+    return safety.eta(x, y, tx, ty, th, d_l, d_c)
 
 
 @nb.njit(cache=True)
@@ -123,30 +197,13 @@ def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_
     """w6 w_n h(eta) of eq (23) for one sample and one target; adds d/ds to ``g``.
 
     Returns (cost, eta)."""
-    v_l, x, y = max(s[0], 0.0), s[3], s[4]
-    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v_l, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
-                                cp[C_TR], cp[C_AE], cp[C_AT])
-    c, sn = math.cos(th), math.sin(th)
-    dx, dy = x - tx, y - ty
-    dl = c * dx + sn * dy
-    dc = -sn * dx + c * dy
-    eta = safety.eta(x, y, tx, ty, th, d_l, d_c)
+    de = np.empty(6)
+    eta = collision_eta(s, tx, ty, th, vt, p_ll, p_cc, cp, de)
     h, dh = barrier(eta, cp[C_P], cp[C_C], cp[C_D])
     k = cp[C_W6] * weight
     if dh != 0.0:
-        de_x = 2.0 * dl * c / (d_l * d_l) - 2.0 * dc * sn / (d_c * d_c)
-        de_y = 2.0 * dl * sn / (d_l * d_l) + 2.0 * dc * c / (d_c * d_c)
-        # d_l grows with the ego's speed through the braking space d_bl.
-        ddl = 0.0
-        if s[0] > 0.0:
-            if v_l > vt:
-                ddl += cp[C_TR]
-            gap = v_l * v_l / (2.0 * cp[C_AE]) - vt * vt / (2.0 * cp[C_AT])
-            ddl += (1.0 if gap >= 0.0 else -1.0) * v_l / cp[C_AE]
-        de_v = -2.0 * dl * dl / (d_l * d_l * d_l) * ddl
-        g[0] += k * dh * de_v
-        g[3] += k * dh * de_x
-        g[4] += k * dh * de_y
+        for i in range(6):
+            g[i] += k * dh * de[i]
     return k * h, eta
 
 
@@ -176,3 +233,22 @@ def effort_cost(u_blocks: np.ndarray, prev_delta: float, cp: np.ndarray, g: np.n
             total += w2 * dlt * dlt
             g[i, 1] += 2.0 * w2 * dlt
     return total
+
+
+@nb.njit(cache=True)
+def effort_hessian(m: int, cp: np.ndarray, hu: np.ndarray) -> None:
+    """The (constant) Hessian of :func:`effort_cost` over the block inputs, flattened as
+    (F_0, delta_0, F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M)."""
+    w1, w2 = cp[C_W1], cp[C_W2]
+    change = cp[C_STEER_CHANGE] > 0.5
+    hu[:, :] = 0.0
+    for i in range(m):
+        hu[2 * i, 2 * i] = 2.0 * w1 * 1e-6
+        if change:
+            # (delta_i - delta_{i-1})^2: delta_i appears in terms i and i + 1.
+            hu[2 * i + 1, 2 * i + 1] = 2.0 * w2 * (2.0 if i < m - 1 else 1.0)
+            if i > 0:
+                hu[2 * i + 1, 2 * i - 1] = -2.0 * w2
+                hu[2 * i - 1, 2 * i + 1] = -2.0 * w2
+        else:
+            hu[2 * i + 1, 2 * i + 1] = 2.0 * w2

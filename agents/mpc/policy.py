@@ -45,7 +45,9 @@ from agents.mpc.cost import (
     C_WFLOOR,
     N_COST_PARAMS,
 )
-from agents.mpc.solver import SOLVERS, SolveResult, evaluate, objective
+from agents.mpc.objective import objective
+from agents.mpc.problem import MPCProblem
+from agents.mpc.solver import SolveResult, evaluate, make_solver
 from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import decode_observation
@@ -57,7 +59,7 @@ TERM_NAMES = ("effort", "following", "performance", "collision")
 
 @dataclass
 class LastSolve:
-    """What the last call did, for plots, rendering and tests."""
+    """What the last call did, for plots, rendering, benchmarks and tests."""
 
     status: str
     iterations: int
@@ -69,6 +71,14 @@ class LastSolve:
     fallback: bool = False
     fallback_reason: str | None = None
     predicted_min_eta: float = math.inf
+    converged: bool = False  # the solver met its tolerance before its iteration cap
+    solver: str = ""  # config name of the solver (agents.mpc.config.SOLVER_NAMES)
+    evaluations: int = 0  # cost evaluations of the solve
+    projected_gradient: float = math.nan  # ||z - P(z - dJ/dz)||_inf at the solver's result
+    # The problem as solved and its warm start, to replay it (benchmarks). The arrays are the
+    # policy's own (``problem.states`` is its work buffer): ``problem.copy()`` to keep one.
+    problem: MPCProblem | None = None
+    warm_start: np.ndarray | None = None
 
 
 @dataclass
@@ -108,8 +118,10 @@ class MPCPolicy(Policy):
         self._col_w = np.where(n <= half, 1.0,
                                1.0 - (1.0 - cfg.col_weight_floor) * (n - half) / half)
         self._states = np.zeros((cfg.n_steps + 1, 6))
-        self._solver = SOLVERS[cfg.solver](cfg.max_iterations, cfg.ftol, cfg.gtol)
+        self._solver = make_solver(cfg.solver, cfg)
         self.last_solve: LastSolve | None = None
+        # Set to a list to collect every call's LastSolve (benchmarks, analysis).
+        self.solve_log: list[LastSolve] | None = None
         self._warm_up()
         self.setup_time_s = time.perf_counter() - t0
 
@@ -148,7 +160,7 @@ class MPCPolicy(Policy):
     # ------------------------------------------------------------------ problem data
 
     def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float
-                 ) -> tuple:
+                 ) -> MPCProblem:
         cfg = self.config
         k = cfg.n_samples
         nt = len(targets)
@@ -171,15 +183,17 @@ class MPCPolicy(Policy):
             # Variances along / across the target's axes: R^T P R.
             pll[j] = c * c * cov[:, 0, 0] + 2 * c * s * cov[:, 0, 1] + s * s * cov[:, 1, 1]
             pcc[j] = s * s * cov[:, 0, 0] - 2 * c * s * cov[:, 0, 1] + c * c * cov[:, 1, 1]
-        return (np.asarray(x0, dtype=np.float64), self._p, self._u_low, self._u_high, cfg.dt,
-                cfg.n_steps, cfg.block_length, cfg.sample_every, means, heading, speed, pll, pcc,
-                self._col_w, self._cp, float(prev_delta), self._states)
+        return MPCProblem(
+            x0=np.asarray(x0, dtype=np.float64), params=self._p, u_low=self._u_low,
+            u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
+            block_len=cfg.block_length, every=cfg.sample_every, t_means=means,
+            t_heading=heading, t_speed=speed, t_pll=pll, t_pcc=pcc, col_w=self._col_w,
+            cost_params=self._cp, prev_delta=float(prev_delta), states=self._states)
 
-    def _objective(self, z: np.ndarray, args: tuple, want_grad: bool
+    def _objective(self, z: np.ndarray, args: MPCProblem, want_grad: bool
                    ) -> tuple[float, np.ndarray, np.ndarray]:
-        """J, dJ/dz and the terms (compiles the standalone kernel on first use: tests and
-        tools only; the control loop goes through the solver's entry point)."""
-        return objective(np.ascontiguousarray(z, dtype=np.float64), *args, want_grad)
+        """J, dJ/dz (adjoint) and the terms (tests and tools)."""
+        return objective(np.ascontiguousarray(z, dtype=np.float64), args, want_grad)
 
     # ------------------------------------------------------------------ plans
 
@@ -228,7 +242,7 @@ class MPCPolicy(Policy):
         slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
         cost, terms = evaluate(result.z, args)
         self._record(result.status, result.iterations, elapsed, cost, terms, result.z, False,
-                     None)
+                     None, result, args, z0)
         action = result.z[:2].copy()
         slot.prev_delta = float(self._to_physical(action)[0, 1])
         return action
@@ -237,7 +251,7 @@ class MPCPolicy(Policy):
         """First solve of an episode: coast (F_lf = 0) with straight wheels."""
         return np.tile(self._normalise(np.array([0.0, 0.0])), self.config.n_blocks)
 
-    def _solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
+    def _solve(self, args: MPCProblem, z0: np.ndarray) -> SolveResult:
         return self._solver.solve(args, z0)
 
     def _check(self, result: SolveResult, elapsed: float) -> None:
@@ -253,7 +267,8 @@ class MPCPolicy(Policy):
                 f"time budget overrun ({elapsed * 1e3:.1f} ms > "
                 f"{self.config.time_budget * 1e3:.1f} ms)")
 
-    def _fallback(self, slot: _Slot, args: tuple, reason: str, elapsed: float) -> np.ndarray:
+    def _fallback(self, slot: _Slot, args: MPCProblem, reason: str, elapsed: float
+                  ) -> np.ndarray:
         """Apply the previous plan where it still covers the next period; after
         ``max_failures`` consecutive failures, or with no plan left, brake."""
         cfg = self.config
@@ -279,7 +294,9 @@ class MPCPolicy(Policy):
         return action
 
     def _record(self, status: str, iterations: int, elapsed: float, cost: float,
-                terms: np.ndarray, z: np.ndarray, fallback: bool, reason: str | None) -> None:
+                terms: np.ndarray, z: np.ndarray, fallback: bool, reason: str | None,
+                result: SolveResult | None = None, problem: MPCProblem | None = None,
+                z0: np.ndarray | None = None) -> None:
         every = self.config.sample_every
         self.last_solve = LastSolve(
             status=status, iterations=int(iterations), solve_time_s=float(elapsed),
@@ -287,4 +304,11 @@ class MPCPolicy(Policy):
             cost_terms={n: float(v) for n, v in zip(TERM_NAMES, terms[:4], strict=True)},
             predicted_trajectory=self._states[::every].copy(),
             plan=self._to_physical(z), fallback=fallback, fallback_reason=reason,
-            predicted_min_eta=float(terms[4]))
+            predicted_min_eta=float(terms[4]), solver=self.config.solver,
+            converged=bool(result is not None and result.converged),
+            evaluations=int(result.evaluations) if result is not None else 0,
+            projected_gradient=(float(result.projected_gradient) if result is not None
+                                else math.nan),
+            problem=problem, warm_start=None if z0 is None else np.array(z0, dtype=float))
+        if self.solve_log is not None:
+            self.solve_log.append(self.last_solve)

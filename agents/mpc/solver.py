@@ -1,9 +1,13 @@
-"""The optimisation: cost J(U) of eq (14) by single shooting, its exact gradient by an adjoint
-(reverse) sweep through the N Euler steps, and scipy's L-BFGS-B on the box bounds.
+"""The MPC's solvers, one interface: ``solve(problem, z0) -> SolveResult``.
 
-Decision vector: z in [-1, 1]^(2M), the env's normalised inputs per block (F_lf, delta_f), so
-the box bounds are the unit box and both inputs are on the same scale. docs/mpc-solver.md has
-the measurements behind this choice.
+* ``newton`` (default): projected Gauss-Newton with a box QP per iteration
+  (agents/mpc/newton.py), converging to a projected-gradient tolerance;
+* ``bfgs``: projected dense BFGS on the adjoint gradient (this module), for comparison;
+* ``scipy-lbfgsb``, ``scipy-slsqp``: scipy's methods on the same compiled objective.
+
+All work on z in [-1, 1]^(2M), the normalised block inputs (agents/mpc/objective.py).
+:func:`make_solver` builds one from an :class:`agents.mpc.config.MPCConfig`.
+docs/mpc-solver.md has the measurements behind the choice.
 """
 
 from __future__ import annotations
@@ -15,85 +19,10 @@ import numba as nb
 import numpy as np
 from scipy.optimize import minimize
 
-from agents.mpc.cost import collision_cost, effort_cost, tracking_cost
-from agents.mpc.model import derivative_jacobian, rollout
-from merge_env.dynamics import VL
-
-
-@nb.njit(cache=True)
-def decode_inputs(z: np.ndarray, u_low: np.ndarray, u_high: np.ndarray) -> np.ndarray:
-    """(2M,) normalised -> (M, 2) physical [N, rad]."""
-    m = z.shape[0] // 2
-    u = np.empty((m, 2))
-    for i in range(m):
-        for j in range(2):
-            u[i, j] = u_low[j] + 0.5 * (z[2 * i + j] + 1.0) * (u_high[j] - u_low[j])
-    return u
-
-
-@nb.njit(cache=True)
-def objective(z: np.ndarray, x0: np.ndarray, p: np.ndarray, u_low: np.ndarray,
-              u_high: np.ndarray, dt: float, n_steps: int, block_len: int, every: int,
-              t_means: np.ndarray, t_heading: np.ndarray, t_speed: np.ndarray,
-              t_pll: np.ndarray, t_pcc: np.ndarray, col_w: np.ndarray, cp: np.ndarray,
-              prev_delta: float, states: np.ndarray, want_grad: bool
-              ) -> tuple[float, np.ndarray, np.ndarray]:
-    """J(z), dJ/dz and the terms [eff, fol, per, col, min_eta]; ``states`` (N+1, 6) is
-    filled with the predicted trajectory."""
-    m = z.shape[0] // 2
-    u = decode_inputs(z, u_low, u_high)
-    rollout(x0, u, p, dt, n_steps, block_len, states)
-    gu = np.zeros((m, 2))
-    eff = effort_cost(u, prev_delta, cp, gu)
-    n_samples = n_steps // every
-    n_t = t_heading.shape[0]
-    gs = np.zeros((n_samples + 1, 6))  # dJ/d(sampled state)
-    fol, per, col = 0.0, 0.0, 0.0
-    min_eta = np.inf
-    for n in range(1, n_samples + 1):
-        s = states[n * every]
-        g = gs[n]
-        f1, f2 = tracking_cost(s, cp, g)
-        fol += f1
-        per += f2
-        for j in range(n_t):
-            c, e = collision_cost(s, t_means[j, n, 0], t_means[j, n, 1], t_heading[j],
-                                  t_speed[j], t_pll[j, n], t_pcc[j, n], col_w[n - 1], cp, g)
-            col += c
-            min_eta = min(min_eta, e)
-    total = eff + fol + per + col
-    terms = np.array([eff, fol, per, col, min_eta])
-    grad = np.zeros(2 * m)
-    if not want_grad:
-        return total, grad, terms
-    # Adjoint sweep: lam_i = dJ/dx_i through x_{i+1} = x_i + T f(x_i, u_i).
-    lam = np.zeros(6)
-    jx = np.zeros((6, 6))
-    ju = np.zeros((6, 2))
-    tmp = np.zeros(6)
-    for i in range(n_steps, 0, -1):
-        if i % every == 0:
-            for k in range(6):
-                lam[k] += gs[i // every, k]
-        if states[i, VL] == 0.0:
-            lam[VL] = 0.0  # the v_l >= 0 clamp was active: x_i[VL] ignores x_{i-1}, u
-        blk = (i - 1) // block_len
-        derivative_jacobian(states[i - 1], u[blk], p, jx, ju)
-        for j in range(2):
-            acc = 0.0
-            for k in range(6):
-                acc += ju[k, j] * lam[k]
-            gu[blk, j] += dt * acc
-        for j in range(6):
-            acc = 0.0
-            for k in range(6):
-                acc += jx[k, j] * lam[k]
-            tmp[j] = lam[j] + dt * acc
-        lam[:] = tmp
-    for i in range(m):
-        for j in range(2):
-            grad[2 * i + j] = gu[i, j] * 0.5 * (u_high[j] - u_low[j])
-    return total, grad, terms
+from agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
+from agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
+from agents.mpc.objective import objective
+from agents.mpc.problem import MPCProblem
 
 
 @nb.njit(cache=True)
@@ -152,19 +81,19 @@ def _bfgs_update(h: np.ndarray, s: np.ndarray, y: np.ndarray, fresh: bool) -> bo
     return True
 
 
-def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float, args: tuple
-                   ) -> tuple[np.ndarray, float, int, int, int]:
+def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float,
+                   prob: MPCProblem) -> tuple[np.ndarray, float, np.ndarray, int, int, int]:
     """Projected quasi-Newton (dense BFGS with Bertsekas' active-set projection) on [-1, 1]^n.
 
     The cost, gradient and the linear algebra are compiled; this loop only sequences them (a
     compiled loop around :func:`objective` doubled the first-use compile time for ~0.5 ms per
-    solve, see docs/mpc-solver.md). Returns (z, J, iterations, evaluations, status) with
+    solve, see docs/mpc-solver.md). Returns (z, J, dJ/dz, iterations, evaluations, status) with
     status 0 = projected gradient below gtol, 1 = relative reduction below ftol,
     2 = iteration cap, 3 = line search stalled.
     """
     n = z0.shape[0]
     z = np.minimum(np.maximum(np.asarray(z0, dtype=np.float64), -1.0), 1.0)
-    f, g, _ = objective(z, *args, True)
+    f, g, _ = objective(z, prob, True)
     nfev = 1
     gmax = float(np.max(np.abs(g)))
     scale0 = 0.2 / gmax if gmax > 0.2 else 1.0  # the first step moves at most 0.2 of the box
@@ -186,7 +115,7 @@ def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float, args
         accepted = False
         for _ in range(30):  # Armijo backtracking along the projection arc
             zn = np.minimum(np.maximum(z + alpha * d, -1.0), 1.0)
-            fn, gn, _ = objective(zn, *args, True)
+            fn, gn, _ = objective(zn, prob, True)
             nfev += 1
             if math.isfinite(fn) and fn <= f + 1e-4 * float(g @ (zn - z)):
                 accepted = True
@@ -207,43 +136,75 @@ def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float, args
         if f_old - f <= ftol * max(abs(f_old), abs(f), 1.0):
             status = 1
             break
-    return z, f, it, nfev, status
+    return z, f, g, it, nfev, status
 
 
-def evaluate(z: np.ndarray, args: tuple) -> tuple[float, np.ndarray]:
-    """J(z) and its terms [eff, fol, per, col, min_eta]; fills the ``states`` in ``args``."""
-    f, _, terms = objective(np.ascontiguousarray(z, dtype=np.float64), *args, False)
+def evaluate(z: np.ndarray, prob: MPCProblem) -> tuple[float, np.ndarray]:
+    """J(z) and its terms [eff, fol, per, col, min_eta]; fills ``prob.states``."""
+    f, _, terms = objective(np.ascontiguousarray(z, dtype=np.float64), prob, False)
     return f, terms
-
-
-STATUS_TEXT = ("converged: projected gradient < gtol", "converged: relative reduction < ftol",
-               "stopped: iteration limit", "stopped: line search stalled")
 
 
 @dataclass
 class SolveResult:
+    """One solve. ``converged``: the solver's own tolerance was met before its iteration cap
+    (for every solver, ``projected_gradient`` is ||z - P(z - dJ/dz)||_inf at the result)."""
+
     z: np.ndarray
     cost: float
     iterations: int
     evaluations: int
     status: str
-    success: bool
+    success: bool  # a finite result the policy may use
+    converged: bool = False
+    projected_gradient: float = math.nan
+
+
+def _result(z: np.ndarray, f: float, it: int, nfev: int, status: str, converged: bool,
+            pg: float) -> SolveResult:
+    z = np.asarray(z, dtype=np.float64)
+    ok = bool(np.all(np.isfinite(z)) and math.isfinite(f))
+    return SolveResult(z=z, cost=float(f), iterations=int(it), evaluations=int(nfev),
+                       status=status, success=ok, converged=bool(converged and ok),
+                       projected_gradient=float(pg))
+
+
+NEWTON_STATUS = {0: "converged: projected gradient <= gtol", 2: "stopped: iteration limit",
+                 3: "stopped: no decrease (rounding)"}
+
+
+class NewtonSolver:
+    """Projected Gauss-Newton with a box QP per iteration (agents/mpc/newton.py)."""
+
+    name = "newton"
+
+    def __init__(self, settings: NewtonSettings) -> None:
+        self.settings = settings
+
+    def solve(self, prob: MPCProblem, z0: np.ndarray) -> SolveResult:
+        s = self.settings
+        z, f, it, nfev, status, pg = newton_solve(np.ascontiguousarray(z0, dtype=np.float64),
+                                                  prob, s.max_iterations, s.gtol)
+        return _result(z, f, it, nfev, NEWTON_STATUS[status], status == CONVERGED, pg)
+
+
+BFGS_STATUS = ("converged: projected gradient < gtol", "converged: relative reduction < ftol",
+               "stopped: iteration limit", "stopped: line search stalled")
 
 
 class ProjectedBfgsSolver:
-    """The compiled projected BFGS (default)."""
+    """The compiled projected BFGS (``solver: bfgs``)."""
 
-    name = "projected-bfgs"
+    name = "bfgs"
 
-    def __init__(self, max_iterations: int, ftol: float, gtol: float) -> None:
-        self.max_iterations, self.ftol, self.gtol = max_iterations, ftol, gtol
+    def __init__(self, settings: BfgsSettings) -> None:
+        self.settings = settings
 
-    def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
-        z, f, it, nfev, status = projected_bfgs(z0, self.max_iterations, self.gtol, self.ftol,
-                                                args)
-        ok = bool(np.all(np.isfinite(z)) and np.isfinite(f))
-        return SolveResult(z=z, cost=float(f), iterations=int(it), evaluations=int(nfev),
-                           status=STATUS_TEXT[status], success=ok)
+    def solve(self, prob: MPCProblem, z0: np.ndarray) -> SolveResult:
+        s = self.settings
+        z, f, g, it, nfev, status = projected_bfgs(z0, s.max_iterations, s.gtol, s.ftol, prob)
+        return _result(z, f, it, nfev, BFGS_STATUS[status], status in (0, 1),
+                       projected_gradient(z, g))
 
 
 class _ScipySolver:
@@ -252,23 +213,24 @@ class _ScipySolver:
     name = "scipy"
     method = ""
 
-    def __init__(self, max_iterations: int, ftol: float, gtol: float) -> None:
-        self.options = self._options(max_iterations, ftol, gtol)
+    def __init__(self, settings: BfgsSettings) -> None:
+        self.settings = settings
+        self.options = self._options(settings.max_iterations, settings.ftol, settings.gtol)
 
     def _options(self, max_iterations: int, ftol: float, gtol: float) -> dict:
         raise NotImplementedError
 
-    def solve(self, args: tuple, z0: np.ndarray) -> SolveResult:
+    def solve(self, prob: MPCProblem, z0: np.ndarray) -> SolveResult:
         def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-            f, g, _ = objective(np.asarray(z, dtype=np.float64), *args, True)
+            f, g, _ = objective(np.asarray(z, dtype=np.float64), prob, True)
             return f, g
 
         res = minimize(fun, np.clip(z0, -1.0, 1.0), jac=True, method=self.method,
                        bounds=[(-1.0, 1.0)] * z0.size, options=self.options)
-        ok = bool(np.all(np.isfinite(res.x)) and np.isfinite(res.fun))
-        return SolveResult(z=np.asarray(res.x, dtype=float), cost=float(res.fun),
-                           iterations=int(res.nit), evaluations=int(res.nfev),
-                           status=str(res.message), success=ok)
+        # scipy's success: a tolerance met (its status 0), not the iteration cap.
+        x = np.asarray(res.x, dtype=np.float64)
+        return _result(x, res.fun, res.nit, res.nfev, str(res.message), bool(res.success),
+                       projected_gradient(x, np.asarray(res.jac, dtype=np.float64)))
 
 
 class LbfgsbSolver(_ScipySolver):
@@ -293,5 +255,15 @@ class SlsqpSolver(_ScipySolver):
         return {"maxiter": max_iterations, "ftol": max(ftol, 1e-10)}
 
 
-SOLVERS = {"projected-bfgs": ProjectedBfgsSolver, "scipy-lbfgsb": LbfgsbSolver,
-           "scipy-slsqp": SlsqpSolver}
+Solver = NewtonSolver | ProjectedBfgsSolver | LbfgsbSolver | SlsqpSolver
+SOLVERS: dict[str, type] = {"newton": NewtonSolver, "bfgs": ProjectedBfgsSolver,
+                            "scipy-lbfgsb": LbfgsbSolver, "scipy-slsqp": SlsqpSolver}
+assert tuple(SOLVERS) == SOLVER_NAMES
+
+
+def make_solver(name: str, config: MPCConfig) -> Solver:
+    """Solver ``name`` (one of :data:`agents.mpc.config.SOLVER_NAMES`) with its settings from
+    ``config`` (``config.newton`` for newton, ``config.bfgs`` for the others)."""
+    if name not in SOLVERS:
+        raise ValueError(f"solver must be one of {list(SOLVER_NAMES)}, got {name!r}")
+    return SOLVERS[name](config.newton if name == "newton" else config.bfgs)

@@ -53,10 +53,16 @@ covariance_dt: 0.1          # [s] T in P_{k+1} = P_k + R Q R^T T^2 per 0.1 s sam
                             # (3 sigma = 2.1 m longitudinally at 1.6 s)
 
 # --- Solver (docs/mpc-solver.md) -------------------------------------------------------------
-solver: projected-bfgs   # compiled projected dense BFGS, exact adjoint gradient
-max_iterations: 40       # warm-started solves converge in far fewer; cold ones in ~40
-ftol: 1.0e-7             # stop when an iteration cuts J by less than this fraction
-gtol: 1.0e-6             # or when the projected gradient's largest entry is below this
+solver: newton           # projected Gauss-Newton, box QP per iteration, exact derivatives;
+                         # "bfgs" (projected BFGS), "scipy-lbfgsb", "scipy-slsqp" to compare
+newton:
+  max_iterations: 30     # cap (median 8-9 used on the benchmark problems, p95 18)
+  gtol: 1.0e-4           # converged: ||z - P(z - dJ/dz)||_inf <= gtol (box KKT residual, z in
+                         # [-1, 1]^16; 1e-4 of z is 1.1 N and 1e-4 rad)
+bfgs:                    # settings of "bfgs" and the scipy solvers
+  max_iterations: 40
+  ftol: 1.0e-7           # stop when an iteration cuts J by less than this fraction
+  gtol: 1.0e-6           # or when the projected gradient's largest entry is below this
 time_budget: null        # [s] a solve slower than this is discarded (e.g. 0.08 for real time
                          # at 10 Hz). null: no wall-clock limit, so evaluations are identical
                          # on a loaded or an idle machine; the 40-iteration cap bounds the work

@@ -20,6 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
     mpc.add_argument("--config", default=None,
                      help="MPC config YAML (default configs/mpc/paper.yaml)")
+    mpc.add_argument("--solvers", default=None, metavar="A,B",
+                     help="solvers to replay the same closed-loop problems with, side by side "
+                          "(default: the configured one and bfgs; choices: "
+                          "newton, bfgs, scipy-lbfgsb, scipy-slsqp)")
     mpc.set_defaults(func=_run_mpc)
 
 
@@ -40,6 +44,15 @@ def _run_env(args: argparse.Namespace) -> int:
 
 
 def _run_mpc(args: argparse.Namespace) -> int:
+    from agents.mpc.config import SOLVER_NAMES
     from merge_eval.bench_mpc import run_mpc_benchmark
+    from merge_eval.cli import CliError
 
-    return _emit(run_mpc_benchmark(config=args.config), args.json)
+    solvers = None
+    if args.solvers is not None:
+        solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
+        bad = [s for s in solvers if s not in SOLVER_NAMES]
+        if bad or not solvers:
+            raise CliError(f"--solvers must be a comma-separated list of {list(SOLVER_NAMES)}, "
+                           f"got {args.solvers!r}")
+    return _emit(run_mpc_benchmark(config=args.config, solvers=solvers), args.json)
