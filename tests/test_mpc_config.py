@@ -25,7 +25,12 @@ def test_unknown_key_is_named() -> None:
     ("n_blocks", 7, "n_blocks must divide n_steps=320"),
     ("max_failures", 0, r"max_failures must be an integer in \[1, 1000\]"),
     ("steer_cost", "delta", "steer_cost must be one of"),
-    ("solver", "fmincon", "solver must be one of"),
+    ("solver", "fmincon", r"solver must be one of \['newton', 'bfgs'"),
+    ("newton", {"gtol": 0.0}, r"mpc.newton.gtol must be a finite number in \(0.0, 1.0\]"),
+    ("newton", {"max_iterations": 0},
+     r"mpc.newton.max_iterations must be an integer in \[1, 10000\]"),
+    ("bfgs", {"ftol": 2.0}, r"mpc.bfgs.ftol must be a finite number in \(0.0, 1.0\]"),
+    ("newton", {"gtl": 1e-3}, r"mpc.newton.gtl.*unknown key"),
     ("brake_force", 100.0, r"brake_force must be a finite number in \[-14000.0, 0.0\]"),
 ])
 def test_bad_values_name_field_and_range(field: str, value: object, pattern: str) -> None:
@@ -41,6 +46,13 @@ def test_wrong_type_is_named() -> None:
 def test_missing_file() -> None:
     with pytest.raises(ValueError, match="not found"):
         load_mpc_config("/nonexistent/mpc.yaml")
+
+
+def test_paper_config_selects_newton_and_keeps_bfgs_settings() -> None:
+    cfg = load_mpc_config()
+    assert cfg.solver == "newton"
+    assert (cfg.newton.max_iterations, cfg.newton.gtol) == (30, 1e-4)
+    assert (cfg.bfgs.max_iterations, cfg.bfgs.ftol, cfg.bfgs.gtol) == (40, 1e-7, 1e-6)
 
 
 def test_object_passes_through() -> None:

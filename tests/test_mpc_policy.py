@@ -194,15 +194,54 @@ def test_shift_of_a_plan(policy: MPCPolicy) -> None:
     np.testing.assert_allclose(policy._shift(z, 0), z)
 
 
-@pytest.mark.parametrize("solver", ["projected-bfgs", "scipy-lbfgsb", "scipy-slsqp"])
+def _with_iterations(solver: str, n: int):
+    import dataclasses
+
+    cfg = _config(solver=solver)
+    return dataclasses.replace(cfg, newton=dataclasses.replace(cfg.newton, max_iterations=n),
+                               bfgs=dataclasses.replace(cfg.bfgs, max_iterations=n))
+
+
+@pytest.mark.parametrize("solver", ["newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp"])
 def test_every_configured_solver_solves_the_same_problem(solver: str) -> None:
-    # The comparison of docs/mpc-solver.md runs all three; each must reach a feasible plan of
+    # The comparison of docs/mpc-solver.md runs all four; each must reach a feasible plan of
     # similar cost from the same cold start (a broken back end would show as a fallback or a
     # far worse cost).
     obs = _hand_made_obs(0.3, -15.5, 9.3, 0.5 * math.pi, [(-20.0, 7.0, 15.0)])
-    ref = MPCPolicy(RoadMap(), _config(solver="projected-bfgs", max_iterations=200))
+    ref = MPCPolicy(RoadMap(), _with_iterations("newton", 200))
     ref.predict(obs, episode_start=np.ones(1, dtype=bool))
-    pol = MPCPolicy(RoadMap(), _config(solver=solver, max_iterations=200))
+    pol = MPCPolicy(RoadMap(), _with_iterations(solver, 200))
     action, _ = pol.predict(obs, episode_start=np.ones(1, dtype=bool))
     assert np.all(np.abs(action) <= 1.0) and not pol.last_solve.fallback
+    assert pol.last_solve.solver == solver
     assert pol.last_solve.cost <= 1.05 * ref.last_solve.cost + 1e-6
+
+
+def test_last_solve_reports_convergence_and_the_log_collects_every_call(
+        policy: MPCPolicy) -> None:
+    """Each solve records status, iterations, time and whether the tolerance was met; with
+    ``solve_log`` set, every call's record is kept, with the problem to replay it."""
+    policy.solve_log = []
+    try:
+        stream = _obs_stream()
+        policy.predict(stream[0], episode_start=np.ones(1, dtype=bool))
+        for obs in stream[1:4]:
+            policy.predict(obs)
+        log = policy.solve_log
+    finally:
+        policy.solve_log = None
+    assert len(log) == 4 and log[-1] is policy.last_solve
+    gtol = policy.config.newton.gtol
+    for rec in log:
+        assert rec.solver == "newton" and not rec.fallback
+        assert rec.iterations >= 0 and rec.evaluations >= 1 and rec.solve_time_s > 0
+        assert rec.converged == rec.status.startswith("converged")
+        if rec.converged:
+            assert rec.projected_gradient <= gtol
+        assert rec.problem is not None and rec.warm_start.shape == (16,)
+    # Warm-started from the shifted plan: later solves need few iterations.
+    assert all(r.converged for r in log) and log[-1].iterations <= 15
+    # Replaying a recorded problem from its warm start reproduces the solve.
+    rec = log[-1]
+    again = policy._solver.solve(rec.problem.copy(), rec.warm_start)
+    np.testing.assert_allclose(again.z[:2], policy._normalise(rec.plan[0]), atol=1e-12)
