@@ -1,9 +1,11 @@
 """Prediction model: the env's own dynamics (merge_env.dynamics), Euler T = 0.005 s, eq (9).
 
 The forward pass calls :func:`merge_env.dynamics.euler_step` itself, so the controller
-predicts with exactly the plant's model. For the exact gradient the solver also needs the
-Jacobians of one Euler step; :func:`step_jacobian` is the hand-derived derivative of
-:func:`merge_env.dynamics.derivatives` (tested against finite differences of that function).
+predicts with exactly the plant's model. For exact derivatives (the adjoint gradient, the
+forward sensitivities of agents/mpc/objective.py) the solvers also need the Jacobians of one
+Euler step, I + T df/dx and T df/du: :func:`derivative_jacobian` is the hand-derived df/dx,
+df/du of :func:`merge_env.dynamics.derivatives` (tested against finite differences of that
+function in tests/test_mpc_model.py).
 """
 
 from __future__ import annotations

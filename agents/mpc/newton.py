@@ -19,23 +19,22 @@ import math
 import numba as nb
 import numpy as np
 
-from agents.mpc.objective import objective, objective_gn
+from agents.mpc.objective import objective_gn
 from agents.mpc.problem import MPCProblem
+
+# The small kernels below are inlined into newton_step (numba IR inlining): compiled and linked
+# as separate functions they cost ~2 s more on first use.
 
 # Status codes of :func:`newton_solve`.
 CONVERGED, ITERATION_LIMIT, STALLED = 0, 2, 3
 
 
-@nb.njit(cache=True)
 def projected_gradient(z: np.ndarray, g: np.ndarray) -> float:
     """||z - P(z - g)||_inf on [-1, 1]^n: zero exactly at a KKT point of the box problem."""
-    pg = 0.0
-    for i in range(z.shape[0]):
-        pg = max(pg, abs(z[i] - min(max(z[i] - g[i], -1.0), 1.0)))
-    return pg
+    return float(np.max(np.abs(z - np.clip(z - g, -1.0, 1.0))))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _cholesky_solve(a: np.ndarray, idx: np.ndarray, nf: int, rhs: np.ndarray,
                     low: np.ndarray, out: np.ndarray) -> bool:
     """Solve a[idx, idx] out = rhs (first ``nf`` indices) by Cholesky; False if not PD."""
@@ -63,7 +62,7 @@ def _cholesky_solve(a: np.ndarray, idx: np.ndarray, nf: int, rhs: np.ndarray,
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _positive_definite(a: np.ndarray, low: np.ndarray) -> bool:
     """Whether the Cholesky factorisation of ``a`` succeeds (``low`` is scratch)."""
     n = a.shape[0]
@@ -81,7 +80,7 @@ def _positive_definite(a: np.ndarray, low: np.ndarray) -> bool:
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _qp_value(h: np.ndarray, g: np.ndarray, x: np.ndarray) -> float:
     n = x.shape[0]
     v = 0.0
@@ -93,7 +92,7 @@ def _qp_value(h: np.ndarray, g: np.ndarray, x: np.ndarray) -> float:
     return v
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
            max_iter: int) -> int:
     """min g.x + 1/2 x.h.x on lo <= x <= hi, h positive definite; ``x`` is the start and the
@@ -155,28 +154,59 @@ def box_qp(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.n
 
 
 @nb.njit(cache=True)
+def newton_step(z: np.ndarray, g: np.ndarray, h: np.ndarray, mu: float, d: np.ndarray
+                ) -> tuple[bool, float, float, float]:
+    """The damped Newton step of one iteration, into ``d``: mu is raised until H + mu I is
+    positive definite (the model's second-order curvature term can make H indefinite;
+    Nocedal & Wright, Alg. 3.3), then the box QP on [-1 - z, 1 - z] is solved from d = 0.
+
+    Returns (ok, mu used, slope g.d, reduction the undamped model predicts)."""
+    n = z.shape[0]
+    diag = 0.0
+    for i in range(n):
+        diag += h[i, i]
+    mu_floor = 1e-6 * max(diag / n, 1e-6)
+    b = np.empty((n, n))
+    low = np.empty((n, n))
+    for _ in range(80):
+        for r in range(n):
+            for c in range(n):
+                b[r, c] = h[r, c]
+            b[r, r] += mu
+        if _positive_definite(b, low):
+            break
+        mu = max(4.0 * mu, mu_floor)
+    lo = np.empty(n)
+    hi = np.empty(n)
+    for r in range(n):
+        lo[r] = -1.0 - z[r]
+        hi[r] = 1.0 - z[r]
+        d[r] = 0.0
+    if box_qp(b, g, lo, hi, d, 50) < 0:
+        return False, max(10.0 * mu, 1e3 * mu_floor), 0.0, 0.0
+    slope = 0.0
+    for i in range(n):
+        slope += g[i] * d[i]
+    return True, mu, slope, -_qp_value(h, g, d)
+
+
 def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
                  ) -> tuple[np.ndarray, float, int, int, int, float]:
     """Projected Gauss-Newton from ``z0`` (clipped to the box).
 
     Returns (z, J, iterations, evaluations, status, projected gradient) with status
     CONVERGED (projected gradient <= gtol), ITERATION_LIMIT, or STALLED (no decrease found
-    even with heavy damping: the model and J disagree below rounding)."""
+    even with heavy damping: the model and J disagree below rounding).
+
+    The loop is Python around compiled kernels: compiling it would re-optimise the whole
+    cost tree into it once more (about twice the first-use compile time) to save ~10 us per
+    iteration."""
     n = z0.shape[0]
-    z = np.empty(n)
-    for i in range(n):
-        z[i] = min(max(z0[i], -1.0), 1.0)
-    g = np.empty(n)
-    h = np.empty((n, n))
-    gn = np.empty(n)
-    hn = np.empty((n, n))
-    b = np.empty((n, n))
-    low = np.empty((n, n))
+    z = np.clip(np.asarray(z0, dtype=np.float64), -1.0, 1.0)
+    g, h = np.empty(n), np.empty((n, n))
+    gn, hn = np.empty(n), np.empty((n, n))
     d = np.empty(n)
-    lo = np.empty(n)
-    hi = np.empty(n)
-    zn = np.empty(n)
-    f, _ = objective_gn(z, prob, g, h)
+    f, _ = objective_gn(z, prob, True, g, h)
     nfev = 1
     mu = 0.0
     status = ITERATION_LIMIT
@@ -189,33 +219,12 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
         if it >= max_iter:
             break
         it += 1
-        diag = 0.0
-        for i in range(n):
-            diag += h[i, i]
-        mu_floor = 1e-6 * max(diag / n, 1e-6)
-        # Levenberg damping mu, raised until H + mu I is positive definite (the model's
-        # second-order curvature term can make H indefinite): Nocedal & Wright, Alg. 3.3.
-        for _ in range(80):
-            for r in range(n):
-                for c in range(n):
-                    b[r, c] = h[r, c]
-                b[r, r] += mu
-            if _positive_definite(b, low):
-                break
-            mu = max(4.0 * mu, mu_floor)
-        for r in range(n):
-            lo[r] = -1.0 - z[r]
-            hi[r] = 1.0 - z[r]
-            d[r] = 0.0
-        if box_qp(b, g, lo, hi, d, 50) < 0:
-            mu = max(10.0 * mu, mu_floor * 1e3)
+        ok, mu, slope, pred = newton_step(z, g, h, mu, d)
+        if not ok:
             continue
-        slope = 0.0
-        for i in range(n):
-            slope += g[i] * d[i]
-            zn[i] = min(max(z[i] + d[i], -1.0), 1.0)
-        pred = -_qp_value(h, g, d)  # reduction the undamped model predicts
-        fn, _ = objective_gn(zn, prob, gn, hn)
+        mu_floor = 1e-6 * max(float(np.trace(h)) / n, 1e-6)
+        zn = np.clip(z + d, -1.0, 1.0)
+        fn, _ = objective_gn(zn, prob, True, gn, hn)
         nfev += 1
         if math.isfinite(fn) and fn <= f + 1e-4 * slope:
             rho = (f - fn) / pred if pred > 0.0 else 0.0
@@ -226,26 +235,19 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
             # The slope at the new point tells the curvature of J along d. Where the model
             # overestimates it (its step is too short, e.g. at a crawl, where the dynamics'
             # own curvature matters), one extrapolated trial at the secant minimiser.
-            slope1 = 0.0
-            for i in range(n):
-                slope1 += gn[i] * d[i]
+            slope1 = float(gn @ d)
             curv = slope1 - slope
-            if slope1 < 0.0 and curv > 0.0:
-                alpha = min(-slope / curv, 4.0)
-                if alpha > 1.5:
-                    for i in range(n):
-                        d[i] = min(max(z[i] + alpha * d[i], -1.0), 1.0)  # trial point
-                    fx, _ = objective_gn(d, prob, g, h)
-                    nfev += 1
-                    if math.isfinite(fx) and fx < fn:
-                        z, d = d, z
-                        f = fx
-                        pg = projected_gradient(z, g)
-                        continue
-            z, zn = zn, z
+            if slope1 < 0.0 and curv > 0.0 and -slope / curv > 1.5:
+                zx = np.clip(z + min(-slope / curv, 4.0) * d, -1.0, 1.0)
+                fx, _ = objective_gn(zx, prob, True, g, h)
+                nfev += 1
+                if math.isfinite(fx) and fx < fn:
+                    z, f = zx, fx
+                    pg = projected_gradient(z, g)
+                    continue
+            z, f = zn, fn
             g, gn = gn, g
             h, hn = hn, h
-            f = fn
             pg = projected_gradient(z, g)
             continue
         # The full step failed: backtrack on J alone, then take the model at the new point.
@@ -254,9 +256,8 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
         alpha = 0.5
         accepted = False
         for _ in range(12):
-            for i in range(n):
-                zn[i] = z[i] + alpha * d[i]
-            fn, _, _ = objective(zn, prob, False)
+            zn = z + alpha * d
+            fn, _ = objective_gn(zn, prob, False, gn, hn)
             nfev += 1
             if math.isfinite(fn) and fn <= f + 1e-4 * alpha * slope:
                 accepted = True
@@ -269,8 +270,8 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
                 break
             mu = max(10.0 * mu, mu_floor * 1e3)
             continue
-        f, _ = objective_gn(zn, prob, g, h)
+        f, _ = objective_gn(zn, prob, True, g, h)
         nfev += 1
-        z, zn = zn, z
+        z = zn
         pg = projected_gradient(z, g)
-    return z, f, it, nfev, status, pg
+    return z, float(f), it, nfev, status, float(pg)

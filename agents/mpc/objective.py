@@ -111,7 +111,7 @@ def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
     return total, grad, terms
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _add_outer(hess: np.ndarray, sens: np.ndarray, a: np.ndarray, weight: float, ncols: int,
                tmp: np.ndarray) -> None:
     """hess += weight * b b^T with b = sens^T a (only the first ``ncols`` entries of b can be
@@ -128,7 +128,7 @@ def _add_outer(hess: np.ndarray, sens: np.ndarray, a: np.ndarray, weight: float,
                 hess[r, c] += wr * tmp[c]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _add_sandwich(hess: np.ndarray, sens: np.ndarray, k3: np.ndarray, weight: float,
                   ncols: int, tmp: np.ndarray) -> None:
     """hess += weight * S^T K S with K (3, 3) over the states (v_l, v_c, omega)."""
@@ -147,10 +147,14 @@ def _add_sandwich(hess: np.ndarray, sens: np.ndarray, k3: np.ndarray, weight: fl
 
 
 @nb.njit(cache=True)
-def objective_gn(z: np.ndarray, prob: MPCProblem, grad: np.ndarray, hess: np.ndarray
-                 ) -> tuple[float, np.ndarray]:
-    """J(z) and its terms; writes dJ/dz into ``grad`` (2M,) and the Gauss-Newton model of
-    d^2J/dz^2 into ``hess`` (2M, 2M).
+def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.ndarray,
+                 hess: np.ndarray) -> tuple[float, np.ndarray]:
+    """J(z) and its terms [eff, fol, per, col, min_eta]; with ``want_model``, also writes
+    dJ/dz into ``grad`` (2M,) and the Gauss-Newton model of d^2J/dz^2 into ``hess`` (2M, 2M)
+    (without, J alone: the line search's trial points and the policy's evaluations).
+
+    One kernel for both on purpose: each compiled entry point re-optimises the whole cost,
+    dynamics and geometry tree, so a second one would double the first-use compile time.
 
     With S_n = dx_n/dz the sensitivity of sample n (exact, by the forward recursion
     S_{i+1} = (I + T df/dx) S_i + T df/du du/dz, the v_l clamp zeroing its row):
@@ -180,10 +184,11 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, grad: np.ndarray, hess: np.nda
     eff = effort_cost(u, prob.prev_delta, cp, gu)
     hu = np.empty((nz, nz))
     effort_hessian(m, cp, hu)
-    for r in range(nz):
-        grad[r] = gu[r // 2, r % 2] * scale[r % 2]
-        for c in range(nz):
-            hess[r, c] = hu[r, c] * scale[r % 2] * scale[c % 2]
+    if want_model:
+        for r in range(nz):
+            grad[r] = gu[r // 2, r % 2] * scale[r % 2]
+            for c in range(nz):
+                hess[r, c] = hu[r, c] * scale[r % 2] * scale[c % 2]
     n_t = prob.t_heading.shape[0]
     sens = np.zeros((6, nz))
     nxt = np.zeros((6, nz))
@@ -204,34 +209,37 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, grad: np.ndarray, hess: np.nda
         blk = i // block_len
         ncols = 2 * (blk + 1)  # later blocks have not acted yet: their columns stay zero
         x = states[i]
-        derivative_jacobian(x, u[blk], params, jx, ju)
+        if want_model:
+            derivative_jacobian(x, u[blk], params, jx, ju)
         states[i + 1, :] = euler_step(x, u[blk], params, dt)
-        for r in range(6):
-            for c in range(ncols):
-                acc = 0.0
-                for k in range(6):
-                    acc += jx[r, k] * sens[k, c]
-                nxt[r, c] = sens[r, c] + dt * acc
-            for j in range(2):
-                nxt[r, 2 * blk + j] += dt * ju[r, j] * scale[j]
-        if states[i + 1, VL] == 0.0:
-            for c in range(ncols):
-                nxt[VL, c] = 0.0  # the v_l >= 0 clamp was active
-        sens, nxt = nxt, sens
+        if want_model:
+            for r in range(6):
+                for c in range(ncols):
+                    acc = 0.0
+                    for k in range(6):
+                        acc += jx[r, k] * sens[k, c]
+                    nxt[r, c] = sens[r, c] + dt * acc
+                for j in range(2):
+                    nxt[r, 2 * blk + j] += dt * ju[r, j] * scale[j]
+            if states[i + 1, VL] == 0.0:
+                for c in range(ncols):
+                    nxt[VL, c] = 0.0  # the v_l >= 0 clamp was active
+            sens, nxt = nxt, sens
         if (i + 1) % every:
             continue
         n = (i + 1) // every
         s = states[i + 1]
-        gs[:] = 0.0
         tracking_residuals(s, cp, res, dres)
-        for k in range(N_RESIDUALS):
-            for j in range(6):
-                gs[j] += 2.0 * res[k] * dres[k, j]
-            _add_outer(hess, sens, dres[k], 2.0, ncols, tmp)
-        curvature_residual_hessian(s, cp, k3)
-        _add_sandwich(hess, sens, k3, 2.0 * res[1], ncols, tmp3)
         fol += res[0] * res[0] + res[1] * res[1]
         per += res[2] * res[2] + res[3] * res[3]
+        if want_model:
+            gs[:] = 0.0
+            for k in range(N_RESIDUALS):
+                for j in range(6):
+                    gs[j] += 2.0 * res[k] * dres[k, j]
+                _add_outer(hess, sens, dres[k], 2.0, ncols, tmp)
+            curvature_residual_hessian(s, cp, k3)
+            _add_sandwich(hess, sens, k3, 2.0 * res[1], ncols, tmp3)
         w = k6 * prob.col_w[n - 1]
         for j in range(n_t):
             e = collision_eta(s, prob.t_means[j, n, 0], prob.t_means[j, n, 1],
@@ -240,16 +248,17 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, grad: np.ndarray, hess: np.nda
             h, dh = barrier(e, cp[C_P], cp[C_C], cp[C_D])
             col += w * h
             min_eta = min(min_eta, e)
-            if dh != 0.0:
+            if want_model and dh != 0.0:
                 for q in range(6):
                     gs[q] += w * dh * de[q]
                 d2h = barrier_curvature(e, cp[C_P], cp[C_C], cp[C_D])
                 if d2h > 0.0:
                     _add_outer(hess, sens, de, w * d2h, ncols, tmp)
-        for c in range(ncols):
-            acc = 0.0
-            for k in range(6):
-                acc += sens[k, c] * gs[k]
-            grad[c] += acc
+        if want_model:
+            for c in range(ncols):
+                acc = 0.0
+                for k in range(6):
+                    acc += sens[k, c] * gs[k]
+                grad[c] += acc
     total = eff + fol + per + col
     return total, np.array([eff, fol, per, col, min_eta])

@@ -13,7 +13,7 @@ import numpy as np
 
 
 class MPCProblem(NamedTuple):
-    """One receding-horizon problem: min_z J(z) over z in [-1, 1]^(2M) (SPEC section 4)."""
+    """One receding-horizon problem: min_z J(z), eq (14), over z in [-1, 1]^(2M)."""
 
     x0: np.ndarray  # (6,) observed ego state [v_l, v_c, omega, x, y, theta]
     params: np.ndarray  # vehicle parameters, merge_env.dynamics.VehicleParams.as_array()

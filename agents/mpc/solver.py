@@ -21,7 +21,7 @@ from scipy.optimize import minimize
 
 from agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
 from agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
-from agents.mpc.objective import objective
+from agents.mpc.objective import objective, objective_gn
 from agents.mpc.problem import MPCProblem
 
 
@@ -140,8 +140,10 @@ def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float,
 
 
 def evaluate(z: np.ndarray, prob: MPCProblem) -> tuple[float, np.ndarray]:
-    """J(z) and its terms [eff, fol, per, col, min_eta]; fills ``prob.states``."""
-    f, _, terms = objective(np.ascontiguousarray(z, dtype=np.float64), prob, False)
+    """J(z) and its terms [eff, fol, per, col, min_eta]; fills ``prob.states``. (Through the
+    Newton kernel without its model: the default solver's only compiled entry point.)"""
+    f, terms = objective_gn(np.ascontiguousarray(z, dtype=np.float64), prob, False,
+                            np.empty(0), np.empty((0, 0)))
     return f, terms
 
 
