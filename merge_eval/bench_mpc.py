@@ -93,7 +93,7 @@ def replay_solvers(records: list, config: MPCConfig, solvers: list[str],
     the load of a shared machine falls on all alike). Per solver: the figures of
     :func:`_solve_figures` and the final cost relative to the best any solver found,
     (J - J_best) / max(|J_best|, 1). With ``reference``, an untimed tight Newton solve
-    (200 iterations, gtol 1e-9) joins the best-found pool."""
+    (200 iterations, gtol 1e-9, 200 failed steps) joins the best-found pool."""
     from agents.mpc.solver import make_solver
 
     problems = [(r.problem.copy(), r.warm_start.copy()) for r in records
@@ -101,7 +101,8 @@ def replay_solvers(records: list, config: MPCConfig, solvers: list[str],
     built = {name: make_solver(name, config) for name in solvers}
     pool = dict(built)
     if reference:
-        tight = dataclasses.replace(config, newton=NewtonSettings(max_iterations=200, gtol=1e-9))
+        tight = dataclasses.replace(config, newton=NewtonSettings(
+            max_iterations=200, gtol=1e-9, max_failed_steps=200))
         pool["reference"] = make_solver("newton", tight)
     raw: dict[str, dict[str, list]] = {
         name: {"t": [], "it": [], "conv": [], "pg": [], "cost": []} for name in pool}

@@ -29,6 +29,8 @@ def test_unknown_key_is_named() -> None:
     ("newton", {"gtol": 0.0}, r"mpc.newton.gtol must be a finite number in \(0.0, 1.0\]"),
     ("newton", {"max_iterations": 0},
      r"mpc.newton.max_iterations must be an integer in \[1, 10000\]"),
+    ("newton", {"max_failed_steps": 0},
+     r"mpc.newton.max_failed_steps must be an integer in \[1, 10000\]"),
     ("bfgs", {"ftol": 2.0}, r"mpc.bfgs.ftol must be a finite number in \(0.0, 1.0\]"),
     ("newton", {"gtl": 1e-3}, r"mpc.newton.gtl.*unknown key"),
     ("brake_force", 100.0, r"brake_force must be a finite number in \[-14000.0, 0.0\]"),

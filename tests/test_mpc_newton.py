@@ -204,7 +204,7 @@ def test_newton_converges_to_the_tolerance(policy: MPCPolicy, x0: list[float]) -
     prob = policy._problem(np.array(x0), TARGETS[1:], 0.0)
     z0 = policy._initial_guess()
     f0, _, _ = objective(z0, prob, False)
-    z, f, it, nfev, status, pg = newton_solve(z0, prob, 60, 1e-6)
+    z, f, it, nfev, status, pg = newton_solve(z0, prob, 60, 1e-6, 1000)
     assert status == 0 and pg <= 1e-6 and 1 <= it <= 60 and nfev >= it
     assert np.all(np.abs(z) <= 1.0) and f < f0
     _, g, _ = objective(z, prob, True)

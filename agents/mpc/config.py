@@ -38,10 +38,14 @@ class NewtonSettings:
     # Converged when the projected gradient ||z - P(z - dJ/dz)||_inf, the first-order KKT
     # residual of the box problem on the normalised inputs z in [-1, 1]^2M, is at most this.
     gtol: float = 1.0e-4
+    # Stop (not converged) after this many consecutive rejected full steps: z sits on a kink
+    # or jump of J, where no step reaches gtol (docs/mpc-solver.md).
+    max_failed_steps: int = 8
 
     def __post_init__(self) -> None:
         _check_int("max_iterations", self.max_iterations, 1, 10000)
         _check("gtol", self.gtol, 0.0, 1.0, lo_open=True)
+        _check_int("max_failed_steps", self.max_failed_steps, 1, 10000)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Projected Gauss-Newton for the MPC problem, min J(z) on [-1, 1]^n, compiled.
+"""Projected Gauss-Newton for the MPC problem, min J(z) on [-1, 1]^n (``solver: newton``).
 
 Each iteration builds the Gauss-Newton model of :func:`agents.mpc.objective.objective_gn`
 (exact gradient, Hessian model from forward sensitivities), solves the box-constrained QP
@@ -23,7 +23,7 @@ from agents.mpc.objective import objective_gn
 from agents.mpc.problem import MPCProblem
 
 # The small kernels below are inlined into newton_step (numba IR inlining): compiled and linked
-# as separate functions they cost ~2 s more on first use.
+# as separate functions they cost ~0.6 s more CPU on first use (measured).
 
 # Status codes of :func:`newton_solve`.
 CONVERGED, ITERATION_LIMIT, STALLED = 0, 2, 3
@@ -190,13 +190,13 @@ def newton_step(z: np.ndarray, g: np.ndarray, h: np.ndarray, mu: float, d: np.nd
     return True, mu, slope, -_qp_value(h, g, d)
 
 
-def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
-                 ) -> tuple[np.ndarray, float, int, int, int, float]:
+def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float,
+                 max_failures: int) -> tuple[np.ndarray, float, int, int, int, float]:
     """Projected Gauss-Newton from ``z0`` (clipped to the box).
 
     Returns (z, J, iterations, evaluations, status, projected gradient) with status
-    CONVERGED (projected gradient <= gtol), ITERATION_LIMIT, or STALLED (no decrease found
-    even with heavy damping: the model and J disagree below rounding).
+    CONVERGED (projected gradient <= gtol), ITERATION_LIMIT, or STALLED (more than
+    ``max_failures`` consecutive full steps rejected, or no decrease even with heavy damping).
 
     The loop is Python around compiled kernels: compiling it would re-optimise the whole
     cost tree into it once more (about twice the first-use compile time) to save ~10 us per
@@ -211,6 +211,7 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
     mu = 0.0
     status = ITERATION_LIMIT
     it = 0
+    failures = 0  # consecutive rejected full steps
     pg = projected_gradient(z, g)
     while True:
         if pg <= gtol:
@@ -227,6 +228,7 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
         fn, _ = objective_gn(zn, prob, True, gn, hn)
         nfev += 1
         if math.isfinite(fn) and fn <= f + 1e-4 * slope:
+            failures = 0
             rho = (f - fn) / pred if pred > 0.0 else 0.0
             if rho > 0.75:
                 mu = 0.0 if mu <= mu_floor else mu / 4.0
@@ -250,7 +252,14 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float
             h, hn = hn, h
             pg = projected_gradient(z, g)
             continue
-        # The full step failed: backtrack on J alone, then take the model at the new point.
+        # The full step failed. Repeatedly so, the model is wrong at every scale it is tried
+        # on: z sits on a kink or jump of J (region switches, max(0, .)), where no step
+        # reaches the tolerance; stop rather than spend the cap on line searches.
+        failures += 1
+        if failures > max_failures:
+            status = STALLED
+            break
+        # Backtrack on J alone, then take the model at the new point.
         # (Plain halving: on the benchmark's problems it keeps larger steps, and converges
         # more often, than a quadratic interpolation of J along d.)
         alpha = 0.5

@@ -172,7 +172,7 @@ def _result(z: np.ndarray, f: float, it: int, nfev: int, status: str, converged:
 
 
 NEWTON_STATUS = {0: "converged: projected gradient <= gtol", 2: "stopped: iteration limit",
-                 3: "stopped: no decrease (rounding)"}
+                 3: "stopped: repeated step failures (kink of J)"}
 
 
 class NewtonSolver:
@@ -186,7 +186,8 @@ class NewtonSolver:
     def solve(self, prob: MPCProblem, z0: np.ndarray) -> SolveResult:
         s = self.settings
         z, f, it, nfev, status, pg = newton_solve(np.ascontiguousarray(z0, dtype=np.float64),
-                                                  prob, s.max_iterations, s.gtol)
+                                                  prob, s.max_iterations, s.gtol,
+                                                  s.max_failed_steps)
         return _result(z, f, it, nfev, NEWTON_STATUS[status], status == CONVERGED, pg)
 
 

@@ -63,6 +63,7 @@ newton:
   max_iterations: 30     # cap (median 8-9 used on the benchmark problems, p95 18)
   gtol: 1.0e-4           # converged: ||z - P(z - dJ/dz)||_inf <= gtol (box KKT residual, z in
                          # [-1, 1]^16; 1e-4 of z is 1.1 N and 1e-4 rad)
+  max_failed_steps: 8    # stop after 8 rejected full steps in a row (z on a kink of J)
 bfgs:                    # settings of "bfgs" and the scipy solvers
   max_iterations: 40
   ftol: 1.0e-7           # stop when an iteration cuts J by less than this fraction
