@@ -128,7 +128,7 @@ def test_barrier_curvature_is_the_derivative_of_its_slope() -> None:
     for eta in (0.05, 0.3, 0.5, 0.9, 1.0, 1.7, 3.0, 8.0):
         fd = (barrier(eta + 1e-7, p, c, d)[1] - barrier(eta - 1e-7, p, c, d)[1]) / 2e-7
         assert barrier_curvature(eta, p, c, d) == pytest.approx(fd, rel=1e-5)
-    # Not convex everywhere (h'' < 0 around eta ~ 0.6-1 for these P, c, d): the Newton model
+    # Not convex everywhere (h'' < 0 for eta in (0.73, 1.05) with these P, c, d): the model
     # keeps max(h'', 0), see test_gauss_newton_model_is_built_from_exact_pieces.
     assert barrier_curvature(0.9, p, c, d) < 0.0 < barrier_curvature(1.7, p, c, d)
 

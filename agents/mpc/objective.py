@@ -165,7 +165,7 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
       2 r_1 S^T (d^2 r_1 / ds^2) S over (v_l, v_c, omega) (cost.curvature_residual_hessian);
     * barrier (22), w h(eta): w max(h''(eta), 0) (S^T d eta)(S^T d eta)^T, the barrier's
       exact second derivative along the sensitivity (h is not convex everywhere: around
-      eta ~ 0.6-1 with the paper config's P, c, d, h'' < 0 and that part is dropped).
+      eta in (0.73, 1.05) with the paper config's P, c, d, h'' < 0 and that part is dropped).
 
     Dropped: the other residuals' second-order terms, w h'(eta) S^T (d^2 eta/ds^2) S, and
     the second derivatives of the dynamics. The r_1 term can make the model indefinite:
