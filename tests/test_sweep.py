@@ -37,7 +37,7 @@ def test_shipped_random_search_is_valid() -> None:
     spec = load_sweep(ROOT / "configs" / "sweeps" / "mpc-barrier.yaml")
     points = spec.points()
     assert spec.search == "random" and len(points) == 24
-    assert {p["solver"] for p in points} <= {"projected-bfgs", "scipy-lbfgsb"}
+    assert {p["solver"] for p in points} <= {"newton", "bfgs"}
 
 
 @pytest.mark.parametrize(("body", "message"), [

@@ -15,4 +15,4 @@ grid:
   barrier_d: [0.01, 0.1, 1.0]           # d: its shape near c
   w_col: [0.5, 1.0, 2.0]                # w6 on the barrier
   w_dist: [10.0, 50.0]                  # w3 on the distance to the centre line
-  solver: [projected-bfgs, scipy-lbfgsb]
+  solver: [newton, bfgs]
