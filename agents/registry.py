@@ -1,4 +1,5 @@
-"""Build any policy from a short spec: ``mpc``, ``rule``, ``idle``, ``random`` or a model path.
+"""Build any policy from a short spec: ``mpc``, ``rule``, ``idle``, ``random``, a shipped RL
+model by name (``ppo``, ``sac``: ``models/NAME.zip``, found in a wheel too) or a model path.
 
 ``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
 ``mpc:paper-merge``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
@@ -12,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from agents.base import Policy
+from merge_env.resources import shipped_model, shipped_model_names
 from merge_env.road_map import RoadMap
 
 POLICY_NAMES = ("mpc", "rule", "idle", "random")
@@ -31,7 +33,7 @@ def _mpc_config_of(spec: str) -> str | None:
 
 def check_policy_spec(spec: str) -> None:
     """Raise ValueError naming ``spec`` if it is neither a known policy nor an existing file."""
-    if spec in POLICY_NAMES:
+    if spec in POLICY_NAMES or shipped_model(spec) is not None:
         return
     if spec.startswith("mpc:"):
         from agents.mpc import load_mpc_config
@@ -42,7 +44,8 @@ def check_policy_spec(spec: str) -> None:
         if not Path(spec).exists():
             raise ValueError(f"policy model file not found: {spec}")
         return
-    raise ValueError(f"unknown policy {spec!r} (allowed: {', '.join(POLICY_NAMES)} "
+    names = ", ".join((*POLICY_NAMES, *shipped_model_names()))
+    raise ValueError(f"unknown policy {spec!r} (allowed: {names} "
                      "or a path to a trained RL model)")
 
 
@@ -67,11 +70,12 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0) -> Policy:
         return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec))
     from agents.rl import load_rl_policy
 
-    return load_rl_policy(spec)
+    shipped = shipped_model(spec)
+    return load_rl_policy(str(shipped) if shipped is not None else spec)
 
 
 def policy_label(spec: str) -> str:
     """Short name for tables and legends (a model path becomes its file stem)."""
-    if spec in POLICY_NAMES or spec.startswith("mpc:"):
+    if spec in POLICY_NAMES or spec.startswith("mpc:") or shipped_model(spec) is not None:
         return spec
     return Path(spec).stem

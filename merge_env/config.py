@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -19,16 +18,9 @@ from typing import Any, TypeVar
 import yaml
 
 from merge_env.dynamics import VehicleParams
+from merge_env.resources import config_dir
 
 T = TypeVar("T")
-
-
-def config_dir() -> Path:
-    """``configs/`` of the repository (override with the MERGE_ENV_CONFIGS variable)."""
-    env = os.environ.get("MERGE_ENV_CONFIGS")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parent.parent / "configs"
 
 
 def _require(ok: bool, name: str, allowed: str, value: Any) -> None:

@@ -1,0 +1,77 @@
+"""The wheel carries configs/ and the shipped models, and lookups find them from any directory."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+from agents.registry import check_policy_spec, policy_label
+from merge_env import resources
+from merge_env.config import load_scenario, scenario_names
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_lookup_prefers_the_override_then_the_packaged_copy(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv("MERGE_ENV_CONFIGS", raising=False)
+    assert resources.config_dir() == ROOT / "configs"  # a source checkout: no _data
+    fake_pkg = tmp_path / "merge_env"
+    (fake_pkg / "_data" / "configs" / "scenarios").mkdir(parents=True)
+    monkeypatch.setattr(resources, "_PACKAGE_DIR", fake_pkg)
+    assert resources.config_dir() == fake_pkg / "_data" / "configs"
+    monkeypatch.setenv("MERGE_ENV_CONFIGS", str(tmp_path / "mine"))
+    assert resources.config_dir() == tmp_path / "mine"
+
+
+def test_override_variable_selects_another_configs_tree(tmp_path, monkeypatch) -> None:
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / "scenarios" / "only-one.yaml").write_text("name: only-one\n", encoding="utf-8")
+    monkeypatch.setenv("MERGE_ENV_CONFIGS", str(tmp_path))
+    assert scenario_names() == ["only-one"]
+    assert load_scenario("only-one").name == "only-one"
+
+
+def test_shipped_models_have_names() -> None:
+    assert resources.shipped_model_names() == ["ppo", "sac"]
+    check_policy_spec("ppo")
+    assert policy_label("sac") == "sac"
+    assert resources.shipped_model("nope") is None
+
+
+def test_lookups_work_from_another_directory(tmp_path) -> None:
+    code = ("from merge_env.config import scenario_names; from agents.mpc import load_mpc_config;"
+            "from merge_env.resources import shipped_model_names;"
+            "load_mpc_config(); print(scenario_names(), shipped_model_names())")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("MERGE_ENV_CONFIGS", None)
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, check=True,
+                         capture_output=True, text=True).stdout
+    assert "paper-1" in out and "'ppo'" in out
+
+
+def _can_build_here() -> bool:
+    """setuptools >= 70.1 builds wheels itself: no isolated build environment needed."""
+    try:
+        import setuptools
+    except ImportError:
+        return False
+    return tuple(int(p) for p in setuptools.__version__.split(".")[:2]) >= (70, 1)
+
+
+def test_wheel_carries_every_config_and_shipped_model(tmp_path) -> None:
+    isolation = [] if not _can_build_here() else ["--no-build-isolation"]
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", *isolation, "-q", "-w",
+                    str(tmp_path), str(ROOT)], check=True, capture_output=True)
+    (wheel,) = tmp_path.glob("merge_env-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    wanted = [f"merge_env/_data/configs/{p.relative_to(ROOT / 'configs').as_posix()}"
+              for p in (ROOT / "configs").rglob("*.yaml")]
+    for suffix in resources.MODEL_SUFFIXES:
+        wanted += [f"merge_env/_data/models/{p.name}" for p in (ROOT / "models").glob(f"*{suffix}")]
+    assert len(wanted) >= 14
+    missing = [w for w in wanted if w not in names]
+    assert not missing, missing
+    assert not [n for n in names if n.endswith((".csv", ".eval-random.json"))]
