@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import sys
 
-from merge_eval.cli import main
+from merge_eval.cli import run
 
 if __name__ == "__main__":
-    sys.exit(main(["train", *sys.argv[1:]]))
+    sys.argv[1:1] = ["train"]
+    run()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 COMMAND_MODULES = (
@@ -38,17 +39,54 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from merge_env import interrupt
+
+    # Ctrl-C must also stop numba-compiled loops (merge_env/interrupt.py).
+    restore = interrupt.install()
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except CliError as exc:
         print(f"merge-env: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("merge-env: interrupted", file=sys.stderr)
-        return 130
+        interrupt.clear()
+        interrupt.report()
+        _stop_children()
+        return interrupt.EXIT_CODE
+    finally:
+        restore()
+
+
+def _stop_children(timeout_s: float = 1.0) -> None:
+    """Terminate the worker processes this run started (whatever pool started them), so that
+    an interrupted run exits now instead of waiting at exit for workers that ignore SIGINT."""
+    mp = sys.modules.get("multiprocessing")
+    if mp is None:
+        return
+    children = mp.active_children()
+    for child in children:
+        child.terminate()
+    for child in children:
+        child.join(timeout_s)
+        if child.is_alive():
+            child.kill()
+
+
+def run() -> None:
+    """The ``merge-env`` script: :func:`main`, then exit. After Ctrl-C it exits at once (the
+    results are written atomically or not at all), skipping an interpreter teardown that took
+    over a second on a loaded machine."""
+    from merge_env.interrupt import EXIT_CODE
+
+    code = main()
+    if code == EXIT_CODE:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

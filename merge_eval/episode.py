@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from merge_env import geometry as geo
+from merge_env import interrupt
 
 # Deterministic fields of an episode record, in the order they are written: a function of the
 # policy, the scenario and the seed only (docs/evaluation.md).
@@ -90,6 +91,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     terminated = truncated = False
     reward_sum = 0.0
     while not (terminated or truncated):
+        interrupt.check()  # a Ctrl-C deferred out of compiled code stops here
         t0 = time.perf_counter()
         action, _ = policy.predict(obs, state=None, episode_start=episode_start,
                                    deterministic=True)

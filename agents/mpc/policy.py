@@ -47,6 +47,7 @@ from agents.mpc.cost import (
 )
 from agents.mpc.solver import SOLVERS, SolveResult, evaluate, objective
 from merge_env import geometry as geo
+from merge_env import interrupt
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import decode_observation
 from merge_env.road_map import RoadMap
@@ -205,6 +206,7 @@ class MPCPolicy(Policy):
         return _Slot()
 
     def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        interrupt.check()  # a Ctrl-C deferred out of the compiled objective stops here
         if slot is None:
             slot = _Slot()
         cfg = self.config
@@ -223,6 +225,7 @@ class MPCPolicy(Policy):
         except SolverFailure as exc:
             return self._fallback(slot, args, str(exc), time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001 - any solver crash must not stop the car
+            interrupt.check()  # ... but a Ctrl-C that surfaced as an error must
             return self._fallback(slot, args, f"solver error: {type(exc).__name__}: {exc}",
                                   time.perf_counter() - t0)
         slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
