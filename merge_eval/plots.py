@@ -36,6 +36,7 @@ from merge_env.traffic import (  # noqa: E402
     predict_gaussian,
 )
 from merge_eval.episode import Trace  # noqa: E402
+from merge_eval.io import atomic_output  # noqa: E402
 
 ROAD_COLOUR = "#d9d9d9"
 EGO_COLOUR = "#e6b800"
@@ -87,9 +88,11 @@ def _ellipse(ax: plt.Axes, x: float, y: float, a: float, b: float, angle: float,
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    try:
+        with atomic_output(path) as tmp:  # an interrupted run leaves no half-written PNG
+            fig.savefig(tmp, dpi=DPI)
+    finally:
+        plt.close(fig)
     return path
 
 
