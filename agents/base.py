@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from merge_env.observation import non_finite_fields
 from merge_env.road_map import RoadMap
 
 
@@ -23,6 +24,9 @@ class Policy(ABC):
     """Base class: batching, episode starts and the SB3 signature."""
 
     name = "policy"
+    # A NaN/inf observation is a ValueError naming the entries; a policy that degrades safely
+    # on one instead (the MPC brakes and flags it) sets this False and checks it itself.
+    rejects_invalid_observation = True
 
     def __init__(self, road_map: RoadMap | None = None) -> None:
         self.road_map = road_map or RoadMap()
@@ -40,6 +44,20 @@ class Policy(ABC):
         """Forget every environment's internal state."""
         self._slots.clear()
 
+    def check_observation(self, obs: np.ndarray) -> None:
+        """Raise ValueError naming the observation's non-finite entries, if any."""
+        bad = non_finite_fields(obs)
+        if bad:
+            raise ValueError(f"{self.name}: the observation has non-finite entries: "
+                             f"{', '.join(bad)}")
+
+    def check_action(self, action: np.ndarray) -> np.ndarray:
+        """The action as float64 (2,); RuntimeError if it is the wrong shape or not finite."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise RuntimeError(f"{self.name} produced an invalid action {a!r}")
+        return a
+
     def predict(
         self,
         observation: np.ndarray,
@@ -56,9 +74,9 @@ class Policy(ABC):
         for i, o in enumerate(batch):
             if starts[i] or i not in self._slots:
                 self._slots[i] = self.new_slot()
-            a = np.asarray(self.act(o, self._slots[i]), dtype=np.float64)
-            if a.shape != (2,) or not np.all(np.isfinite(a)):
-                raise RuntimeError(f"{self.name} produced an invalid action {a!r}")
+            if self.rejects_invalid_observation:
+                self.check_observation(o)
+            a = self.check_action(self.act(o, self._slots[i]))
             # Not clipped here: the env clips and counts it (input_bound_violations).
             actions[i] = a
         return (actions[0] if single else actions), state

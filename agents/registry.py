@@ -33,7 +33,12 @@ def _mpc_config_of(spec: str) -> str | None:
 
 def check_policy_spec(spec: str) -> None:
     """Raise ValueError naming ``spec`` if it is neither a known policy nor an existing file."""
-    if spec in POLICY_NAMES or shipped_model(spec) is not None:
+    if spec in POLICY_NAMES:
+        return
+    if shipped_model(spec) is not None:
+        from agents.rl import require_rl_extra
+
+        require_rl_extra(f"the shipped model {spec!r}")
         return
     if spec.startswith("mpc:"):
         from agents.mpc import load_mpc_config
@@ -43,6 +48,9 @@ def check_policy_spec(spec: str) -> None:
     if is_model_path(spec):
         if not Path(spec).exists():
             raise ValueError(f"policy model file not found: {spec}")
+        from agents.rl import require_rl_extra
+
+        require_rl_extra(f"the RL model {spec!r}")  # MissingExtraError (an ImportError)
         return
     names = ", ".join((*POLICY_NAMES, *shipped_model_names()))
     raise ValueError(f"unknown policy {spec!r} (allowed: {names} "

@@ -8,7 +8,9 @@ A training run's ``RUN/best/model.zip`` with ``RUN/best/normalize.json`` loads t
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,32 @@ import numpy as np
 from agents.base import Policy
 
 ALGOS = ("ppo", "sac", "td3")
+RL_MODULES = ("torch", "stable_baselines3")  # what the [rl] extra provides for these agents
+
+
+class MissingExtraError(ImportError):
+    """An optional dependency group is not installed; the message names the extra."""
+
+
+def missing_rl_modules() -> list[str]:
+    """The [rl] extra's modules that cannot be imported here (found without importing them)."""
+    missing = []
+    for name in RL_MODULES:
+        if name in sys.modules:
+            if sys.modules[name] is None:  # import explicitly blocked
+                missing.append(name)
+        elif importlib.util.find_spec(name) is None:
+            missing.append(name)
+    return missing
+
+
+def require_rl_extra(what: str) -> None:
+    """Raise MissingExtraError naming the [rl] extra if its modules are not installed."""
+    missing = missing_rl_modules()
+    if missing:
+        raise MissingExtraError(
+            f"{what} needs the [rl] extra (missing: {', '.join(missing)}); install it with "
+            "pip install -c constraints.txt 'merge_env[rl]' (README: Installing PyTorch)")
 
 
 def normalization_path(model_path: str | Path) -> Path:
@@ -65,10 +93,15 @@ class RLPolicy(Policy):
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation)
+        for row in np.atleast_2d(obs):  # the base class's checks, before torch sees a NaN
+            self.check_observation(row)
         action, _ = self.model.predict(self.normalize(obs), state=None,
                                        episode_start=episode_start,
                                        deterministic=deterministic)
-        return np.asarray(action, dtype=np.float32), state
+        action = np.asarray(action, dtype=np.float32)
+        for row in np.atleast_2d(action):
+            self.check_action(row)
+        return action, state
 
 
 def load_rl_policy(path: str, device: str = "cpu", torch_threads: int | None = 1) -> RLPolicy:
@@ -92,6 +125,7 @@ def load_rl_policy(path: str, device: str = "cpu", torch_threads: int | None = 1
     algo = stats.get("algo")
     if algo not in ALGOS:
         raise ValueError(f"{str(norm)!r}: algo must be one of {list(ALGOS)}, got {algo!r}")
+    require_rl_extra(f"RL model {path!r}")
     import torch
     from stable_baselines3 import PPO, SAC, TD3
 

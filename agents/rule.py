@@ -31,14 +31,14 @@ import numpy as np
 from agents.base import Policy
 from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams
-from merge_env.observation import N_EGO, N_ROUTE, N_TARGET
+from merge_env.observation import EGO_INDEX, N_TARGET, ROUTE_INDEX, TARGET_INDEX, TARGETS_START
 from merge_env.road_map import RoadMap
 
-# Observation indices (merge_env.observation layout).
-_VL, _VC, _X, _Y, _TH = 0, 1, 3, 4, 5
-_DIST_C1 = N_EGO + 5  # route.dist_to_c1 = -s
-_T0 = N_EGO + N_ROUTE
-_T_PRESENT, _T_X, _T_Y, _T_VX = 0, 3, 4, 5
+# Observation indices, from the layout's owner (merge_env.observation).
+_VL, _VC, _X, _Y, _TH = (EGO_INDEX[k] for k in ("v_l", "v_c", "x", "y", "theta"))
+_DIST_C1 = ROUTE_INDEX["dist_to_c1"]  # = -s
+_T0 = TARGETS_START
+_T_PRESENT, _T_X, _T_Y, _T_VX = (TARGET_INDEX[k] for k in ("present", "x", "y", "vx"))
 
 
 @dataclass(frozen=True)

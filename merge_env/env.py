@@ -139,6 +139,7 @@ class RightTurnEnv(gym.Env):
         self._route_s = 0.0
         self._renderer = None
         self.overlay: dict[str, np.ndarray] = {}  # extra paths to draw (e.g. an MPC plan)
+        self._was_reset = False
         self._configure_scenario()
 
     # ------------------------------------------------------------------ scenario
@@ -197,6 +198,7 @@ class RightTurnEnv(gym.Env):
             self.scenario = load_scenario(options["scenario"])
             self._configure_scenario()
         self._ego = self._initial_ego()
+        self._was_reset = True
         self._targets = self._initial_targets()
         self._time, self._steps = 0.0, 0
         self.overlay = {}
@@ -208,7 +210,13 @@ class RightTurnEnv(gym.Env):
             self.render()
         return obs, info
 
+    def set_overlay(self, paths: dict[str, np.ndarray] | None) -> None:
+        """Paths to draw on the next frames, e.g. ``{"plan": xy}`` (K, 2); None clears them."""
+        self.overlay = dict(paths or {})
+
     def step(self, action):
+        if not self._was_reset:
+            raise RuntimeError("RightTurnEnv.step() called before reset(): call reset(seed=...)")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,), got {a.shape}")

@@ -48,7 +48,32 @@ TARGET_FIELDS = (
     ("heading", "rad", -math.pi, math.pi),
 )
 N_EGO, N_ROUTE, N_TARGET = len(EGO_FIELDS), len(ROUTE_FIELDS), len(TARGET_FIELDS)
+# Named indices, the one owner of the layout: EGO_INDEX["v_l"] and ROUTE_INDEX["dist_to_c1"]
+# index the observation; TARGET_INDEX["x"] is the offset inside a target slot, and slot k
+# starts at TARGETS_START + N_TARGET * k.
+EGO_INDEX = {f[0]: i for i, f in enumerate(EGO_FIELDS)}
+ROUTE_INDEX = {f[0]: N_EGO + i for i, f in enumerate(ROUTE_FIELDS)}
+TARGET_INDEX = {f[0]: i for i, f in enumerate(TARGET_FIELDS)}
+TARGETS_START = N_EGO + N_ROUTE
 CURVATURE_LOOKAHEAD = 5.0  # [m] along the route, for "curvature_ahead"
+
+
+def field_name(index: int) -> str:
+    """``ego.v_l``, ``route.dist_to_c1`` or ``target[k].x`` for an observation index."""
+    if not 0 <= index:
+        raise ValueError(f"index must be >= 0, got {index}")
+    if index < N_EGO:
+        return f"ego.{EGO_FIELDS[index][0]}"
+    if index < TARGETS_START:
+        return f"route.{ROUTE_FIELDS[index - N_EGO][0]}"
+    k, j = divmod(index - TARGETS_START, N_TARGET)
+    return f"target[{k}].{TARGET_FIELDS[j][0]}"
+
+
+def non_finite_fields(obs: np.ndarray) -> list[str]:
+    """Names of the observation's NaN/inf entries (empty if it is all finite)."""
+    bad = np.flatnonzero(~np.isfinite(np.asarray(obs, dtype=np.float64).reshape(-1)))
+    return [field_name(int(i)) for i in bad]
 
 
 def observation_size(n_slots: int) -> int:

@@ -8,15 +8,15 @@ import importlib
 import os
 import sys
 
+from merge_eval.errors import CliError
+
+__all__ = ["CliError", "build_parser", "main", "run"]
+
 COMMAND_MODULES = (
     "merge_eval.commands.benchmark",
     "merge_eval.commands.evaluate",
     "merge_eval.commands.train",
 )
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except CliError as exc:
+        print(f"merge-env: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # e.g. a result file that became unwritable during the run
         print(f"merge-env: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

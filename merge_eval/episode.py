@@ -102,7 +102,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.plans.append(_plan_of(policy))
             if frames:
                 # Drawn before the step, so the plan appears on the state it was computed from.
-                base.overlay = {"plan": tr.plans[-1]} if tr.plans[-1] is not None else {}
+                base.set_overlay({"plan": tr.plans[-1]} if tr.plans[-1] is not None else None)
                 tr.frames.append(env.render())
         t_env = time.perf_counter()
         obs, reward, terminated, truncated, info = env.step(action)
@@ -136,7 +136,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.v_cap.append(info["v_cap"])
             tr.region.append(int(info["region"]))
     if tr is not None and frames:
-        base.overlay = {}
+        base.set_overlay(None)
         tr.frames.append(env.render())  # the final state
     wall = time.perf_counter() - t_start
     policy_time = float(sum(compute))

@@ -76,3 +76,24 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def check_writable(path: str | Path, directory: bool = False) -> None:
+    """Raise ValueError naming ``path`` if a file (or, with ``directory``, files inside it)
+    could not be created there: checked before a long run, not after it. Nothing is created
+    but a temp file that is removed at once (missing parent directories are not made)."""
+    path = Path(path)
+    if not directory and path.is_dir():
+        raise ValueError(f"{str(path)!r} is a directory, give a file name")
+    base = path if directory else path.parent
+    existing = base if str(base) else Path(".")
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"cannot write {str(path)!r}: {str(existing)!r} is not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        raise ValueError(f"cannot write {str(path)!r}: {str(existing)!r} is not writable "
+                         f"({exc.strerror or exc})") from None

@@ -49,7 +49,7 @@ from agents.mpc.solver import SOLVERS, SolveResult, evaluate, objective
 from merge_env import geometry as geo
 from merge_env import interrupt
 from merge_env.dynamics import VehicleParams
-from merge_env.observation import decode_observation
+from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.road_map import RoadMap
 from merge_env.traffic import predict_gaussian
 
@@ -70,6 +70,7 @@ class LastSolve:
     fallback: bool = False
     fallback_reason: str | None = None
     predicted_min_eta: float = math.inf
+    invalid_observation: tuple[str, ...] = ()  # non-finite observation entries (then: brake)
 
 
 @dataclass
@@ -90,6 +91,7 @@ class MPCPolicy(Policy):
     """Huang & Panagou (2017) move-blocking NMPC; ``config`` is an MPCConfig or YAML path."""
 
     name = "mpc"
+    rejects_invalid_observation = False  # it brakes on a NaN observation and flags it (act)
 
     def __init__(self, road_map: RoadMap | None = None,
                  config: MPCConfig | str | Path | None = None,
@@ -213,6 +215,11 @@ class MPCPolicy(Policy):
         dec = decode_observation(obs, self.road_map.n_target_slots)
         x0 = dec.ego_state
         args = self._problem(x0, dec.targets, slot.prev_delta)
+        bad = non_finite_fields(obs)
+        if bad:
+            action = self._fallback(slot, args, f"non-finite observation: {', '.join(bad)}", 0.0)
+            self.last_solve.invalid_observation = tuple(bad)
+            return action
         if slot.plan is not None:
             z0 = self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
         else:

@@ -23,6 +23,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.set_defaults(func=_run_mpc)
 
 
+def _check_json(args: argparse.Namespace) -> None:
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable
+
+    if args.json:
+        try:  # before the benchmark runs
+            check_writable(args.json)
+        except ValueError as exc:
+            raise CliError(f"--json: {exc}") from None
+
+
 def _emit(result: dict, path: str | None) -> int:
     print(json.dumps(result, indent=2))
     if path:
@@ -32,14 +43,17 @@ def _emit(result: dict, path: str | None) -> int:
 
 def _run_env(args: argparse.Namespace) -> int:
     from merge_eval.bench_env import run_env_benchmark
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
     if args.steps < 100:
         raise CliError(f"--steps must be >= 100, got {args.steps}")
+    _check_json(args)
     return _emit(run_env_benchmark(steps=args.steps, seed=args.seed), args.json)
 
 
 def _run_mpc(args: argparse.Namespace) -> int:
     from merge_eval.bench_mpc import run_mpc_benchmark
+
+    _check_json(args)
 
     return _emit(run_mpc_benchmark(config=args.config), args.json)

@@ -71,7 +71,8 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
     """Validate before any work starts; returns the scenario's name."""
     from agents.registry import check_policy_spec
     from merge_env.config import load_scenario
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable
 
     if args.episodes < 1:
         raise CliError(f"--episodes must be >= 1, got {args.episodes}")
@@ -79,14 +80,17 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
-    for flag in ("json", "markdown"):
+    for flag in ("json", "markdown", "plots", "video"):
         target = getattr(args, flag, None)
-        if target is not None and Path(target).is_dir():
-            raise CliError(f"--{flag}: {target!r} is a directory, give a file name")
+        if target is not None:
+            try:  # before the run, not after it
+                check_writable(target, directory=flag in ("plots", "video"))
+            except ValueError as exc:
+                raise CliError(f"--{flag}: {exc}") from None
     for spec in policies:
         try:
             check_policy_spec(spec)
-        except ValueError as exc:
+        except (ImportError, ValueError) as exc:
             raise CliError(f"--policy: {exc}") from None
     try:
         return load_scenario(args.scenario).name
@@ -97,7 +101,7 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
 
 
 def _evaluate(spec: str, args: argparse.Namespace) -> dict[str, Any]:
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.evaluation import evaluate
 
     try:
@@ -120,7 +124,7 @@ def _overhead_line(result: dict[str, Any]) -> str:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic
     from merge_eval.report import summary_row, text_table
 
@@ -152,7 +156,7 @@ def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: st
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic, write_text_atomic
     from merge_eval.report import markdown_table, summary_row, text_table
 
@@ -185,13 +189,18 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 def _run_demo(args: argparse.Namespace) -> int:
     from agents.registry import check_policy_spec
-    from merge_eval.cli import CliError
     from merge_eval.demo import run_demo
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable
 
     try:
         check_policy_spec(args.policy)
-    except ValueError as exc:
+    except (ImportError, ValueError) as exc:
         raise CliError(f"--policy: {exc}") from None
+    try:
+        check_writable(args.out, directory=True)
+    except ValueError as exc:
+        raise CliError(f"--out: {exc}") from None
     t0 = time.perf_counter()
     try:
         paths = run_demo(args.policy, Path(args.out), seed=args.seed, video=not args.no_video)

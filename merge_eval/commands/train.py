@@ -44,7 +44,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
+    from agents.rl import MissingExtraError, require_rl_extra
+    from merge_eval.errors import CliError
+
+    try:
+        require_rl_extra("training")
+    except MissingExtraError as exc:
+        raise CliError(str(exc)) from None
     from merge_eval.training import export_policy, load_train_config, train
 
     if args.config is None and args.resume is None:
@@ -102,7 +108,7 @@ def _run(args: argparse.Namespace) -> int:
 def _benchmark(args: argparse.Namespace) -> int:
     import json
 
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic
     from merge_eval.training import (
         benchmark_throughput,
