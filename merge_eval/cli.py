@@ -12,6 +12,10 @@ from merge_eval.errors import CliError
 
 __all__ = ["CliError", "build_parser", "main", "run"]
 
+DESCRIPTION = ("The merge_env benchmark: evaluate and compare policies (MPC, rule, RL) on the "
+               "right-turn scenarios, reproduce the paper, measure speed and train RL agents. "
+               "Bad input exits with code 2, Ctrl-C with 130.")
+
 COMMAND_MODULES = (
     "merge_eval.commands.benchmark",
     "merge_eval.commands.evaluate",
@@ -25,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="merge-env", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="merge-env", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         try:

@@ -21,7 +21,8 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    ev = sub.add_parser("evaluate", help="evaluate one policy over seeded episodes",
+    ev = sub.add_parser("evaluate", help="Score one policy over seeded episodes of a scenario (JSON, table, "
+                        "optional figures and video).",
                         description="Evaluate a policy; episode k uses seed S0 + k.")
     _policy_args(ev, single=True)
     ev.add_argument("--plots", metavar="DIR", help="write the paper's figures of one episode")
@@ -30,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="which episode (0-based) --plots/--video show (default 0)")
     ev.set_defaults(func=_run_evaluate)
 
-    cmp = sub.add_parser("compare", help="several policies on the same seeds, one table",
+    cmp = sub.add_parser("compare", help="Score several policies on the same seeds and put them in one table.",
                          description="Evaluate several policies on the same seeds.")
     _policy_args(cmp, single=False)
     cmp.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
@@ -38,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="write every policy's trajectory on the first seed, overlaid")
     cmp.set_defaults(func=_run_compare)
 
-    demo = sub.add_parser("demo", help="the MPC on paper-1 and paper-2: table, figures, video",
+    demo = sub.add_parser("demo", help="Reproduce the paper: the MPC on paper-1 and paper-2 with its table, "
+                          "figures and videos.",
                           description="Reproduce the paper's two scenarios with the MPC.")
     demo.add_argument("--out", metavar="DIR", default="demo-out",
                       help="output directory (default ./demo-out)")
@@ -52,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     if single:
         p.add_argument("--policy", required=True,
-                       help="mpc, rule, idle, random, or the path of a trained RL model")
+                       help="mpc, rule, idle, random, a shipped RL model (ppo, sac) or the "
+                            "path of a trained RL model")
     else:
         p.add_argument("--policies", required=True,
                        help="comma-separated list, e.g. mpc,rule,models/ppo.zip")

@@ -10,7 +10,8 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "train", help="train an RL agent (configs/rl/<algo>.yaml)",
+        "train", help="Train an RL agent (PPO, SAC, TD3) from configs/rl/NAME.yaml; "
+                 "needs the [rl] extra.",
         description="Train PPO/SAC/TD3 with stable-baselines3 on the same env, observation and "
                     "action as the MPC (docs/rl-training.md).")
     src = p.add_mutually_exclusive_group()
