@@ -9,7 +9,8 @@ from merge_eval.io import write_json_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("benchmark", help="Measure the env's or the MPC's speed and print the figures as JSON.")
+    p = sub.add_parser("benchmark",
+                       help="Measure the env's or the MPC's speed and print the figures as JSON.")
     which = p.add_subparsers(dest="which", required=True, parser_class=type(p))
     env = which.add_parser("env", help="env steps/s vs highway-env intersection-v0")
     env.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")

@@ -21,8 +21,9 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    ev = sub.add_parser("evaluate", help="Score one policy over seeded episodes of a scenario (JSON, table, "
-                        "optional figures and video).",
+    ev = sub.add_parser("evaluate",
+                        help="Score one policy over seeded episodes of a scenario (JSON, "
+                             "table, optional figures and video).",
                         description="Evaluate a policy; episode k uses seed S0 + k.")
     _policy_args(ev, single=True)
     ev.add_argument("--plots", metavar="DIR", help="write the paper's figures of one episode")
@@ -31,7 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="which episode (0-based) --plots/--video show (default 0)")
     ev.set_defaults(func=_run_evaluate)
 
-    cmp = sub.add_parser("compare", help="Score several policies on the same seeds and put them in one table.",
+    cmp = sub.add_parser("compare",
+                         help="Score several policies on the same seeds and put them in one "
+                              "table.",
                          description="Evaluate several policies on the same seeds.")
     _policy_args(cmp, single=False)
     cmp.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
@@ -39,8 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="write every policy's trajectory on the first seed, overlaid")
     cmp.set_defaults(func=_run_compare)
 
-    demo = sub.add_parser("demo", help="Reproduce the paper: the MPC on paper-1 and paper-2 with its table, "
-                          "figures and videos.",
+    demo = sub.add_parser("demo",
+                          help="Reproduce the paper: the MPC on paper-1 and paper-2 with its "
+                               "table, figures and videos.",
                           description="Reproduce the paper's two scenarios with the MPC.")
     demo.add_argument("--out", metavar="DIR", default="demo-out",
                       help="output directory (default ./demo-out)")
