@@ -8,7 +8,6 @@ with the dotted path of the offending field (``scenario.traffic.sigma_x2: ...``)
 from __future__ import annotations
 
 import dataclasses
-import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -19,29 +18,11 @@ import yaml
 
 from merge_env.dynamics import VehicleParams
 from merge_env.resources import config_dir
+from merge_env.validation import finite as _finite
+from merge_env.validation import range_pair as _range_pair
+from merge_env.validation import require as _require
 
 T = TypeVar("T")
-
-
-def _require(ok: bool, name: str, allowed: str, value: Any) -> None:
-    if not ok:
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
-def _finite(name: str, value: float, lo: float = -math.inf, hi: float = math.inf,
-            lo_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and math.isfinite(value) and (
-        (value > lo) if lo_open else (value >= lo)) and value <= hi
-    bounds = f"{'(' if lo_open else '['}{lo}, {hi}]"
-    _require(ok, name, f"a finite number in {bounds}", value)
-
-
-def _range_pair(name: str, pair: tuple[float, float], lo: float = -math.inf,
-                hi: float = math.inf) -> None:
-    _require(len(pair) == 2 and pair[0] <= pair[1], name, "a pair [low, high] with low <= high",
-             pair)
-    for v in pair:
-        _finite(name, v, lo, hi)
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,9 @@ def _warm_up() -> None:
 
     import merge_env  # noqa: F401
     import merge_eval.episode  # noqa: F401
+    from merge_env.registration import RIGHT_TURN_V0
 
-    env = gym.make("merge_env/RightTurn-v0", scenario="random")
+    env = gym.make(RIGHT_TURN_V0, scenario="random")
     env.reset(seed=0)
     env.step(np.zeros(2, dtype=np.float32))  # first call loads every compiled kernel
     env.close()

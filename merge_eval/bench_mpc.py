@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from merge_env.registration import RIGHT_TURN_V0
+
 SCENARIOS = ("paper-1", "paper-2")
 SEED = 0
 
@@ -38,7 +40,8 @@ print(json.dumps({{"wall": time.perf_counter() - t0, "cpu": time.process_time() 
 
 _ENV_SNIPPET = """
 import gymnasium as gym, numpy as np, merge_env
-env = gym.make("merge_env/RightTurn-v0", scenario="paper-1")
+from merge_env.registration import RIGHT_TURN_V0
+env = gym.make(RIGHT_TURN_V0, scenario="paper-1")
 env.reset(seed=0)
 env.step(np.zeros(2, dtype=np.float32))
 """
@@ -94,7 +97,7 @@ def run_mpc_benchmark(config: str | None = None) -> dict:
     policy.act = timed_act  # type: ignore[method-assign]
     t0 = time.perf_counter()
     for name in SCENARIOS:
-        env = gym.make("merge_env/RightTurn-v0", scenario=name)
+        env = gym.make(RIGHT_TURN_V0, scenario=name)
         record, _ = run_episode(env, policy, seed=SEED)
         outcomes[name] = {k: record[k] for k in ("success", "collision", "min_eta",
                                                  "targets_ahead_at_merge")}
@@ -146,7 +149,7 @@ def compare_solvers(config: str | None = None, fd_samples: int = 10) -> dict:
 
     policy._solver.solve = recording_solve  # type: ignore[method-assign]
     for name in SCENARIOS:
-        env = gym.make("merge_env/RightTurn-v0", scenario=name)
+        env = gym.make(RIGHT_TURN_V0, scenario=name)
         run_episode(env, policy, seed=SEED)
         env.close()
 

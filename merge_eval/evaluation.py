@@ -24,10 +24,11 @@ import numpy as np
 
 from agents.registry import check_policy_spec, make_policy, policy_label
 from merge_env.config import load_scenario
+from merge_env.registration import RIGHT_TURN_V0
 from merge_eval.episode import EPISODE_FIELDS, TIMING_FIELDS, run_episode
 from merge_eval.stats import mean_summary, percentiles_ms, rate_summary
 
-ENV_ID = "merge_env/RightTurn-v0"
+ENV_ID = RIGHT_TURN_V0
 
 RATE_FIELDS = ("success", "collision", "offroad", "timeout")
 MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "final_speed_mps",

@@ -39,35 +39,20 @@ import numpy as np
 import yaml
 
 from merge_env.config import EnvConfig, config_dir, from_dict, load_scenario
+from merge_env.registration import RIGHT_TURN_V0
+from merge_env.validation import finite as _num_in
+from merge_env.validation import integer as _int_in
+from merge_env.validation import one_of as _one_of
+from merge_env.validation import require as _check
 from merge_eval.io import write_json_atomic, write_text_atomic
 
 ALGOS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
-ENV_ID = "merge_env/RightTurn-v0"
+ENV_ID = RIGHT_TURN_V0
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def _check(ok: bool, name: str, allowed: str, value: Any) -> None:
-    if not ok:
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
-def _int_in(name: str, value: Any, lo: int, hi: int) -> None:
-    _check(isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi, name,
-           f"an integer in [{lo}, {hi}]", value)
-
-
-def _num_in(name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> None:
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-          and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi)
-    _check(ok, name, f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]", value)
-
-
-def _one_of(name: str, value: Any, allowed: tuple[str, ...]) -> None:
-    _check(value in allowed, name, f"one of {list(allowed)}", value)
 
 
 def _net_arch(name: str, value: tuple[int, ...]) -> None:

@@ -3,6 +3,7 @@ explains itself; generated output stays out of git."""
 
 from __future__ import annotations
 
+import ast
 import re
 from pathlib import Path
 
@@ -44,3 +45,33 @@ def test_generated_output_is_ignored_by_git() -> None:
     ignored = (ROOT / ".gitignore").read_text(encoding="utf-8").split()
     for entry in ("out/", "demo-out/", "runs/", "build/"):
         assert entry in ignored, entry
+
+
+def test_env_ids_are_spelled_only_in_registration() -> None:
+    spelled = []
+    for package in ("merge_env", "agents", "merge_eval"):
+        for path in (ROOT / package).rglob("*.py"):
+            if path.name == "registration.py":
+                continue
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                          if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef))
+                          and n.body and isinstance(n.body[0], ast.Expr)}
+            literals = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+                        and isinstance(n.value, str) and id(n) not in docstrings]
+            # an id as a literal, or inside a code snippet run in a subprocess
+            if any(s.startswith("merge_env/RightTurn-v") or 'make("merge_env/' in s
+                   for s in literals):
+                spelled.append(str(path.relative_to(ROOT)))
+    assert not spelled, f"import the id from merge_env.registration instead: {spelled}"
+
+
+def test_range_validators_have_one_owner() -> None:
+    import agents.mpc.config as mpc_config
+    import merge_env.config as env_config
+    import merge_eval.training as training
+    from merge_env import validation
+
+    assert env_config._finite is validation.finite and env_config._require is validation.require
+    assert mpc_config._check is validation.finite and mpc_config._check_int is validation.integer
+    assert training._num_in is validation.finite and training._int_in is validation.integer

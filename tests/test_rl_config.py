@@ -41,7 +41,7 @@ def test_shipped_configs_load(name: str) -> None:
     ({"algo": "dqn"}, "algo must be one of"),
     ({"vec_env": "ray"}, "vec_env must be one of"),
     ({"learning_rat": 1e-3}, "learning_rat: unknown key(s)"),
-    ({"hyperparameters": {"gamma": 1.5}}, "gamma must be a number in [0, 1]"),
+    ({"hyperparameters": {"gamma": 1.5}}, "gamma must be a finite number in [0.0, 1.0]"),
     ({"hyperparameters": {"n_step": 64}}, "hyperparameters.n_step: unknown key(s)"),
     ({"hyperparameters": {"batch_size": 100}}, "batch_size must divide n_steps * n_envs"),
     ({"env": {"scenario": "nowhere"}}, "env.scenario"),

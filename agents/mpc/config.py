@@ -7,24 +7,12 @@ field), and ``__post_init__`` checks ranges, so a bad value names the field and 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from merge_env.config import config_dir, from_dict, load_yaml
-
-
-def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-          and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi)
-    if not ok:
-        bounds = f"{'(' if lo_open else '['}{lo}, {hi}]"
-        raise ValueError(f"{name} must be a finite number in {bounds}, got {value!r}")
-
-
-def _check_int(name: str, value: int, lo: int, hi: int) -> None:
-    if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+from merge_env.validation import finite as _check
+from merge_env.validation import integer as _check_int
 
 
 @dataclass(frozen=True)
