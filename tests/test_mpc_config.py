@@ -46,3 +46,15 @@ def test_missing_file() -> None:
 def test_object_passes_through() -> None:
     cfg = MPCConfig(w_speed=2.0)
     assert load_mpc_config(cfg) is cfg
+
+
+def test_dataclass_defaults_are_paper_yaml() -> None:
+    import dataclasses
+
+    from agents.mpc.config import MPCConfig, load_mpc_config
+
+    default, paper = MPCConfig(), load_mpc_config()
+    differ = {f.name: (getattr(default, f.name), getattr(paper, f.name))
+              for f in dataclasses.fields(MPCConfig)
+              if getattr(default, f.name) != getattr(paper, f.name)}
+    assert not differ, differ

@@ -17,7 +17,10 @@ from merge_env.validation import integer as _check_int
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """Move-blocking NMPC of Huang & Panagou (2017), Sec. III."""
+    """Move-blocking NMPC of Huang & Panagou (2017), Sec. III.
+
+    The defaults are ``configs/mpc/paper.yaml`` (a test holds them equal), so ``MPCConfig()``
+    and ``MPCPolicy()`` are the same controller."""
 
     # Horizon and move blocking, eqs (9)-(13).
     dt: float = 0.005  # [s] Euler step T
@@ -29,15 +32,15 @@ class MPCConfig:
     w_force: float = 1.0e-3  # w1, on (F_lf / 1 kN)^2
     w_steer: float = 1.0  # w2, on (delta_i - delta_{i-1})^2 [rad^2]
     steer_cost: str = "change"  # "change" (text of Sec. III-B.1) or "absolute" (printed (15))
-    w_dist: float = 10.0  # w3, on D^2 [m^2]
+    w_dist: float = 50.0  # w3, on D^2 [m^2]
     w_curv: float = 100.0  # w4, on (k_v - k_c)^2 [1/m^2]
     w_speed: float = 1.0  # w5, on (|v| - v_cap)^2 [m^2/s^2]
     w_col: float = 1.0  # w6, on the barrier h(eta)
-    w_comfort: float = 10.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
+    w_comfort: float = 100.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
-    barrier_p: float = 1000.0
+    barrier_p: float = 5.0
     barrier_c: float = 0.5
     barrier_d: float = 0.1
     col_weight_floor: float = 0.5  # w_n falls linearly from 1 to this over the second half
@@ -54,8 +57,8 @@ class MPCConfig:
     covariance_dt: float = 0.1  # [s] T of eq (20) per sample (the simulator redraws W at 10 Hz)
     # Solver on the normalised inputs, exact adjoint gradient (docs/mpc-solver.md).
     solver: str = "projected-bfgs"  # or "scipy-lbfgsb", "scipy-slsqp"
-    max_iterations: int = 60
-    ftol: float = 1.0e-9
+    max_iterations: int = 40
+    ftol: float = 1.0e-7
     gtol: float = 1.0e-6
     # [s] a solve slower than this is discarded (fallback); None: no wall-clock limit, so the
     # closed loop is reproducible whatever the machine's load (the iteration cap bounds work).
