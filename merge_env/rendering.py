@@ -9,7 +9,6 @@ up, as in the paper's figures.
 
 from __future__ import annotations
 
-import math
 import os
 from typing import TYPE_CHECKING
 
@@ -19,16 +18,8 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
 from highway_env.road.graphics import RoadGraphics, WorldSurface  # noqa: E402
 
-from merge_env import safety  # noqa: E402
 from merge_env.lanes import ROUTE, build_road  # noqa: E402
-from merge_env.traffic import (  # noqa: E402
-    T_HEADING,
-    T_VMEAN,
-    T_X,
-    T_Y,
-    covariance_ellipse,
-    predict_gaussian,
-)
+from merge_env.scene import scene_shapes  # noqa: E402
 
 if TYPE_CHECKING:
     from merge_env.env import RightTurnEnv
@@ -43,23 +34,6 @@ UNCERTAINTY_COLOUR = (60, 200, 60)
 SAFE_COLOUR = (220, 60, 60)
 SENSING_COLOUR = (200, 200, 200)
 PLAN_COLOUR = (230, 60, 230)
-
-
-def _ellipse_points(cx: float, cy: float, a: float, b: float, angle: float, n: int = 48
-                    ) -> np.ndarray:
-    t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
-    c, s = math.cos(angle), math.sin(angle)
-    x, y = a * np.cos(t), b * np.sin(t)
-    return np.stack([cx + c * x - s * y, cy + s * x + c * y], axis=1)
-
-
-def _rectangle_points(x: float, y: float, heading: float, half_l: float, half_w: float
-                      ) -> np.ndarray:
-    c, s = math.cos(heading), math.sin(heading)
-    corners = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, -half_w],
-                        [-half_l, half_w]])
-    return np.stack([x + c * corners[:, 0] - s * corners[:, 1],
-                     y + s * corners[:, 0] + c * corners[:, 1]], axis=1)
 
 
 class Renderer:
@@ -101,45 +75,23 @@ class Renderer:
         RoadGraphics.display(self.road, surf)
         # The turn's kerb (right edge) and the opening onto road gamma (dashed, left edge).
         pygame.draw.lines(surf, surf.WHITE, False, self._kerb, 2)
-        ego = env.ego_state
-        ex, ey = ego[3], ego[4]
-        pygame.draw.circle(surf, SENSING_COLOUR, surf.vec2pix((ex, ey)),
-                           surf.pix(cfg.sensing_radius), 1)
-        targets = env.target_states
-        v_ego = max(ego[0], 0.0)
-        for j in range(targets.shape[0]):
-            tx, ty, th, v = targets[j, T_X], targets[j, T_Y], targets[j, T_HEADING], \
-                targets[j, T_VMEAN]
-            if math.hypot(tx - ex, ty - ey) <= cfg.sensing_radius:
-                means, covs = predict_gaussian(tx, ty, th, v, 0.0, tr.sigma_x2, tr.sigma_y2,
-                                               cfg.dt, cfg.prediction_samples)
-                for i in range(4, len(means), 4):
-                    a, b, ang = covariance_ellipse(covs[i])
-                    self._poly(_ellipse_points(means[i, 0], means[i, 1], max(a, 0.05),
-                                               max(b, 0.05), ang), UNCERTAINTY_COLOUR, 1)
-                d_l, d_c = safety.safe_axes(0.0, 0.0, v, v_ego, tr.half_length, tr.half_width,
-                                            cfg.vehicle.half_length, cfg.lateral_braking_space,
-                                            cfg.reaction_time, cfg.vehicle.max_decel,
-                                            tr.max_decel)
-                self._poly(_ellipse_points(tx, ty, d_l, d_c, th), SAFE_COLOUR, 1)
-            self._poly(_rectangle_points(tx, ty, th, tr.half_length, tr.half_width),
-                       TARGET_COLOUR)
+        scene = scene_shapes(env.ego_state, env.target_states, tr, cfg)
+        pygame.draw.circle(surf, SENSING_COLOUR, surf.vec2pix(scene.sensing_centre),
+                           surf.pix(scene.sensing_radius), 1)
+        for target in scene.targets:
+            for ellipse in target.uncertainty:
+                self._poly(ellipse, UNCERTAINTY_COLOUR, 1)
+            if target.safe_region is not None:
+                self._poly(target.safe_region, SAFE_COLOUR, 1)
+            self._poly(target.box, TARGET_COLOUR)
         plan = env.overlay.get("plan") if env.overlay else None
         if plan is not None and len(plan) > 1:
             pygame.draw.lines(surf, PLAN_COLOUR, False,
                               [surf.vec2pix(p) for p in np.asarray(plan)[:, :2]], 2)
-        collided = any(
-            safety.rectangles_overlap(ex, ey, ego[5], cfg.vehicle.half_length,
-                                      cfg.vehicle.half_width, targets[j, T_X], targets[j, T_Y],
-                                      targets[j, T_HEADING], tr.half_length, tr.half_width)
-            for j in range(targets.shape[0]))
-        self._poly(_rectangle_points(ex, ey, ego[5], cfg.vehicle.half_length,
-                                     cfg.vehicle.half_width),
-                   COLLIDED_COLOUR if collided else EGO_COLOUR)
+        self._poly(scene.ego_box, COLLIDED_COLOUR if scene.collided else EGO_COLOUR)
         # Heading tick on the ego's nose.
-        nose = (ex + cfg.vehicle.half_length * math.cos(ego[5]),
-                ey + cfg.vehicle.half_length * math.sin(ego[5]))
-        pygame.draw.line(surf, (0, 0, 0), surf.vec2pix((ex, ey)), surf.vec2pix(nose), 2)
+        pygame.draw.line(surf, (0, 0, 0), surf.vec2pix(scene.sensing_centre),
+                         surf.vec2pix(scene.ego_nose), 2)
         frame = np.ascontiguousarray(np.flipud(np.moveaxis(pygame.surfarray.array3d(surf), 0, 1)))
         if self.screen is not None:
             pygame.surfarray.blit_array(self.screen, np.moveaxis(frame, 0, 1))

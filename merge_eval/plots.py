@@ -22,19 +22,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Ellipse, Polygon, Rectangle  # noqa: E402
+from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
 from merge_env import geometry as geo  # noqa: E402
 from merge_env.config import EnvConfig, Scenario  # noqa: E402
-from merge_env.safety import safe_axes  # noqa: E402
-from merge_env.traffic import (  # noqa: E402
-    T_HEADING,
-    T_VMEAN,
-    T_X,
-    T_Y,
-    covariance_ellipse,
-    predict_gaussian,
-)
+from merge_env.scene import scene_shapes  # noqa: E402
 from merge_eval.episode import Trace  # noqa: E402
 from merge_eval.io import atomic_output  # noqa: E402
 
@@ -70,20 +62,14 @@ def draw_road(ax: plt.Axes, x_range: tuple[float, float] = (-60.0, 50.0),
         ax.annotate(name, (cx, cy), textcoords="offset points", xytext=(4, -10), fontsize=7)
 
 
-def _box(ax: plt.Axes, x: float, y: float, heading: float, half_l: float, half_w: float,
-         colour: str, z: int = 4) -> None:
-    c, s = math.cos(heading), math.sin(heading)
-    corners = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, -half_w],
-                        [-half_l, half_w]])
-    pts = np.stack([x + c * corners[:, 0] - s * corners[:, 1],
-                    y + s * corners[:, 0] + c * corners[:, 1]], axis=1)
+def _fill(ax: plt.Axes, pts: np.ndarray, colour: str, z: int = 4) -> None:
+    """A car's box (shapes from merge_env.scene, the one owner of the scene's geometry)."""
     ax.add_patch(Polygon(pts, closed=True, fc=colour, ec="black", lw=0.6, zorder=z))
 
 
-def _ellipse(ax: plt.Axes, x: float, y: float, a: float, b: float, angle: float, colour: str,
-             ls: str = "-", lw: float = 0.9) -> None:
-    ax.add_patch(Ellipse((x, y), 2 * a, 2 * b, angle=math.degrees(angle), fill=False,
-                         ec=colour, ls=ls, lw=lw, zorder=3))
+def _outline(ax: plt.Axes, pts: np.ndarray, colour: str, ls: str = "-", lw: float = 0.9
+             ) -> None:
+    ax.add_patch(Polygon(pts, closed=True, fill=False, ec=colour, ls=ls, lw=lw, zorder=3))
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
@@ -121,10 +107,7 @@ def draw_scene(ax: plt.Axes, trace: Trace, i: int, scenario: Scenario, config: E
                ) -> None:
     """Scene at step ``i``: the ego's path so far, its plan if any, the sensed targets with their
     predicted 3-sigma ellipses (0.4 s apart over the 1.6 s horizon) and safe regions."""
-    tr = scenario.traffic
-    veh = config.vehicle
     ego = trace.ego[i]
-    ex, ey = float(ego[3]), float(ego[4])
     path = np.array([e[3:5] for e in trace.ego[: i + 1]])
     ax.plot(path[:, 0], path[:, 1], color=EGO_COLOUR, lw=1.5, zorder=2)
     # plans[i + 1] was computed from the state shown at step i (plans[i] from the one before).
@@ -133,29 +116,19 @@ def draw_scene(ax: plt.Axes, trace: Trace, i: int, scenario: Scenario, config: E
         plan = np.asarray(plan)
         ax.plot(plan[:, 0], plan[:, 1], color="magenta", lw=1.2, zorder=5,
                 label="predicted path")
-    ax.add_patch(plt.Circle((ex, ey), config.sensing_radius, fill=False, ec="#aaaaaa", lw=0.6,
-                            ls=":", zorder=1))
-    targets = trace.target_states[i]
-    v_ego = max(float(ego[0]), 0.0)
-    for j in range(targets.shape[0]):
-        tx, ty, th, v = (float(targets[j, T_X]), float(targets[j, T_Y]),
-                         float(targets[j, T_HEADING]), float(targets[j, T_VMEAN]))
-        colour = TARGET_COLOURS[j % len(TARGET_COLOURS)]
-        if math.hypot(tx - ex, ty - ey) <= config.sensing_radius:
-            means, covs = predict_gaussian(tx, ty, th, v, 0.0, tr.sigma_x2, tr.sigma_y2,
-                                           config.dt, config.prediction_samples)
-            for k in range(4, len(means), 4):
-                a, b, ang = covariance_ellipse(covs[k])
-                _ellipse(ax, means[k, 0], means[k, 1], max(a, 0.05), max(b, 0.05), ang,
-                         "#2ca02c", lw=0.7)
-            d_l, d_c = safe_axes(0.0, 0.0, v, v_ego, tr.half_length, tr.half_width,
-                                 veh.half_length, config.lateral_braking_space,
-                                 config.reaction_time, veh.max_decel, tr.max_decel)
-            _ellipse(ax, tx, ty, d_l, d_c, th, "#d62728", ls="--")
-        _box(ax, tx, ty, th, tr.half_length, tr.half_width, colour)
-        ax.annotate(f"T{j + 1}", (tx, ty), textcoords="offset points", xytext=(-4, 6),
+    scene = scene_shapes(ego, trace.target_states[i], scenario.traffic, config)
+    ax.add_patch(plt.Circle(scene.sensing_centre, scene.sensing_radius, fill=False,
+                            ec="#aaaaaa", lw=0.6, ls=":", zorder=1))
+    for j, target in enumerate(scene.targets):
+        for ellipse in target.uncertainty:
+            _outline(ax, ellipse, "#2ca02c", lw=0.7)
+        if target.safe_region is not None:
+            _outline(ax, target.safe_region, "#d62728", ls="--")
+        _fill(ax, target.box, TARGET_COLOURS[j % len(TARGET_COLOURS)])
+        cx, cy = target.box.mean(axis=0)
+        ax.annotate(f"T{j + 1}", (cx, cy), textcoords="offset points", xytext=(-4, 6),
                     fontsize=7, zorder=6)
-    _box(ax, ex, ey, float(ego[5]), veh.half_length, veh.half_width, EGO_COLOUR, z=5)
+    _fill(ax, scene.ego_box, EGO_COLOUR, z=5)
     ax.set_title(f"t = {trace.time[i]:.1f} s", fontsize=9)
 
 

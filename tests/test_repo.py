@@ -75,3 +75,25 @@ def test_range_validators_have_one_owner() -> None:
     assert env_config._finite is validation.finite and env_config._require is validation.require
     assert mpc_config._check is validation.finite and mpc_config._check_int is validation.integer
     assert training._num_in is validation.finite and training._int_in is validation.integer
+
+
+def test_scene_shapes_have_one_owner() -> None:
+    import gymnasium as gym
+    import numpy as np
+
+    from merge_env.registration import RIGHT_TURN_V0
+    from merge_env.scene import scene_shapes
+
+    for path in ("merge_env/rendering.py", "merge_eval/plots.py"):
+        text = (ROOT / path).read_text(encoding="utf-8")
+        assert "scene_shapes" in text and "safe_axes" not in text, path
+        assert "predict_gaussian" not in text, path
+    env = gym.make(RIGHT_TURN_V0, scenario="paper-1")
+    env.reset(seed=0)
+    base = env.unwrapped
+    scene = scene_shapes(base.ego_state, base.target_states, base.scenario.traffic, base.config)
+    assert len(scene.targets) == base.target_states.shape[0] and not scene.collided
+    sensed = [t for t in scene.targets if t.sensed]
+    assert sensed and all(t.safe_region is not None and t.uncertainty for t in sensed)
+    assert all(np.all(np.isfinite(t.box)) for t in scene.targets)
+    env.close()
