@@ -91,7 +91,12 @@ def test_scene_shapes_have_one_owner() -> None:
     env = gym.make(RIGHT_TURN_V0, scenario="paper-1")
     env.reset(seed=0)
     base = env.unwrapped
-    scene = scene_shapes(base.ego_state, base.target_states, base.scenario.traffic, base.config)
+    for _ in range(100):  # until a target is within the sensing radius
+        scene = scene_shapes(base.ego_state, base.target_states, base.scenario.traffic,
+                             base.config)
+        if any(t.sensed for t in scene.targets):
+            break
+        env.step(np.zeros(2, dtype=np.float32))
     assert len(scene.targets) == base.target_states.shape[0] and not scene.collided
     sensed = [t for t in scene.targets if t.sensed]
     assert sensed and all(t.safe_region is not None and t.uncertainty for t in sensed)
