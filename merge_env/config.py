@@ -86,7 +86,7 @@ class IdmParams:
 
 @dataclass(frozen=True)
 class TrafficConfig:
-    """Target behaviour and noise (SPEC section 3)."""
+    """Target behaviour and noise (docs/model.md §3)."""
 
     behaviour: str = "paper"  # "paper" (constant mean speed) or "idm" (reacts to the car ahead)
     sigma_x2: float = 3.0  # [m^2/s^2] longitudinal velocity variance sigma_x^2 (paper)

@@ -41,7 +41,7 @@ N_INPUT = 2
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Mercedes CLS 63 AMG, paper Sec. IV (per-tyre stiffness; see SPEC section 2)."""
+    """Mercedes CLS 63 AMG, paper Sec. IV (per-tyre stiffness; see docs/model.md §2)."""
 
     a: float = 1.105  # [m] CoG to front axle (Fig. 2)
     b: float = 1.738  # [m] CoG to rear axle (Fig. 2)

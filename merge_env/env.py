@@ -42,7 +42,7 @@ class RightTurnEnv(gym.Env):
     dynamic bicycle of Huang & Panagou (ACC 2017), eqs (2)–(7), with the CLS 63 AMG
     parameters, integrated in 0.005 s substeps (RK4 by default; Euler, the paper's eq (9),
     selectable). Targets keep their lane and follow the paper's Gaussian velocity model,
-    seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See SPEC.md and ``docs/``.
+    seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See docs/model.md.
 
     ## Action Space
 

@@ -1,4 +1,4 @@
-"""Reference layout of the orthogonal right-turn intersection (SPEC section 1, paper Fig. 1).
+"""Reference layout of the orthogonal right-turn intersection (docs/model.md §1, paper Fig. 1).
 
 Pure, compiled functions of a position: region, closest centre-line point, signed distance,
 heading and curvature of the reference, and the arc-length coordinate along the ego's route.

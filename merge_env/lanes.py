@@ -144,7 +144,7 @@ def build_road_network(
     approach_length: float = 120.0, gamma_upstream: float = 320.0, gamma_downstream: float = 120.0,
     speed_limit: float = 15.0,
 ) -> RoadNetwork:
-    """The SPEC section 1 layout as a highway-env ``RoadNetwork``."""
+    """The docs/model.md §1 layout as a highway-env ``RoadNetwork``."""
     # line_types are [right, left] of the direction of travel (highway-env's side 0, 1).
     c, s, n = LineType.CONTINUOUS, LineType.STRIPED, LineType.NONE
     w = geo.LANE_WIDTH

@@ -1,4 +1,4 @@
-"""The static map a policy may know besides its observation (SPEC section 4).
+"""The static map a policy may know besides its observation (docs/model.md §6).
 
 Geometry lives in :mod:`merge_env.geometry` (pure functions of a position); this object carries
 the map's scalar facts. A policy is built from a ``RoadMap`` and acts on observations alone.

@@ -10,7 +10,7 @@ the ego as a disc of radius d_sl,e (its half length covers every relative headin
 crosses the target's lane at right angles in the turn), and the last is the braking space,
 d_bl = t_r max(v_xj, v_l) + |v_l^2 / (2 a_e) - v_xj^2 / (2 a_j)|, d_bc = 0.5 m.
 eta = (dl / d_l)^2 + (dc / d_c)^2 with (dl, dc) the ego's offset in the target frame, so eta = 1
-on the boundary (SPEC section 4).
+on the boundary (docs/model.md §5).
 """
 
 from __future__ import annotations

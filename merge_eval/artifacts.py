@@ -30,7 +30,7 @@ def traced_episode(policy_spec: str, scenario: str, seed: int, frames: bool = Fa
 
 def episode_figures(policy_spec: str, scenario: str, seed: int, out_dir: str | Path,
                     trace: Trace | None = None, reference: Trace | None = None) -> list[Path]:
-    """SPEC section 5's figures for one episode, with the same policy's no-target reference."""
+    """The docs/model.md §7 figures for one episode, with the same policy's no-target reference."""
     config = EnvConfig()
     if trace is None:
         _, trace, config = traced_episode(policy_spec, scenario, seed)

@@ -1,4 +1,4 @@
-"""``merge-env demo``: the paper's two scenarios end to end (SPEC section 5).
+"""``merge-env demo``: the paper's two scenarios end to end (docs/model.md §7).
 
 Runs the policy (the MPC by default) on ``paper-1`` and ``paper-2`` and, for the speed
 comparison of Figs 7a/9a, on ``paper-1-empty``; prints the metrics table; writes

@@ -1,4 +1,4 @@
-"""The paper's figures (SPEC section 5) for any policy and episode, and trajectory overlays.
+"""The paper's figures (docs/model.md §7) for any policy and episode, and trajectory overlays.
 
 Headless (matplotlib's Agg backend), PNG. Every function takes :class:`merge_eval.episode.Trace`
 objects, so any policy's episode can be drawn:
@@ -267,7 +267,7 @@ def plot_overlay(traces: dict[str, Trace], path: str | Path, title: str = "") ->
 def paper_figures(trace: Trace, out_dir: str | Path, prefix: str, scenario: Scenario,
                   config: EnvConfig, reference: Trace | None = None, label: str = ""
                   ) -> list[Path]:
-    """All of SPEC section 5's figures for one episode, as ``{prefix}-{kind}.png``."""
+    """All of docs/model.md §7's figures for one episode, as ``{prefix}-{kind}.png``."""
     out = Path(out_dir)
     head = f"{label} on {scenario.name}" if label else scenario.name
     return [

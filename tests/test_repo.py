@@ -102,3 +102,15 @@ def test_scene_shapes_have_one_owner() -> None:
     assert sensed and all(t.safe_region is not None and t.uncertainty for t in sensed)
     assert all(np.all(np.isfinite(t.box)) for t in scene.targets)
     env.close()
+
+
+def test_code_cites_docs_model_not_a_missing_spec() -> None:
+    model = (ROOT / "docs" / "model.md").read_text(encoding="utf-8")
+    sections = set(re.findall(r"^## §(\d+) ", model, re.M))
+    assert sections == {str(i) for i in range(1, 9)}, sections
+    for package in ("merge_env", "agents", "merge_eval"):
+        for path in (ROOT / package).rglob("*.py"):
+            text = path.read_text(encoding="utf-8")
+            assert "SPEC" not in text, path
+            for ref in re.findall(r"docs/model\.md §(\d+)", text):
+                assert ref in sections, (path, ref)

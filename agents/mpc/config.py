@@ -1,4 +1,4 @@
-"""MPC parameters (SPEC section 4): frozen, validated, loaded from YAML.
+"""MPC parameters (docs/model.md §6): frozen, validated, loaded from YAML.
 
 Every field is documented in ``configs/mpc/paper.yaml``; the loader is the project's
 ``merge_env.config.from_dict`` (unknown keys and bad types raise ``ValueError`` naming the
