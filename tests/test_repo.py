@@ -114,3 +114,28 @@ def test_code_cites_docs_model_not_a_missing_spec() -> None:
             assert "SPEC" not in text, path
             for ref in re.findall(r"docs/model\.md §(\d+)", text):
                 assert ref in sections, (path, ref)
+
+
+def test_command_modules_do_not_import_the_cli_and_nobody_writes_env_overlay() -> None:
+    for path in (ROOT / "merge_eval" / "commands").glob("*.py"):
+        assert "from merge_eval.cli import" not in path.read_text(encoding="utf-8"), path
+    for package in ("agents", "merge_eval"):
+        for path in (ROOT / package).rglob("*.py"):
+            assert not re.search(r"\.overlay\s*=", path.read_text(encoding="utf-8")), path
+
+
+def test_set_overlay_is_what_the_renderer_draws() -> None:
+    import gymnasium as gym
+    import numpy as np
+
+    from merge_env.registration import RIGHT_TURN_V0
+
+    env = gym.make(RIGHT_TURN_V0, scenario="paper-1", render_mode="rgb_array")
+    env.reset(seed=0)
+    plain = env.render()
+    ego = env.unwrapped.ego_state
+    env.unwrapped.set_overlay({"plan": np.array([[ego[3], ego[4]], [ego[3] + 3, ego[4] + 8]])})
+    with_plan = env.render()
+    env.unwrapped.set_overlay(None)
+    assert not np.array_equal(plain, with_plan) and np.array_equal(plain, env.render())
+    env.close()
