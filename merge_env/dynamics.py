@@ -1,5 +1,5 @@
 """Ego vehicle: the nonlinear dynamic bicycle of Huang & Panagou (2017), eqs (2)-(7), and the
-saturating-tyre, actuator-limited variant of RightTurn-v1 (SPEC section 7).
+saturating-tyre, actuator-limited variant of RightTurn-v1 (docs/model.md §8).
 
 Pure functions of ``(state, input, params)``, compiled with numba so that the environment's
 plant and the MPC's prediction model run the *same* code. One set of kernels serves both
@@ -71,7 +71,7 @@ _FZ_FLOOR = 0.05
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Mercedes CLS 63 AMG, paper Sec. IV (per-tyre stiffness; see SPEC section 2).
+    """Mercedes CLS 63 AMG, paper Sec. IV (per-tyre stiffness; see docs/model.md §2).
 
     The defaults are the paper's car in RightTurn-v0 (linear tyres, ideal actuators, all
     braking on the front axle, the paper's input bounds). :func:`v1_vehicle` gives

@@ -1,6 +1,7 @@
 """RightTurn-v0 and -v1: the Huang & Panagou (ACC 2017) right-turn and merge as a Gymnasium env.
 
-v0 is the paper's model; v1 the same world with saturating tyres and actuator limits (SPEC §7).
+v0 is the paper's model; v1 the same world with saturating tyres and actuator limits
+(docs/model.md §8).
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ class RightTurnEnv(gym.Env):
     dynamic bicycle of Huang & Panagou (ACC 2017), eqs (2)–(7), with the CLS 63 AMG
     parameters, integrated in 0.005 s substeps (RK4 by default; Euler, the paper's eq (9),
     selectable). Targets keep their lane and follow the paper's Gaussian velocity model,
-    seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See SPEC.md and ``docs/``.
+    seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See docs/model.md.
 
     Two worlds share this class (``version``; one registered id each):
 
@@ -199,6 +200,7 @@ class RightTurnEnv(gym.Env):
         self._route_s = 0.0
         self._renderer = None
         self.overlay: dict[str, np.ndarray] = {}  # extra paths to draw (e.g. an MPC plan)
+        self._was_reset = False
         self._configure_scenario()
 
     # ------------------------------------------------------------------ scenario
@@ -257,6 +259,7 @@ class RightTurnEnv(gym.Env):
             self.scenario = load_scenario(options["scenario"])
             self._configure_scenario()
         self._ego = self._initial_ego()
+        self._was_reset = True
         self._targets = self._initial_targets()
         if self.config.sensors.active or self.config.mu_range is not None:
             self._option_rng = self._spawn_option_rng()
@@ -273,7 +276,13 @@ class RightTurnEnv(gym.Env):
             self.render()
         return obs, info
 
+    def set_overlay(self, paths: dict[str, np.ndarray] | None) -> None:
+        """Paths to draw on the next frames, e.g. ``{"plan": xy}`` (K, 2); None clears them."""
+        self.overlay = dict(paths or {})
+
     def step(self, action):
+        if not self._was_reset:
+            raise RuntimeError("RightTurnEnv.step() called before reset(): call reset(seed=...)")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,), got {a.shape}")

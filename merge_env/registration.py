@@ -1,7 +1,7 @@
 """The one place where environment ids are registered (versioned, Gymnasium style).
 
 * ``RIGHT_TURN_V0``: the paper's model (reproduction).
-* ``RIGHT_TURN_V1``: the benchmark's physically honest world (SPEC section 7), the default of
+* ``RIGHT_TURN_V1``: the benchmark's physically honest world (docs/model.md §8), the default of
   the evaluation tools.
 """
 

@@ -32,7 +32,7 @@ def traced_episode(policy_spec: str, scenario: str, seed: int, frames: bool = Fa
 def episode_figures(policy_spec: str, scenario: str, seed: int, out_dir: str | Path,
                     trace: Trace | None = None, reference: Trace | None = None,
                     env_id: str = ENV_ID) -> list[Path]:
-    """SPEC section 5's figures for one episode, with the same policy's no-target reference."""
+    """The docs/model.md §7 figures for one episode, with the same policy's no-target reference."""
     config = load_env_config(None, ENV_IDS.index(env_id))  # the world's car, for the bounds
     if trace is None:
         _, trace, config = traced_episode(policy_spec, scenario, seed, env_id=env_id)

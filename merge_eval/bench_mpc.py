@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from agents.mpc.config import MPCConfig, NewtonSettings
+from merge_env.registration import RIGHT_TURN_V0
 
 SCENARIOS = ("paper-1", "paper-2")
 SEED = 0
@@ -42,7 +43,8 @@ print(json.dumps({{"wall": time.perf_counter() - t0, "cpu": time.process_time() 
 
 _ENV_SNIPPET = """
 import gymnasium as gym, numpy as np, merge_env
-env = gym.make("merge_env/RightTurn-v0", scenario="paper-1")
+from merge_env.registration import RIGHT_TURN_V0
+env = gym.make(RIGHT_TURN_V0, scenario="paper-1")
 env.reset(seed=0)
 env.step(np.zeros(2, dtype=np.float32))
 """
@@ -170,7 +172,7 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
     outcomes = {}
     t0 = time.perf_counter()
     for name in SCENARIOS:
-        env = gym.make("merge_env/RightTurn-v0", scenario=name)
+        env = gym.make(RIGHT_TURN_V0, scenario=name)
         record, _ = run_episode(env, policy, seed=SEED)
         outcomes[name] = {k: record[k] for k in ("success", "collision", "min_eta",
                                                  "targets_ahead_at_merge")}

@@ -5,7 +5,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+from merge_eval.errors import CliError
+
+__all__ = ["CliError", "build_parser", "main", "run"]
+
+DESCRIPTION = ("The merge_env benchmark: evaluate and compare policies (MPC, rule, RL) on the "
+               "right-turn scenarios, reproduce the paper, measure speed and train RL agents. "
+               "Bad input exits with code 2, Ctrl-C with 130.")
 
 COMMAND_MODULES = (
     "merge_eval.commands.benchmark",
@@ -15,17 +24,13 @@ COMMAND_MODULES = (
 )
 
 
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2."""
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit code 2 (argparse's convention)
         self.exit(2, f"merge-env: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="merge-env", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="merge-env", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         try:
@@ -39,21 +44,57 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from merge_env import interrupt
+
+    # Ctrl-C must also stop numba-compiled loops (merge_env/interrupt.py).
+    restore = interrupt.install()
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except CliError as exc:
         print(f"merge-env: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # e.g. a result file that became unwritable during the run
+        print(f"merge-env: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
-        print("merge-env: interrupted", file=sys.stderr)
-        return 130
+        interrupt.clear()
+        interrupt.report()
+        _stop_children()
+        return interrupt.EXIT_CODE
+    finally:
+        restore()
+
+
+def _stop_children(timeout_s: float = 1.0) -> None:
+    """Terminate the worker processes this run started (whatever pool started them), so that
+    an interrupted run exits now instead of waiting at exit for workers that ignore SIGINT."""
+    mp = sys.modules.get("multiprocessing")
+    if mp is None:
+        return
+    children = mp.active_children()
+    for child in children:
+        child.terminate()
+    for child in children:
+        child.join(timeout_s)
+        if child.is_alive():
+            child.kill()
+
+
+def run() -> None:
+    """The ``merge-env`` script: :func:`main`, then exit. After Ctrl-C it exits at once (the
+    results are written atomically or not at all), skipping an interpreter teardown that took
+    over a second on a loaded machine."""
+    from merge_env.interrupt import EXIT_CODE
+
+    code = main()
+    if code == EXIT_CODE:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":
-    # Run as `python -m merge_eval.cli`, this module is __main__, while the commands raise
-    # merge_eval.cli.CliError: use that module's main so its except clauses match.
-    from merge_eval.cli import main as _main
-
-    sys.exit(_main())
+    run()

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from merge_env import geometry as geo
+from merge_env import interrupt
 from merge_env.scoring import ScoringParams, Trajectory, episode_metrics
 
 # Deterministic fields of an episode record, in the order they are written: a function of the
@@ -131,6 +132,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     terminated = truncated = False
     reward_sum = 0.0
     while not (terminated or truncated):
+        interrupt.check()  # a Ctrl-C deferred out of compiled code stops here
         t0 = time.perf_counter()
         action, _ = policy.predict(obs, state=None, episode_start=episode_start,
                                    deterministic=True)
@@ -141,7 +143,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.plans.append(_plan_of(policy))
             if frames:
                 # Drawn before the step, so the plan appears on the state it was computed from.
-                base.overlay = {"plan": tr.plans[-1]} if tr.plans[-1] is not None else {}
+                base.set_overlay({"plan": tr.plans[-1]} if tr.plans[-1] is not None else None)
                 tr.frames.append(env.render())
         t_env = time.perf_counter()
         obs, reward, terminated, truncated, info = env.step(action)
@@ -179,7 +181,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
             tr.v_cap.append(info["v_cap"])
             tr.region.append(int(info["region"]))
     if tr is not None and frames:
-        base.overlay = {}
+        base.set_overlay(None)
         tr.frames.append(env.render())  # the final state
     t_met = time.perf_counter()
     scores = episode_metrics(rec.trajectory(info["collision"], info["offroad"], info["success"]),

@@ -7,6 +7,8 @@ import math
 import os
 import stat
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -57,3 +59,41 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+@contextmanager
+def atomic_output(path: str | Path) -> Iterator[Path]:
+    """A temp path beside ``path`` (same suffix, so writers pick the format) for a writer that
+    wants a file name (``savefig``); renamed over ``path`` only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp",
+                               dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, _umask_mode())
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def check_writable(path: str | Path, directory: bool = False) -> None:
+    """Raise ValueError naming ``path`` if a file (or, with ``directory``, files inside it)
+    could not be created there: checked before a long run, not after it. Nothing is created
+    but a temp file that is removed at once (missing parent directories are not made)."""
+    path = Path(path)
+    if not directory and path.is_dir():
+        raise ValueError(f"{str(path)!r} is a directory, give a file name")
+    base = path if directory else path.parent
+    existing = base if str(base) else Path(".")
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"cannot write {str(path)!r}: {str(existing)!r} is not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        raise ValueError(f"cannot write {str(path)!r}: {str(existing)!r} is not writable "
+                         f"({exc.strerror or exc})") from None

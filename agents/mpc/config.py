@@ -1,4 +1,4 @@
-"""MPC parameters (SPEC section 4): frozen, validated, loaded from YAML.
+"""MPC parameters (docs/model.md §6): frozen, validated, loaded from YAML.
 
 Every field is documented in ``configs/mpc/paper.yaml``; the loader is the project's
 ``merge_env.config.from_dict`` (unknown keys and bad types raise ``ValueError`` naming the
@@ -7,25 +7,12 @@ field), and ``__post_init__`` checks ranges, so a bad value names the field and 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from merge_env.config import config_dir, from_dict, load_yaml
-
-
-def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-          and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi)
-    if not ok:
-        bounds = f"{'(' if lo_open else '['}{lo}, {hi}]"
-        raise ValueError(f"{name} must be a finite number in {bounds}, got {value!r}")
-
-
-def _check_int(name: str, value: int, lo: int, hi: int) -> None:
-    if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-
+from merge_env.validation import finite as _check
+from merge_env.validation import integer as _check_int
 
 SOLVER_NAMES = ("newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp")
 
@@ -65,7 +52,10 @@ class BfgsSettings:
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """Move-blocking NMPC of Huang & Panagou (2017), Sec. III."""
+    """Move-blocking NMPC of Huang & Panagou (2017), Sec. III.
+
+    The defaults are ``configs/mpc/paper.yaml`` (a test holds them equal), so ``MPCConfig()``
+    and ``MPCPolicy()`` are the same controller."""
 
     # Horizon and move blocking, eqs (9)-(13).
     dt: float = 0.005  # [s] Euler step T
@@ -77,15 +67,15 @@ class MPCConfig:
     w_force: float = 1.0e-3  # w1, on (F_lf / 1 kN)^2
     w_steer: float = 1.0  # w2, on (delta_i - delta_{i-1})^2 [rad^2]
     steer_cost: str = "change"  # "change" (text of Sec. III-B.1) or "absolute" (printed (15))
-    w_dist: float = 10.0  # w3, on D^2 [m^2]
+    w_dist: float = 50.0  # w3, on D^2 [m^2]
     w_curv: float = 100.0  # w4, on (k_v - k_c)^2 [1/m^2]
     w_speed: float = 1.0  # w5, on (|v| - v_cap)^2 [m^2/s^2]
     w_col: float = 1.0  # w6, on the barrier h(eta)
-    w_comfort: float = 10.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
+    w_comfort: float = 100.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
-    barrier_p: float = 1000.0
+    barrier_p: float = 5.0
     barrier_c: float = 0.5
     barrier_d: float = 0.1
     col_weight_floor: float = 0.5  # w_n falls linearly from 1 to this over the second half

@@ -48,10 +48,13 @@ from agents.mpc.cost import (
 from agents.mpc.objective import objective
 from agents.mpc.problem import MPCProblem
 from agents.mpc.solver import SolveResult, evaluate, make_solver
-from merge_env import ActionMap  # the package's public action-mapping contract
+from merge_env import (
+    ActionMap,  # the package's public action-mapping contract
+    interrupt,
+)
 from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams
-from merge_env.observation import decode_observation
+from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.road_map import RoadMap
 from merge_env.traffic import predict_gaussian
 
@@ -80,6 +83,7 @@ class LastSolve:
     # policy's own (``problem.states`` is its work buffer): ``problem.copy()`` to keep one.
     problem: MPCProblem | None = None
     warm_start: np.ndarray | None = None
+    invalid_observation: tuple[str, ...] = ()  # non-finite observation entries (then: brake)
 
 
 @dataclass
@@ -100,6 +104,7 @@ class MPCPolicy(Policy):
     """Huang & Panagou (2017) move-blocking NMPC; ``config`` is an MPCConfig or YAML path."""
 
     name = "mpc"
+    rejects_invalid_observation = False  # it brakes on a NaN observation and flags it (act)
 
     def __init__(self, road_map: RoadMap | None = None,
                  config: MPCConfig | str | Path | None = None,
@@ -220,12 +225,18 @@ class MPCPolicy(Policy):
         return _Slot()
 
     def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        interrupt.check()  # a Ctrl-C deferred out of the compiled objective stops here
         if slot is None:
             slot = _Slot()
         cfg = self.config
         dec = decode_observation(obs, self.road_map.n_target_slots)
         x0 = dec.ego_state
         args = self._problem(x0, dec.targets, slot.prev_delta)
+        bad = non_finite_fields(obs)
+        if bad:
+            action = self._fallback(slot, args, f"non-finite observation: {', '.join(bad)}", 0.0)
+            self.last_solve.invalid_observation = tuple(bad)
+            return action
         if slot.plan is not None:
             z0 = self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
         else:
@@ -238,6 +249,7 @@ class MPCPolicy(Policy):
         except SolverFailure as exc:
             return self._fallback(slot, args, str(exc), time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001 - any solver crash must not stop the car
+            interrupt.check()  # ... but a Ctrl-C that surfaced as an error must
             return self._fallback(slot, args, f"solver error: {type(exc).__name__}: {exc}",
                                   time.perf_counter() - t0)
         slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0

@@ -9,7 +9,8 @@ from merge_eval.io import write_json_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("benchmark", help="speed benchmarks (JSON)")
+    p = sub.add_parser("benchmark",
+                       help="Measure the env's or the MPC's speed and print the figures as JSON.")
     which = p.add_subparsers(dest="which", required=True, parser_class=type(p))
     env = which.add_parser("env", help="env steps/s (--id) vs highway-env intersection-v0")
     env.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
@@ -37,6 +38,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     be.set_defaults(func=_run_backends)
 
 
+def _check_json(args: argparse.Namespace) -> None:
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable
+
+    if args.json:
+        try:  # before the benchmark runs
+            check_writable(args.json)
+        except ValueError as exc:
+            raise CliError(f"--json: {exc}") from None
+
+
 def _emit(result: dict, path: str | None) -> int:
     print(json.dumps(result, indent=2))
     if path:
@@ -47,10 +59,11 @@ def _emit(result: dict, path: str | None) -> int:
 def _run_env(args: argparse.Namespace) -> int:
     from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
     from merge_eval.bench_env import run_env_benchmark
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
     if args.steps < 100:
         raise CliError(f"--steps must be >= 100, got {args.steps}")
+    _check_json(args)
     env_id = args.id or DEFAULT_ENV_ID
     if env_id not in ENV_IDS:
         raise CliError(f"--id must be one of {list(ENV_IDS)}, got {env_id!r}")
@@ -60,8 +73,9 @@ def _run_env(args: argparse.Namespace) -> int:
 def _run_mpc(args: argparse.Namespace) -> int:
     from agents.mpc.config import SOLVER_NAMES
     from merge_eval.bench_mpc import run_mpc_benchmark
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
+    _check_json(args)
     solvers = None
     if args.solvers is not None:
         solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
@@ -75,7 +89,7 @@ def _run_mpc(args: argparse.Namespace) -> int:
 def _run_backends(args: argparse.Namespace) -> int:
     from merge_eval.backends import BackendUnavailable, check_backend
     from merge_eval.bench_backends import run_backend_benchmark
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
     if args.episodes < 1:
         raise CliError(f"--episodes must be >= 1, got {args.episodes}")

@@ -26,7 +26,9 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    ev = sub.add_parser("evaluate", help="evaluate one policy over seeded episodes",
+    ev = sub.add_parser("evaluate",
+                        help="Score one policy over seeded episodes of a scenario (JSON, "
+                             "table, optional figures and video).",
                         description="Evaluate a policy; episode k uses seed S0 + k.")
     _policy_args(ev, single=True)
     ev.add_argument("--plots", metavar="DIR", help="write the paper's figures of one episode")
@@ -35,7 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="which episode (0-based) --plots/--video show (default 0)")
     ev.set_defaults(func=_run_evaluate)
 
-    cmp = sub.add_parser("compare", help="several policies on the same seeds, one table",
+    cmp = sub.add_parser("compare",
+                         help="Score several policies on the same seeds and put them in one "
+                              "table.",
                          description="Evaluate several policies on the same seeds.")
     _policy_args(cmp, single=False)
     cmp.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
@@ -43,7 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="write every policy's trajectory on the first seed, overlaid")
     cmp.set_defaults(func=_run_compare)
 
-    demo = sub.add_parser("demo", help="the MPC on paper-1 and paper-2: table, figures, video",
+    demo = sub.add_parser("demo",
+                          help="Reproduce the paper: the MPC on paper-1 and paper-2 with its "
+                               "table, figures and videos.",
                           description="Reproduce the paper's two scenarios with the MPC.")
     demo.add_argument("--out", metavar="DIR", default="demo-out",
                       help="output directory (default ./demo-out)")
@@ -51,14 +57,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="policy to demonstrate (default mpc; any evaluate --policy value)")
     demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     demo.add_argument("--no-video", action="store_true", help="skip the videos")
-    _env_arg(demo, "merge_env/RightTurn-v0, the paper's world")
+    _env_arg(demo, "v0, the paper's world")
     demo.set_defaults(func=_run_demo)
 
 
 def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     if single:
         p.add_argument("--policy", required=True,
-                       help="mpc, rule, idle, random, or the path of a trained RL model")
+                       help="mpc, rule, idle, random, a shipped RL model (ppo, sac) or the "
+                            "path of a trained RL model")
     else:
         p.add_argument("--policies", required=True,
                        help="comma-separated list, e.g. mpc,rule,models/ppo.zip")
@@ -69,19 +76,21 @@ def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     backend_args(p)
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
-    _env_arg(p, "merge_env/RightTurn-v1, the benchmark")
+    _env_arg(p, "v1, the benchmark")
 
 
 def _env_arg(p: argparse.ArgumentParser, default: str) -> None:
+    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+
     p.add_argument("--env", metavar="ID", default=None,
-                   help=f"env id: merge_env/RightTurn-v0 (the paper's model) or -v1 (the "
+                   help=f"env id: {RIGHT_TURN_V0} (the paper's model) or {RIGHT_TURN_V1} (the "
                         f"physically honest world); default {default}")
 
 
 def _env_id(args: argparse.Namespace, default: str | None = None) -> str:
     """The validated ``--env`` (its default is the registration's DEFAULT_ENV_ID)."""
     from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
     env_id = args.env or default or DEFAULT_ENV_ID
     if env_id not in ENV_IDS:
@@ -100,7 +109,7 @@ def backend_args(p: argparse.ArgumentParser) -> None:
 def check_backend_args(args: argparse.Namespace) -> None:
     """One line naming the problem (and the extra to install), before any work starts."""
     from merge_eval.backends import BackendUnavailable, check_backend
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
     try:
         check_backend(args.backend, args.address)
@@ -117,7 +126,8 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
     """Validate before any work starts; returns the scenario's name."""
     from agents.registry import check_policy_spec
     from merge_env.config import load_scenario
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable
 
     if args.episodes < 1:
         raise CliError(f"--episodes must be >= 1, got {args.episodes}")
@@ -127,14 +137,17 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
     check_backend_args(args)
     args.env = _env_id(args)
-    for flag in ("json", "markdown"):
+    for flag in ("json", "markdown", "plots", "video"):
         target = getattr(args, flag, None)
-        if target is not None and Path(target).is_dir():
-            raise CliError(f"--{flag}: {target!r} is a directory, give a file name")
+        if target is not None:
+            try:  # before the run, not after it
+                check_writable(target, directory=flag in ("plots", "video"))
+            except ValueError as exc:
+                raise CliError(f"--{flag}: {exc}") from None
     for spec in policies:
         try:
             check_policy_spec(spec)
-        except ValueError as exc:
+        except (ImportError, ValueError) as exc:
             raise CliError(f"--policy: {exc}") from None
     try:
         return load_scenario(args.scenario).name
@@ -146,7 +159,7 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
 
 def _evaluate(spec: str, args: argparse.Namespace, backend: Any) -> dict[str, Any]:
     from merge_eval.backends import WorkerLost
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.evaluation import evaluate
 
     try:
@@ -165,7 +178,7 @@ def open_session(args: argparse.Namespace) -> Iterator[Any]:
     record its start-up with :func:`charge_startup`. A cluster that cannot be joined is one
     line, exit 2."""
     from merge_eval.backends import BackendUnavailable, open_backend
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
 
     backend = open_backend(args.backend, args.address, args.workers)
     try:
@@ -196,7 +209,7 @@ def _overhead_line(result: dict[str, Any]) -> str:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic
     from merge_eval.report import summary_row, text_table
 
@@ -230,7 +243,7 @@ def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: st
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic, write_text_atomic
     from merge_eval.report import markdown_table, summary_row, text_table
 
@@ -265,13 +278,19 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 def _run_demo(args: argparse.Namespace) -> int:
     from agents.registry import check_policy_spec
-    from merge_eval.cli import CliError
     from merge_eval.demo import run_demo
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable
 
     try:
         check_policy_spec(args.policy)
-    except ValueError as exc:
+    except (ImportError, ValueError) as exc:
         raise CliError(f"--policy: {exc}") from None
+    try:
+        check_writable(args.out, directory=True)
+    except ValueError as exc:
+        raise CliError(f"--out: {exc}") from None
+
     from merge_env.registration import RIGHT_TURN_V0
 
     env_id = _env_id(args, RIGHT_TURN_V0)

@@ -15,7 +15,8 @@ from merge_eval.commands.evaluate import backend_args, check_backend_args, open_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sweep", help="grid or random search over MPC configuration fields",
+    p = sub.add_parser("sweep", help="Sweep MPC configuration fields over a grid or at random, "
+                       "with a Pareto front.",
                        description="Evaluate MPC configurations on the same seeds; table and "
                                    "Pareto front of median solve time against score.")
     p.add_argument("sweep", metavar="SWEEP.yaml", help="sweep file, e.g. configs/sweeps/"
@@ -44,7 +45,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from merge_env.config import load_scenario
     from merge_eval.backends import WorkerLost
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic, write_text_atomic
     from merge_eval.sweep import markdown_table, pareto_figure, run_sweep
     from merge_eval.sweep_spec import load_sweep

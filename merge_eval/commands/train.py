@@ -10,7 +10,8 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "train", help="train an RL agent (configs/rl/<algo>.yaml)",
+        "train", help="Train an RL agent (PPO, SAC, TD3) from configs/rl/NAME.yaml; "
+                 "needs the [rl] extra.",
         description="Train PPO/SAC/TD3 with stable-baselines3 on the same env, observation and "
                     "action as the MPC (docs/rl-training.md).")
     src = p.add_mutually_exclusive_group()
@@ -44,7 +45,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from merge_eval.cli import CliError
+    from agents.rl import MissingExtraError, require_rl_extra
+    from merge_eval.errors import CliError
+
+    try:
+        require_rl_extra("training")
+    except MissingExtraError as exc:
+        raise CliError(str(exc)) from None
     from merge_eval.training import export_policy, load_train_config, train
 
     if args.config is None and args.resume is None:
@@ -102,7 +109,7 @@ def _run(args: argparse.Namespace) -> int:
 def _benchmark(args: argparse.Namespace) -> int:
     import json
 
-    from merge_eval.cli import CliError
+    from merge_eval.errors import CliError
     from merge_eval.io import write_json_atomic
     from merge_eval.training import (
         benchmark_throughput,

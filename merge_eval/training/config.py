@@ -8,7 +8,6 @@ dotted field and the allowed range.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,28 +25,11 @@ ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
 # --------------------------------------------------------------------------- range validators
-# Kept together so they can be replaced by a shared validation module with one import.
-
-
-def _check(ok: bool, name: str, allowed: str, value: Any) -> None:
-    if not ok:
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
-def _int_in(name: str, value: Any, lo: int, hi: int) -> None:
-    _check(isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi, name,
-           f"an integer in [{lo}, {hi}]", value)
-
-
-def _num_in(name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> None:
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-          and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi)
-    _check(ok, name, f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]", value)
-
-
-def _one_of(name: str, value: Any, allowed: tuple[str, ...]) -> None:
-    _check(value in allowed, name, f"one of {list(allowed)}", value)
-
+# One owner: merge_env.validation (the env's and the MPC's configs use the same ones).
+from merge_env.validation import finite as _num_in  # noqa: E402
+from merge_env.validation import integer as _int_in  # noqa: E402
+from merge_env.validation import one_of as _one_of  # noqa: E402
+from merge_env.validation import require as _check  # noqa: E402
 
 # --------------------------------------------------------------------------- training-specific
 
