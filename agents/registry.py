@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.base import Policy
+from merge_agents.base import Policy
+
 from merge_env.dynamics import VehicleParams
 from merge_env.resources import shipped_model, shipped_model_names
 from merge_env.road_map import RoadMap
@@ -37,19 +38,19 @@ def check_policy_spec(spec: str) -> None:
     if spec in POLICY_NAMES:
         return
     if shipped_model(spec) is not None:
-        from agents.rl import require_rl_extra
+        from merge_agents.rl import require_rl_extra
 
         require_rl_extra(f"the shipped model {spec!r}")
         return
     if spec.startswith("mpc:"):
-        from agents.mpc import load_mpc_config
+        from merge_agents.mpc import load_mpc_config
 
         load_mpc_config(_mpc_config_of(spec))  # raises ValueError naming a bad config
         return
     if is_model_path(spec):
         if not Path(spec).exists():
             raise ValueError(f"policy model file not found: {spec}")
-        from agents.rl import require_rl_extra
+        from merge_agents.rl import require_rl_extra
 
         require_rl_extra(f"the RL model {spec!r}")  # MissingExtraError (an ImportError)
         return
@@ -64,22 +65,22 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
     ``vehicle`` is the env's car (its command bounds and geometry; default the paper's)."""
     check_policy_spec(spec)
     if spec == "rule":
-        from agents.rule import RulePolicy
+        from merge_agents.rule import RulePolicy
 
         return RulePolicy(road_map, vehicle=vehicle)
     if spec == "idle":
-        from agents.base import IdlePolicy
+        from merge_agents.base import IdlePolicy
 
         return IdlePolicy(road_map)
     if spec == "random":
-        from agents.base import RandomPolicy
+        from merge_agents.base import RandomPolicy
 
         return RandomPolicy(road_map, seed=seed)
     if spec == "mpc" or spec.startswith("mpc:"):
-        from agents.mpc import MPCPolicy
+        from merge_agents.mpc import MPCPolicy
 
         return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec), vehicle=vehicle)
-    from agents.rl import load_rl_policy
+    from merge_agents.rl import load_rl_policy
 
     shipped = shipped_model(spec)
     return load_rl_policy(str(shipped) if shipped is not None else spec)

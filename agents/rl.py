@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from agents.base import Policy
+from merge_agents.base import Policy
 
 ALGOS = ("ppo", "sac", "td3")
 RL_MODULES = ("torch", "stable_baselines3")  # what the [rl] extra provides for these agents

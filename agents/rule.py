@@ -27,8 +27,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from merge_agents.base import Policy
 
-from agents.base import Policy
 from merge_env import geometry as geo
 from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams

@@ -32,7 +32,8 @@ except Exception:  # noqa: BLE001  (a failed warm-up only costs the workers thei
 # The policies' modules, each on its own: multiprocessing's preload only forgives ImportError,
 # and a policy module that fails otherwise (say, mid-edit) must not take the forkserver down
 # with it; the worker then reports the real error when it builds that policy.
-for _name in ("merge_eval.evaluation", "merge_eval.backends.local", "agents.rule", "agents.mpc"):
+for _name in ("merge_eval.evaluation", "merge_eval.backends.local", "merge_agents.rule",
+              "merge_agents.mpc"):
     try:
         __import__(_name)
     except Exception:  # noqa: BLE001

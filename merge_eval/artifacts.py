@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from agents.registry import policy_label
+from merge_agents.registry import policy_label
+
 from merge_env.config import EnvConfig, load_env_config, load_scenario
 from merge_env.registration import ENV_IDS
 from merge_eval.episode import Trace

@@ -26,8 +26,8 @@ import tempfile
 import time
 
 import numpy as np
+from merge_agents.mpc.config import MPCConfig, NewtonSettings
 
-from agents.mpc.config import MPCConfig, NewtonSettings
 from merge_env.registration import RIGHT_TURN_V0
 
 SCENARIOS = ("paper-1", "paper-2")
@@ -36,7 +36,7 @@ SEED = 0
 _SETUP_SNIPPET = """
 import json, time
 t0, c0 = time.perf_counter(), time.process_time()
-from agents.mpc import MPCPolicy
+from merge_agents.mpc import MPCPolicy
 policy = MPCPolicy(None, {config!r})
 print(json.dumps({{"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}}))
 """
@@ -96,7 +96,7 @@ def replay_solvers(records: list, config: MPCConfig, solvers: list[str],
     :func:`_solve_figures` and the final cost relative to the best any solver found,
     (J - J_best) / max(|J_best|, 1). With ``reference``, an untimed tight Newton solve
     (200 iterations, gtol 1e-9, 200 failed steps) joins the best-found pool."""
-    from agents.mpc.solver import make_solver
+    from merge_agents.mpc.solver import make_solver
 
     problems = [(r.problem.copy(), r.warm_start.copy()) for r in records
                 if r.problem is not None and r.warm_start is not None]
@@ -143,9 +143,9 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
     cached) [s]; then the same problems replayed with every solver in ``solvers`` (default:
     the configured one and ``bfgs``), side by side, with the median-time ratios."""
     import gymnasium as gym
+    from merge_agents.mpc import MPCPolicy
 
     import merge_env  # noqa: F401  (registers the env)
-    from agents.mpc import MPCPolicy
     from merge_eval.episode import run_episode
 
     figures: dict = {}

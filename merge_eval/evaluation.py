@@ -16,8 +16,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from merge_agents.registry import check_policy_spec, make_policy, policy_label
 
-from agents.registry import check_policy_spec, make_policy, policy_label
 from merge_env.config import load_scenario
 from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 from merge_env.scoring import COMFORT_TERMS, SCORE_TERMS
@@ -67,7 +67,8 @@ class EpisodeRunner:
         # A caller may share one (expensive to build) policy between runners.
         vehicle = self.env.unwrapped.config.vehicle  # the world's car: its command bounds
         if policy is None and mpc_overrides:
-            from agents.mpc import MPCPolicy
+            from merge_agents.mpc import MPCPolicy
+
             from merge_eval.sweep_spec import mpc_config_with
 
             policy = MPCPolicy(road_map=road_map, vehicle=vehicle,

@@ -18,7 +18,7 @@ from merge_eval.sweep_spec import SweepSpec, mpc_config_with
 
 def paper_overrides_match(spec: SweepSpec, point: dict[str, Any]) -> bool:
     """True if the point is the paper's setting (configs/mpc/paper.yaml) on the swept keys."""
-    from agents.mpc.config import load_mpc_config
+    from merge_agents.mpc.config import load_mpc_config
 
     paper = dataclasses.asdict(load_mpc_config(None))
     mine = dataclasses.asdict(mpc_config_with(spec.policy, point))

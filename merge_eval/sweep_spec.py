@@ -6,7 +6,7 @@ scenario: random
 episodes: 50           # every point runs seeds seed .. seed + episodes - 1
 seed: 0
 search: grid           # grid: every combination; random: `samples` draws from the lists
-grid:                  # field of agents.mpc.MPCConfig -> candidate values
+grid:                  # field of merge_agents.mpc.MPCConfig -> candidate values
   n_steps: [160, 240, 320, 480]
   n_blocks: [4, 8, 16]
 fixed: {}              # fields set at every point
@@ -33,7 +33,7 @@ _KEYS = ("policy", "scenario", "episodes", "seed", "search", "samples", "sample_
 
 
 def _mpc_fields() -> tuple[str, ...]:
-    from agents.mpc.config import MPCConfig
+    from merge_agents.mpc.config import MPCConfig
 
     return tuple(f.name for f in dataclasses.fields(MPCConfig))
 
@@ -41,7 +41,8 @@ def _mpc_fields() -> tuple[str, ...]:
 def mpc_config_with(policy_spec: str, overrides: dict[str, Any], path: str = "mpc") -> Any:
     """The MPCConfig of ``policy_spec`` (``mpc`` or ``mpc:CONFIG``) with ``overrides`` applied,
     validated like a YAML file (unknown field, bad type or range: ValueError naming it)."""
-    from agents.mpc.config import MPCConfig, load_mpc_config
+    from merge_agents.mpc.config import MPCConfig, load_mpc_config
+
     from merge_env.config import from_dict
 
     if policy_spec != "mpc" and not policy_spec.startswith("mpc:"):

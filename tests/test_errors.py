@@ -10,9 +10,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from merge_agents.rule import RulePolicy
 
 import merge_env  # noqa: F401
-from agents.rule import RulePolicy
 from merge_env.observation import field_name, non_finite_fields
 from merge_env.registration import RIGHT_TURN_V0
 from merge_eval import cli
@@ -114,7 +114,7 @@ def test_rule_names_a_nan_ego_state() -> None:
 
 
 def test_rl_policy_names_a_nan_observation_before_torch_sees_it() -> None:
-    from agents.rl import load_rl_policy
+    from merge_agents.rl import load_rl_policy
 
     policy = load_rl_policy(str(ROOT / "models" / "ppo.zip"))
     obs = _observation()
@@ -126,7 +126,7 @@ def test_rl_policy_names_a_nan_observation_before_torch_sees_it() -> None:
 
 
 def test_mpc_flags_a_nan_observation_in_its_last_solve() -> None:
-    from agents.mpc import MPCPolicy
+    from merge_agents.mpc import MPCPolicy
 
     policy = MPCPolicy()
     obs = _observation()

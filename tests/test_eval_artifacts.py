@@ -53,9 +53,9 @@ def test_video_gif_shows_the_episode(tmp_path: Path) -> None:
 def test_plan_overlay_reaches_the_renderer(tmp_path: Path) -> None:
     """A policy exposing last_solve.predicted_trajectory gets it drawn (as the MPC does)."""
     import gymnasium as gym
+    from merge_agents.rule import RulePolicy
 
     import merge_env  # noqa: F401
-    from agents.rule import RulePolicy
     from merge_eval.episode import run_episode
 
     class Solve:

@@ -1,11 +1,11 @@
-"""agents.registry.make_policy: every policy spec, and clear errors for bad ones."""
+"""merge_agents.registry.make_policy: every policy spec, and clear errors for bad ones."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from merge_agents.registry import POLICY_NAMES, make_policy, policy_label
 
-from agents.registry import POLICY_NAMES, make_policy, policy_label
 from merge_env.road_map import RoadMap
 
 

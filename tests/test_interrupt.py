@@ -33,7 +33,7 @@ def test_check_raises_a_deferred_interrupt_once(monkeypatch) -> None:
 _SITECUSTOMIZE = """
 import os
 if os.environ.get("MERGE_ENV_TEST_ANNOUNCE"):
-    from agents.mpc.policy import MPCPolicy
+    from merge_agents.mpc.policy import MPCPolicy
     act, calls = MPCPolicy.act, [0]
     def announce(self, obs, slot):
         calls[0] += 1

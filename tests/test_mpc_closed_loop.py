@@ -13,9 +13,9 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import pytest
+from merge_agents.mpc import MPCPolicy, load_mpc_config
 
 import merge_env  # noqa: F401  (registers merge_env/RightTurn-v0)
-from agents.mpc import MPCPolicy, load_mpc_config
 from merge_env import geometry as geo
 from merge_eval.episode import run_episode
 

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from agents.mpc import MPCConfig, load_mpc_config
+from merge_agents.mpc import MPCConfig, load_mpc_config
 
 
 def test_paper_config_has_the_paper_horizon() -> None:
@@ -65,7 +64,7 @@ def test_object_passes_through() -> None:
 def test_dataclass_defaults_are_paper_yaml() -> None:
     import dataclasses
 
-    from agents.mpc.config import MPCConfig, load_mpc_config
+    from merge_agents.mpc.config import MPCConfig, load_mpc_config
 
     default, paper = MPCConfig(), load_mpc_config()
     differ = {f.name: (getattr(default, f.name), getattr(paper, f.name))

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from merge_agents.mpc import MPCPolicy
+from merge_agents.mpc.cost import barrier
+from merge_agents.mpc.model import derivative_jacobian, rollout
 
-from agents.mpc import MPCPolicy
-from agents.mpc.cost import barrier
-from agents.mpc.model import derivative_jacobian, rollout
 from merge_env import safety
 from merge_env.dynamics import VehicleParams, derivatives, euler_step
 

@@ -7,9 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
-from agents.mpc import MPCPolicy
-from agents.mpc.cost import (
+from merge_agents.mpc import MPCPolicy
+from merge_agents.mpc.cost import (
     C_C,
     C_D,
     C_P,
@@ -23,9 +22,9 @@ from agents.mpc.cost import (
     effort_hessian,
     tracking_residuals,
 )
-from agents.mpc.model import rollout
-from agents.mpc.newton import box_qp, newton_solve, projected_gradient
-from agents.mpc.objective import decode_inputs, objective, objective_gn
+from merge_agents.mpc.model import rollout
+from merge_agents.mpc.newton import box_qp, newton_solve, projected_gradient
+from merge_agents.mpc.objective import decode_inputs, objective, objective_gn
 
 TARGETS = [{"x": -8.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0},
            {"x": 20.0, "y": 7.1, "vx": 12.0, "vy": 0.0, "heading": 0.0}]
@@ -154,7 +153,7 @@ def test_curvature_residual_hessian_matches_finite_differences(policy: MPCPolicy
 
 @pytest.mark.parametrize("steer_cost", [0.0, 1.0])
 def test_effort_hessian_matches_finite_differences(policy: MPCPolicy, steer_cost: float) -> None:
-    from agents.mpc.cost import C_STEER_CHANGE
+    from merge_agents.mpc.cost import C_STEER_CHANGE
 
     cp = policy._cp.copy()
     cp[C_STEER_CHANGE] = steer_cost

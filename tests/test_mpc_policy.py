@@ -10,10 +10,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from merge_agents.mpc import MPCPolicy, load_mpc_config
+from merge_agents.mpc.solver import SolveResult
 
 import merge_env  # noqa: F401  (registers merge_env/RightTurn-v0)
-from agents.mpc import MPCPolicy, load_mpc_config
-from agents.mpc.solver import SolveResult
 from merge_env import geometry as geo
 from merge_env.observation import N_EGO, N_ROUTE, N_TARGET, observation_size
 from merge_env.road_map import RoadMap

@@ -8,7 +8,9 @@ import sys
 import zipfile
 from pathlib import Path
 
-from agents.registry import check_policy_spec, policy_label
+import pytest
+from merge_agents.registry import check_policy_spec, policy_label
+
 from merge_env import resources
 from merge_env.config import load_scenario, scenario_names
 
@@ -42,7 +44,8 @@ def test_shipped_models_have_names() -> None:
 
 
 def test_lookups_work_from_another_directory(tmp_path) -> None:
-    code = ("from merge_env.config import scenario_names; from agents.mpc import load_mpc_config;"
+    code = ("from merge_env.config import scenario_names;"
+            "from merge_agents.mpc import load_mpc_config;"
             "from merge_env.resources import shipped_model_names;"
             "load_mpc_config(); print(scenario_names(), shipped_model_names())")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -61,12 +64,37 @@ def _can_build_here() -> bool:
     return tuple(int(p) for p in setuptools.__version__.split(".")[:2]) >= (70, 1)
 
 
-def test_wheel_carries_every_config_and_shipped_model(tmp_path) -> None:
+@pytest.fixture(scope="module")
+def wheel_names(tmp_path_factory) -> set[str]:
+    """The file names of a wheel built from this tree (built once for the module)."""
+    out = tmp_path_factory.mktemp("wheel")
     isolation = [] if not _can_build_here() else ["--no-build-isolation"]
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", *isolation, "-q", "-w",
-                    str(tmp_path), str(ROOT)], check=True, capture_output=True)
-    (wheel,) = tmp_path.glob("merge_env-*.whl")
-    names = set(zipfile.ZipFile(wheel).namelist())
+                    str(out), str(ROOT)], check=True, capture_output=True)
+    (wheel,) = out.glob("merge_env-*.whl")
+    return set(zipfile.ZipFile(wheel).namelist())
+
+
+def test_wheel_import_names_are_unique_and_carry_every_module(wheel_names) -> None:
+    """No top-level ``agents`` (other distributions install one): agents/ ships as
+    merge_agents, and every source module of the three packages is in the wheel."""
+    top = {n.split("/")[0] for n in wheel_names if not n.split("/")[0].endswith(".dist-info")}
+    assert top == {"merge_env", "merge_agents", "merge_eval"}, top
+    for src, installed in (("merge_env", "merge_env"), ("agents", "merge_agents"),
+                           ("merge_eval", "merge_eval")):
+        for path in (ROOT / src).rglob("*.py"):
+            name = f"{installed}/{path.relative_to(ROOT / src).as_posix()}"
+            assert name in wheel_names, name
+
+
+def test_agents_directory_is_not_importable_as_agents() -> None:
+    out = subprocess.run([sys.executable, "-c", "import agents"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert out.returncode != 0 and "merge_agents" in out.stderr
+
+
+def test_wheel_carries_every_config_and_shipped_model(wheel_names) -> None:
+    names = wheel_names
     wanted = [f"merge_env/_data/configs/{p.relative_to(ROOT / 'configs').as_posix()}"
               for p in (ROOT / "configs").rglob("*.yaml")]
     for suffix in resources.MODEL_SUFFIXES:

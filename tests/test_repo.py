@@ -67,7 +67,8 @@ def test_env_ids_are_spelled_only_in_registration() -> None:
 
 
 def test_range_validators_have_one_owner() -> None:
-    import agents.mpc.config as mpc_config
+    import merge_agents.mpc.config as mpc_config
+
     import merge_env.config as env_config
     import merge_eval.training.config as training
     from merge_env import validation

@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from merge_agents.rl import load_rl_policy
 
 import merge_env  # noqa: F401
-from agents.rl import load_rl_policy
 from merge_eval.episode import run_episode
 from merge_eval.training import train_config_from_dict
 

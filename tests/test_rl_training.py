@@ -15,10 +15,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from merge_agents.rl import load_rl_policy
 from rl_helpers import tiny_config, tiny_config_dict
 
 import merge_env  # noqa: F401
-from agents.rl import load_rl_policy
 from merge_eval.training import (
     algo_class,
     export_policy,
@@ -119,7 +119,8 @@ def test_same_seed_same_result(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
-    from agents.rl import RLPolicy
+    from merge_agents.rl import RLPolicy
+
     from merge_eval.training import normalize_stats, vec_normalize_of
 
     cfg = tiny_config(algo, n_timesteps=1024, eval={"freq": 0})
@@ -164,7 +165,8 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
 
 def test_training_evaluation_is_the_evaluation_modules() -> None:
     """The callback's evaluate_suite gives the summary `merge-env evaluate` gives."""
-    from agents.registry import make_policy
+    from merge_agents.registry import make_policy
+
     from merge_env.registration import RIGHT_TURN_V0
     from merge_eval.evaluation import evaluate
     from merge_eval.training import evaluate_suite, headline

@@ -5,9 +5,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from merge_agents.rule import RuleConfig, RulePolicy
 
 import merge_env  # noqa: F401
-from agents.rule import RuleConfig, RulePolicy
 from merge_eval.episode import run_episode
 
 ENV_ID = "merge_env/RightTurn-v0"

@@ -328,7 +328,8 @@ def test_collision_offroad_and_idle_episodes_score_zero(make_env, lane_keeping_a
     rec, _ = run_episode(make_env("paper-1-empty"), _ConstantPolicy((0.3, 1.0)), 0)
     assert rec["offroad"] and rec["score"] == 0.0
     assert rec["score_terms"]["drivable_area_compliance"] == 0.0
-    from agents.registry import make_policy
+    from merge_agents.registry import make_policy
+
     from merge_env.road_map import RoadMap
 
     env = make_env("paper-1")

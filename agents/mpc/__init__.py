@@ -8,7 +8,7 @@ from merge_env.numba_cache import purge_stale_cache
 # The objective inlines merge_env's dynamics, geometry and safety kernels (see numba_cache).
 purge_stale_cache(Path(__file__).parent, [Path(merge_env.__file__).parent])
 
-from agents.mpc.config import MPCConfig, load_mpc_config  # noqa: E402
-from agents.mpc.policy import LastSolve, MPCPolicy  # noqa: E402
+from merge_agents.mpc.config import MPCConfig, load_mpc_config  # noqa: E402
+from merge_agents.mpc.policy import LastSolve, MPCPolicy  # noqa: E402
 
 __all__ = ["LastSolve", "MPCConfig", "MPCPolicy", "load_mpc_config"]

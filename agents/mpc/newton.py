@@ -1,6 +1,6 @@
 """Projected Gauss-Newton for the MPC problem, min J(z) on [-1, 1]^n (``solver: newton``).
 
-Each iteration builds the Gauss-Newton model of :func:`agents.mpc.objective.objective_gn`
+Each iteration builds the Gauss-Newton model of :func:`merge_agents.mpc.objective.objective_gn`
 (exact gradient, Hessian model from forward sensitivities), solves the box-constrained QP
 
     min_d  g.d + 1/2 d.(H + mu I).d   s.t.  -1 <= z + d <= 1
@@ -18,9 +18,8 @@ import math
 
 import numba as nb
 import numpy as np
-
-from agents.mpc.objective import objective_gn
-from agents.mpc.problem import MPCProblem
+from merge_agents.mpc.objective import objective_gn
+from merge_agents.mpc.problem import MPCProblem
 
 # The small kernels below are inlined into newton_step (numba IR inlining): compiled and linked
 # as separate functions they cost ~0.6 s more CPU on first use (measured).

@@ -7,7 +7,7 @@
 
 Decision vector: z in [-1, 1]^(2M), the env's normalised inputs per block (F_lf, delta_f), so
 the box bounds are the unit box and both inputs are on the same scale. Every kernel takes the
-problem as one :class:`agents.mpc.problem.MPCProblem` and writes the predicted trajectory into
+problem as one :class:`merge_agents.mpc.problem.MPCProblem` and writes the predicted trajectory into
 its ``states`` work buffer. docs/mpc-solver.md describes the derivatives and their tests.
 """
 
@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-
-from agents.mpc.cost import (
+from merge_agents.mpc.cost import (
     C_C,
     C_D,
     C_P,
@@ -32,8 +31,9 @@ from agents.mpc.cost import (
     tracking_cost,
     tracking_residuals,
 )
-from agents.mpc.model import derivative_jacobian, rollout
-from agents.mpc.problem import MPCProblem
+from merge_agents.mpc.model import derivative_jacobian, rollout
+from merge_agents.mpc.problem import MPCProblem
+
 from merge_env.dynamics import VL, euler_step
 
 

@@ -1,4 +1,4 @@
-"""MPCPolicy: the move-blocking NMPC as an SB3-style policy (agents.base.Policy).
+"""MPCPolicy: the move-blocking NMPC as an SB3-style policy (merge_agents.base.Policy).
 
 It sees only the observation (decoded with merge_env.decode_observation) and the static
 RoadMap; each call predicts the sensed targets with eqs (19)-(21), solves for the 2M block
@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from agents.base import Policy
-from agents.mpc.config import MPCConfig, load_mpc_config
-from agents.mpc.cost import (
+from merge_agents.base import Policy
+from merge_agents.mpc.config import MPCConfig, load_mpc_config
+from merge_agents.mpc.cost import (
     C_AE,
     C_ALPHA,
     C_APREV,
@@ -45,9 +44,10 @@ from agents.mpc.cost import (
     C_WFLOOR,
     N_COST_PARAMS,
 )
-from agents.mpc.objective import objective
-from agents.mpc.problem import MPCProblem
-from agents.mpc.solver import SolveResult, evaluate, make_solver
+from merge_agents.mpc.objective import objective
+from merge_agents.mpc.problem import MPCProblem
+from merge_agents.mpc.solver import SolveResult, evaluate, make_solver
+
 from merge_env import (
     ActionMap,  # the package's public action-mapping contract
     interrupt,
@@ -76,7 +76,7 @@ class LastSolve:
     fallback_reason: str | None = None
     predicted_min_eta: float = math.inf
     converged: bool = False  # the solver met its tolerance before its iteration cap
-    solver: str = ""  # config name of the solver (agents.mpc.config.SOLVER_NAMES)
+    solver: str = ""  # config name of the solver (merge_agents.mpc.config.SOLVER_NAMES)
     evaluations: int = 0  # cost evaluations of the solve
     projected_gradient: float = math.nan  # ||z - P(z - dJ/dz)||_inf at the solver's result
     # The problem as solved and its warm start, to replay it (benchmarks). The arrays are the

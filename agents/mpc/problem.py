@@ -1,6 +1,6 @@
 """The data of one MPC solve, as one named, numba-friendly record.
 
-Built once per control step by :meth:`agents.mpc.policy.MPCPolicy.problem` and handed as it is
+Built once per control step by :meth:`merge_agents.mpc.policy.MPCPolicy.problem` and handed as it is
 to every compiled kernel (numba types a NamedTuple of arrays and scalars by field, so the
 kernels read ``prob.x0``, ``prob.t_means`` ... instead of a long positional argument list).
 """
@@ -29,7 +29,7 @@ class MPCProblem(NamedTuple):
     t_pll: np.ndarray  # (n_targets, K+1) position variance along the target's axis [m^2]
     t_pcc: np.ndarray  # (n_targets, K+1) position variance across it [m^2]
     col_w: np.ndarray  # (K,) w_n of eq (23)
-    cost_params: np.ndarray  # packed weights, agents.mpc.cost.C_* layout
+    cost_params: np.ndarray  # packed weights, merge_agents.mpc.cost.C_* layout
     prev_delta: float  # [rad] steering applied over the last period
     states: np.ndarray  # (N+1, 6) work buffer: every evaluation writes its trajectory here
 

@@ -6,7 +6,7 @@
 * ``scipy-lbfgsb``, ``scipy-slsqp``: scipy's methods on the same compiled objective.
 
 All work on z in [-1, 1]^(2M), the normalised block inputs (agents/mpc/objective.py).
-:func:`make_solver` builds one from an :class:`agents.mpc.config.MPCConfig`.
+:func:`make_solver` builds one from an :class:`merge_agents.mpc.config.MPCConfig`.
 docs/mpc-solver.md has the measurements behind the choice.
 """
 
@@ -17,12 +17,11 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from merge_agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
+from merge_agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
+from merge_agents.mpc.objective import objective, objective_gn
+from merge_agents.mpc.problem import MPCProblem
 from scipy.optimize import minimize
-
-from agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
-from agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
-from agents.mpc.objective import objective, objective_gn
-from agents.mpc.problem import MPCProblem
 
 
 @nb.njit(cache=True)
@@ -265,7 +264,7 @@ assert tuple(SOLVERS) == SOLVER_NAMES
 
 
 def make_solver(name: str, config: MPCConfig) -> Solver:
-    """Solver ``name`` (one of :data:`agents.mpc.config.SOLVER_NAMES`) with its settings from
+    """Solver ``name`` (one of :data:`merge_agents.mpc.config.SOLVER_NAMES`) with its settings from
     ``config`` (``config.newton`` for newton, ``config.bfgs`` for the others)."""
     if name not in SOLVERS:
         raise ValueError(f"solver must be one of {list(SOLVER_NAMES)}, got {name!r}")

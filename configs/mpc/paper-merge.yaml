@@ -3,7 +3,7 @@
 # Fig. 4 safe region the 35 m gap cannot hold both ellipses). Only the barrier differs.
 #
 # Move-blocking NMPC of Huang & Panagou (ACC 2017), Sec. III — the parameters of MPCPolicy.
-# Loaded by agents.mpc.load_mpc_config (unknown keys and out-of-range values raise ValueError
+# Loaded by merge_agents.mpc.load_mpc_config (unknown keys and out-of-range values raise ValueError
 # naming the field). docs/mpc-design.md explains the cost choices; docs/mpc-solver.md the solver.
 
 # --- Horizon and move blocking (paper Sec. IV: T = 0.005 s, 1.6 s, M = 8, K = 16) ---------

@@ -71,7 +71,8 @@ def _run_env(args: argparse.Namespace) -> int:
 
 
 def _run_mpc(args: argparse.Namespace) -> int:
-    from agents.mpc.config import SOLVER_NAMES
+    from merge_agents.mpc.config import SOLVER_NAMES
+
     from merge_eval.bench_mpc import run_mpc_benchmark
     from merge_eval.errors import CliError
 

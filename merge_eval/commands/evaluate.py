@@ -124,7 +124,8 @@ def check_backend_args(args: argparse.Namespace) -> None:
 
 def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
     """Validate before any work starts; returns the scenario's name."""
-    from agents.registry import check_policy_spec
+    from merge_agents.registry import check_policy_spec
+
     from merge_env.config import load_scenario
     from merge_eval.errors import CliError
     from merge_eval.io import check_writable
@@ -277,7 +278,8 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    from agents.registry import check_policy_spec
+    from merge_agents.registry import check_policy_spec
+
     from merge_eval.demo import run_demo
     from merge_eval.errors import CliError
     from merge_eval.io import check_writable

@@ -45,7 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from agents.rl import MissingExtraError, require_rl_extra
+    from merge_agents.rl import MissingExtraError, require_rl_extra
+
     from merge_eval.errors import CliError
 
     try:

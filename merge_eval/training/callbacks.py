@@ -154,7 +154,7 @@ class TrainingCallback(BaseCallback):
     def evaluate(self) -> None:
         """Deterministic episodes of the current policy and normalisation on the eval seeds:
         a row of eval.csv, TensorBoard ``eval/*``, and best/ when the score improves."""
-        from agents.rl import RLPolicy
+        from merge_agents.rl import RLPolicy
 
         cfg = self.cfg
         t = time.perf_counter()

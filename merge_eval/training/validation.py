@@ -75,7 +75,7 @@ def validate_candidates(run_dir: str | Path, episodes: int = 200,
                         seed_start: int = VALIDATION_SEED_START) -> dict[str, Any]:
     """Score RUN/best and RUN/final on ``episodes`` validation seeds of the benchmark scenario
     (the training env and scenario with the default env config), for choosing which to ship."""
-    from agents.rl import load_rl_policy
+    from merge_agents.rl import load_rl_policy
 
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
