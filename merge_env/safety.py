@@ -31,6 +31,17 @@ def braking_space(v_target: float, v_ego: float, t_r: float, a_ego: float, a_tar
 
 
 @nb.njit(cache=True)
+def follower_braking_space(v_follower: float, v_leader: float, t_r: float, a_follower: float,
+                           a_leader: float) -> float:
+    """d_bl [m] read as Responsibility-Sensitive Safety's longitudinal distance (SPEC section 5,
+    the directional reading the MPC may use): the follower reacts for t_r, then both brake at
+    their maximum; only a follower that would need longer to stop adds the difference."""
+    return t_r * v_follower + max(
+        0.0, v_follower * v_follower / (2.0 * a_follower) - v_leader * v_leader / (2.0 * a_leader)
+    )
+
+
+@nb.njit(cache=True)
 def safe_axes(
     p_ll: float, p_cc: float, v_target: float, v_ego: float, target_half_length: float,
     target_half_width: float, ego_half_length: float, d_bc: float, t_r: float, a_ego: float,
@@ -80,6 +91,21 @@ def _footprint_extents(rel_heading: float, ego_l: float, ego_w: float, t_l: floa
     the two rectangles' axis-aligned bounds (in the target frame) overlap."""
     c, s = abs(math.cos(rel_heading)), abs(math.sin(rel_heading))
     return t_l + ego_l * c + ego_w * s, t_w + ego_l * s + ego_w * c
+
+
+@nb.njit(cache=True)
+def bumper_gap(ego: np.ndarray, t_x: float, t_y: float, t_heading: float, ego_l: float,
+               ego_w: float, t_l: float, t_w: float) -> tuple[float, float, bool]:
+    """Bumper-to-bumper gap [m] between the ego (state row) and a target along the target's
+    axis, with the footprints of :func:`collision_probability`; also the signed longitudinal
+    offset dl of the ego in the target's frame (> 0: ego ahead) and whether the two overlap
+    laterally (only then is the gap a following distance)."""
+    c, s = math.cos(t_heading), math.sin(t_heading)
+    dx, dy = ego[3] - t_x, ego[4] - t_y
+    dl = c * dx + s * dy
+    dc = -s * dx + c * dy
+    half_l, half_c = _footprint_extents(ego[5] - t_heading, ego_l, ego_w, t_l, t_w)
+    return abs(dl) - half_l, dl, abs(dc) < half_c
 
 
 @nb.njit(cache=True)

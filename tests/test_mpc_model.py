@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from agents.mpc import MPCPolicy
-from agents.mpc.cost import barrier
+from agents.mpc import MPCPolicy, load_mpc_config
+from agents.mpc.cost import N_COST_PARAMS, barrier, safe_region_eta
 from agents.mpc.model import derivative_jacobian, rollout
 from merge_env import safety
 from merge_env.dynamics import VehicleParams, derivatives, euler_step
@@ -16,9 +17,10 @@ from merge_env.dynamics import VehicleParams, derivatives, euler_step
 P = VehicleParams().as_array()
 
 
-@pytest.fixture(scope="module")
-def policy() -> MPCPolicy:
-    return MPCPolicy()
+@pytest.fixture(scope="module", params=["directional", "symmetric"])
+def policy(request: pytest.FixtureRequest) -> MPCPolicy:
+    """The default MPC with each braking-space reading of the controller's safe region."""
+    return MPCPolicy(None, dataclasses.replace(load_mpc_config(), braking_space=request.param))
 
 
 def _fd_jacobian(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +85,10 @@ def test_objective_gradient_is_exact(policy: MPCPolicy, x0: list[float]) -> None
 
 
 def test_collision_term_uses_the_env_safe_region(policy: MPCPolicy) -> None:
-    """The predicted eta is merge_env.safety's eta with the propagated 3-sigma axes."""
+    """The predicted eta is merge_env.safety's eta with the propagated 3-sigma axes (the
+    symmetric reading; the directional one is checked by the tests below)."""
+    if policy.config.braking_space != "symmetric":
+        pytest.skip("symmetric region only")
     x0 = np.array([6.0, 0.0, 0.0, 0.0, -3.0, 0.5 * math.pi])
     target = {"x": -12.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0}
     args = policy._problem(x0, [target], 0.0)
@@ -107,3 +112,63 @@ def test_barrier_shape() -> None:
     assert barrier(1.0, p, c, d)[0] == pytest.approx(p / ((0.5) ** 5 * 2 + 0.1))
     assert barrier(1e-4, p, c, d)[0] > 100 * barrier(1.0, p, c, d)[0]  # wall near eta = 0
     assert all(barrier(e, p, c, d)[1] < 0 for e in (0.2, 0.5, 1.0, 3.0))
+
+
+def _cost_params(directional: bool, width: float = 1.0) -> np.ndarray:
+    cfg = dataclasses.replace(load_mpc_config(),
+                              braking_space="directional" if directional else "symmetric",
+                              braking_switch_width=width)
+    cp = MPCPolicy._cost_params(cfg, MPCPolicy().road_map)
+    assert cp.shape == (N_COST_PARAMS,)
+    return cp
+
+
+@pytest.mark.parametrize("directional", [True, False])
+def test_safe_region_eta_gradient_is_exact(directional: bool) -> None:
+    """d eta / d(v_l, x, y) against central differences, across the directional switch
+    (dl near 0), on both sides of equal stopping distances, ahead of and behind the target."""
+    cp = _cost_params(directional)
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        v = rng.uniform(0.1, 20.0)
+        x, y = rng.uniform(-30.0, 30.0), rng.uniform(4.0, 10.0)
+        if rng.uniform() < 0.3:
+            x = rng.uniform(-3.0, 3.0)  # inside the switch
+        tx, ty, th = 0.0, 7.0, rng.uniform(-0.1, 0.1)
+        vt = rng.uniform(5.0, 16.0)
+        args = (tx, ty, th, vt, 0.02, 0.01, cp)
+        _, de_v, de_x, de_y = safe_region_eta(v, x, y, *args)
+        for k, (h, d) in enumerate(((1e-6, de_v), (1e-6, de_x), (1e-6, de_y))):
+            e = np.zeros(3)
+            e[k] = h
+            hi = safe_region_eta(v + e[0], x + e[1], y + e[2], *args)[0]
+            lo = safe_region_eta(v - e[0], x - e[1], y - e[2], *args)[0]
+            fd = (hi - lo) / (2 * h)
+            if k == 0 and abs(v * v - vt * vt) < 1e-3:
+                continue  # the stopping-distance kink (equal speeds) is not differentiable
+            assert d == pytest.approx(fd, rel=1e-5, abs=1e-7)
+
+
+def test_directional_braking_space_is_on_the_side_of_whoever_brakes() -> None:
+    """Far from the switch the directional d_l is the follower's RSS braking space: ahead of a
+    15 m/s target at 5.9 m/s the target brakes (t_r 15 + (15^2 - 5.9^2) / 25.2 = 18.0 m), behind
+    it the ego needs only t_r 5.9 = 4.1 m; the symmetric region needs 23.1 m on both sides."""
+    cp_dir, cp_sym = _cost_params(True), _cost_params(False)
+    v, vt = 5.9, 15.0
+    sizes = 2.5 + 2.5
+    for dl, d_bl in ((40.0, 0.7 * vt + (vt ** 2 - v ** 2) / 25.2), (-40.0, 0.7 * v)):
+        eta = safe_region_eta(v, dl, 7.0, 0.0, 7.0, 0.0, vt, 0.0, 0.0, cp_dir)[0]
+        assert math.sqrt(eta) * (sizes + d_bl) == pytest.approx(abs(dl), rel=1e-6)
+        eta_sym = safe_region_eta(v, dl, 7.0, 0.0, 7.0, 0.0, vt, 0.0, 0.0, cp_sym)[0]
+        d_sym = sizes + safety.braking_space(vt, v, 0.7, 12.6, 12.6)
+        assert math.sqrt(eta_sym) * d_sym == pytest.approx(abs(dl), rel=1e-9)
+    assert 0.7 * vt + (vt ** 2 - v ** 2) / 25.2 == pytest.approx(18.0, abs=0.05)
+
+
+def test_directional_eta_grows_with_the_distance_on_both_sides() -> None:
+    """The switch does not create a second minimum: eta increases with |dl| on each side."""
+    cp = _cost_params(True)
+    xs = np.linspace(-40.0, 40.0, 801)
+    etas = np.array([safe_region_eta(5.9, x, 7.0, 0.0, 7.0, 0.0, 15.0, 0.0, 0.0, cp)[0]
+                     for x in xs])
+    assert np.all(np.diff(etas[xs > 0]) > 0) and np.all(np.diff(etas[xs < 0]) < 0)

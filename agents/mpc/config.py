@@ -58,6 +58,10 @@ class MPCConfig:
     ego_max_decel: float = 12.6  # [m/s^2] a_e,max = 2 |F_min| / m
     target_max_decel: float = 12.6  # [m/s^2] a_j,max
     lateral_braking_space: float = 0.5  # [m] d_bc
+    # d_bl of the controller's region: "symmetric" (the paper's, as the metric) or "directional"
+    # (the braking space of whoever must brake, SPEC section 5; docs/mpc-design.md).
+    braking_space: str = "symmetric"
+    braking_switch_width: float = 1.0  # [m] w of the directional switch sigma(dl / w)
     target_half_length: float = 2.5  # [m] d_sl of the targets
     target_half_width: float = 1.0  # [m] d_sc of the targets
     ego_half_length: float = 2.5  # [m] d_sl of the ego
@@ -103,6 +107,10 @@ class MPCConfig:
         _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
         _check("target_max_decel", self.target_max_decel, 0.0, 50.0, lo_open=True)
         _check("lateral_braking_space", self.lateral_braking_space, 0.0, 10.0)
+        if self.braking_space not in ("symmetric", "directional"):
+            raise ValueError("braking_space must be one of ['directional', 'symmetric'], got "
+                             f"{self.braking_space!r}")
+        _check("braking_switch_width", self.braking_switch_width, 0.0, 100.0, lo_open=True)
         for name in ("target_half_length", "target_half_width", "ego_half_length"):
             _check(name, getattr(self, name), 0.0, 20.0, lo_open=True)
         _check("sigma_x2", self.sigma_x2, 0.0, 100.0)

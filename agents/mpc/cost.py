@@ -17,8 +17,9 @@ from merge_env import safety
 
 # Layout of the packed cost parameters handed to the compiled functions.
 (C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
- C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1) = range(24)
-N_COST_PARAMS = 24
+ C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
+ C_SWITCH) = range(26)
+N_COST_PARAMS = 26
 
 
 @nb.njit(cache=True)
@@ -117,33 +118,77 @@ def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, 
 
 
 @nb.njit(cache=True)
+def _braking_space_and_slope(v_f: float, v_l: float, t_r: float, a_f: float, a_l: float,
+                             ego_follows: bool) -> tuple[float, float]:
+    """safety.follower_braking_space(v_f, v_l, ...) and its derivative in the ego's speed,
+    which is v_f if ``ego_follows`` else v_l."""
+    value = safety.follower_braking_space(v_f, v_l, t_r, a_f, a_l)
+    closing = v_f * v_f / (2.0 * a_f) > v_l * v_l / (2.0 * a_l)
+    if ego_follows:
+        return value, t_r + (v_f / a_f if closing else 0.0)
+    return value, (-v_l / a_l if closing else 0.0)
+
+
+@nb.njit(cache=True)
+def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: float,
+                    vt: float, p_ll: float, p_cc: float, cp: np.ndarray
+                    ) -> tuple[float, float, float, float]:
+    """The controller's eta of the ego at (x, y) with speed ``v_ego`` [m/s] (v_l, clamped at 0)
+    to one predicted target, and d eta / d(v_l, x, y). The one place the MPC's safe region is
+    defined, so that any solver can reuse it (and differentiate it once more).
+
+    ``cp[C_DIRECTIONAL]`` = 0: the paper's symmetric region, merge_env.safety.safe_axes (the
+    metric's region with the propagated uncertainty). 1: the directional reading of SPEC
+    section 5 (docs/mpc-design.md): the braking space d_bl is that of whoever must brake,
+    safety.follower_braking_space(ego, target) behind the target and (target, ego) ahead of it,
+    blended by a logistic switch sigma(dl / w) on the longitudinal offset dl in the target's
+    frame, w = cp[C_SWITCH] [m], so eta and its gradient are smooth across dl = 0."""
+    v = max(v_ego, 0.0)
+    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
+                                cp[C_TR], cp[C_AE], cp[C_AT])
+    c, sn = math.cos(th), math.sin(th)
+    dx, dy = x - tx, y - ty
+    dl = c * dx + sn * dy
+    dc = -sn * dx + c * dy
+    t_r, a_e, a_t = cp[C_TR], cp[C_AE], cp[C_AT]
+    ddl_dv = 0.0  # d d_l / d v_l
+    ddl_dl = 0.0  # d d_l / d dl (directional only)
+    if cp[C_DIRECTIONAL] > 0.5:
+        d_l -= safety.braking_space(vt, v, t_r, a_e, a_t)
+        behind, s_behind = _braking_space_and_slope(v, vt, t_r, a_e, a_t, True)
+        ahead, s_ahead = _braking_space_and_slope(vt, v, t_r, a_t, a_e, False)
+        w = cp[C_SWITCH]
+        sig = 0.5 * (1.0 + math.tanh(0.5 * dl / w))  # 1: ego ahead of the target
+        d_l += sig * ahead + (1.0 - sig) * behind
+        ddl_dv = sig * s_ahead + (1.0 - sig) * s_behind
+        ddl_dl = sig * (1.0 - sig) / w * (ahead - behind)
+    else:
+        if v > vt:
+            ddl_dv += t_r
+        gap = v * v / (2.0 * a_e) - vt * vt / (2.0 * a_t)
+        ddl_dv += (1.0 if gap >= 0.0 else -1.0) * v / a_e
+    eta = (dl / d_l) ** 2 + (dc / d_c) ** 2
+    if v_ego <= 0.0:
+        ddl_dv = 0.0  # the clamp at v_l = 0 is active
+    # eta = dl^2 / d_l(v, dl)^2 + dc^2 / d_c^2
+    q = 2.0 * dl * dl / (d_l * d_l * d_l)
+    de_dl = 2.0 * dl / (d_l * d_l) - q * ddl_dl
+    de_dc = 2.0 * dc / (d_c * d_c)
+    de_v = -q * ddl_dv
+    return eta, de_v, de_dl * c - de_dc * sn, de_dl * sn + de_dc * c
+
+
+@nb.njit(cache=True)
 def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
                    p_cc: float, weight: float, cp: np.ndarray, g: np.ndarray
                    ) -> tuple[float, float]:
     """w6 w_n h(eta) of eq (23) for one sample and one target; adds d/ds to ``g``.
 
     Returns (cost, eta)."""
-    v_l, x, y = max(s[0], 0.0), s[3], s[4]
-    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v_l, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
-                                cp[C_TR], cp[C_AE], cp[C_AT])
-    c, sn = math.cos(th), math.sin(th)
-    dx, dy = x - tx, y - ty
-    dl = c * dx + sn * dy
-    dc = -sn * dx + c * dy
-    eta = safety.eta(x, y, tx, ty, th, d_l, d_c)
+    eta, de_v, de_x, de_y = safe_region_eta(s[0], s[3], s[4], tx, ty, th, vt, p_ll, p_cc, cp)
     h, dh = barrier(eta, cp[C_P], cp[C_C], cp[C_D])
     k = cp[C_W6] * weight
     if dh != 0.0:
-        de_x = 2.0 * dl * c / (d_l * d_l) - 2.0 * dc * sn / (d_c * d_c)
-        de_y = 2.0 * dl * sn / (d_l * d_l) + 2.0 * dc * c / (d_c * d_c)
-        # d_l grows with the ego's speed through the braking space d_bl.
-        ddl = 0.0
-        if s[0] > 0.0:
-            if v_l > vt:
-                ddl += cp[C_TR]
-            gap = v_l * v_l / (2.0 * cp[C_AE]) - vt * vt / (2.0 * cp[C_AT])
-            ddl += (1.0 if gap >= 0.0 else -1.0) * v_l / cp[C_AE]
-        de_v = -2.0 * dl * dl / (d_l * d_l * d_l) * ddl
         g[0] += k * dh * de_v
         g[3] += k * dh * de_x
         g[4] += k * dh * de_y

@@ -26,10 +26,12 @@ from agents.mpc.cost import (
     C_C,
     C_D,
     C_DBC,
+    C_DIRECTIONAL,
     C_EL,
     C_EPS,
     C_P,
     C_STEER_CHANGE,
+    C_SWITCH,
     C_TL,
     C_TR,
     C_TW,
@@ -129,6 +131,8 @@ class MPCPolicy(Policy):
         cp[C_P], cp[C_C], cp[C_D] = cfg.barrier_p, cfg.barrier_c, cfg.barrier_d
         cp[C_TR], cp[C_AE], cp[C_AT] = cfg.reaction_time, cfg.ego_max_decel, cfg.target_max_decel
         cp[C_DBC] = cfg.lateral_braking_space
+        cp[C_DIRECTIONAL] = 1.0 if cfg.braking_space == "directional" else 0.0
+        cp[C_SWITCH] = cfg.braking_switch_width
         cp[C_TL], cp[C_TW], cp[C_EL] = (cfg.target_half_length, cfg.target_half_width,
                                          cfg.ego_half_length)
         cp[C_ALPHA], cp[C_VLIM] = rm.comfort_accel, rm.speed_limit

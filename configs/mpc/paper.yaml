@@ -43,6 +43,8 @@ reaction_time: 0.7          # [s] t_r (Sec. IV)
 ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
 target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
 lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
+braking_space: directional  # d_bl of whoever must brake (SPEC §5, docs/mpc-design.md)
+braking_switch_width: 1.0   # [m] w of the switch sigma(dl / w) between the two sides
 target_half_length: 2.5     # [m] d_sl (Sec. IV)
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)

@@ -1,0 +1,182 @@
+"""The paper's decision, checked in one command: paper-1, paper-2 and the gap sweep (issue 10).
+
+    python -m merge_eval.paper_check [--config paper] [--workers 2] [--quick]
+
+runs the MPC on RightTurn-v0 in paper-1, paper-2 and paper-1 with the second target moved to
+x = -45 ... -120 m (the paper's speeds), and prints one row per run: the targets ahead at the
+merge, success, collision, input-bound violations, final speed, the smallest bumper-to-bumper
+gap to each target once they share the lane, and the largest DRAC of the target behind the
+ego. The exit status is 1 if any requirement of docs/mpc-design.md ("Checks") fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+from merge_env import safety
+from merge_env.traffic import T_HEADING, T_VMEAN, T_X, T_Y
+
+# Second-target positions [m]: yield to both at -45 ... -60, merge between at -78 ... -120.
+YIELD_XS = (-45.0, -50.0, -55.0, -60.0)
+MERGE_XS = (-78.0, -85.0, -90.0, -95.0, -100.0, -110.0, -120.0)
+QUICK_XS = (-50.0, -95.0)
+MIN_GAP_M = 2.0  # bumper-to-bumper, paper-2
+MAX_DRAC = 6.0  # [m/s^2] of the second target, paper-2
+SPEED_TOL = 0.5  # [m/s] final speed against 15 m/s
+
+
+@dataclass(frozen=True)
+class MergeMetrics:
+    """Per target: the smallest bumper gap while the two share the lane, and the largest
+    deceleration rate to avoid a crash (DRAC) the target needed while following the ego."""
+
+    min_gap_m: tuple[float, ...]
+    max_drac: tuple[float, ...]
+
+
+def merge_metrics(trace: Any, ego_half_length: float, ego_half_width: float,
+                  target_half_length: float, target_half_width: float) -> MergeMetrics:
+    """From an episode trace (merge_eval.episode.Trace): bumper gaps along each target's axis
+    while the footprints overlap laterally, and DRAC = (v_f - v_l)^2 / (2 s) of a target
+    following the ego while it closes (v_f the target's mean speed W', v_l the ego's velocity
+    along the target's axis, s the bumper gap). The mean speed, not the 10 Hz redrawn W, is
+    the speed the target's driver holds; a gap s <= 0 counts as DRAC = inf."""
+    n = trace.target_states[0].shape[0] if trace.target_states else 0
+    gaps = [math.inf] * n
+    dracs = [0.0] * n
+    for ego, ts in zip(trace.ego, trace.target_states, strict=True):
+        evx = ego[0] * math.cos(ego[5]) - ego[1] * math.sin(ego[5])
+        evy = ego[0] * math.sin(ego[5]) + ego[1] * math.cos(ego[5])
+        for j in range(n):
+            th = ts[j, T_HEADING]
+            gap, dl, beside = safety.bumper_gap(ego, ts[j, T_X], ts[j, T_Y], th, ego_half_length,
+                                                ego_half_width, target_half_length,
+                                                target_half_width)
+            if not beside:
+                continue
+            gaps[j] = min(gaps[j], gap)
+            v_ego = evx * math.cos(th) + evy * math.sin(th)
+            v_t = ts[j, T_VMEAN]
+            if dl > 0.0 and v_t > v_ego:  # the target follows the ego and closes on it
+                drac = math.inf if gap <= 0.0 else (v_t - v_ego) ** 2 / (2.0 * gap)
+                dracs[j] = max(dracs[j], drac)
+    return MergeMetrics(tuple(gaps), tuple(dracs))
+
+
+def run_case(config: str | None, scenario: str, second_x: float | None, seed: int = 0
+             ) -> dict[str, Any]:
+    """One closed-loop episode of the MPC; ``second_x`` moves paper-1's second target."""
+    import gymnasium as gym
+
+    import merge_env
+    from merge_eval.episode import run_episode
+
+    sc: Any = scenario
+    if second_x is not None:
+        sc = merge_env.load_scenario(scenario).with_target(1, x=second_x)
+    env = gym.make("merge_env/RightTurn-v0", scenario=sc)
+    policy = _policy(config)
+    record, trace = run_episode(env, policy, seed=seed, trace=True)
+    base = env.unwrapped
+    veh, tr = base.config.vehicle, base.scenario.traffic
+    mm = merge_metrics(trace, veh.half_length, veh.half_width, tr.half_length, tr.half_width)
+    env.close()
+    x2 = second_x if second_x is not None else float(base.scenario.targets[1].x)
+    return {"scenario": scenario, "second_x": x2, "seed": seed, **record,
+            "min_gap_m": mm.min_gap_m, "max_drac": mm.max_drac}
+
+
+_POLICIES: dict[str | None, Any] = {}
+
+
+def _policy(config: str | None) -> Any:
+    """One MPCPolicy per config and process (its compile and warm-up are paid once)."""
+    from agents.mpc import MPCPolicy
+
+    if config not in _POLICIES:
+        _POLICIES[config] = MPCPolicy(None, config)
+    return _POLICIES[config]
+
+
+def expected_ahead(row: dict[str, Any]) -> int | None:
+    """2 (yield to both) for a second target at x >= -60 m, 1 (merge between) at x <= -78 m;
+    None in between (not specified)."""
+    x = row["second_x"]
+    return 2 if x >= -60.0 else 1 if x <= -78.0 else None
+
+
+def failures(row: dict[str, Any]) -> list[str]:
+    """The requirements this run misses (empty: it passes)."""
+    bad = []
+    want = expected_ahead(row)
+    if want is not None and row["targets_ahead_at_merge"] != want:
+        bad.append(f"ahead={row['targets_ahead_at_merge']} (want {want})")
+    if row["collision"] or not row["success"]:
+        bad.append("collision" if row["collision"] else "no success")
+    if row["input_bound_violations"]:
+        bad.append("input bound")
+    if row["scenario"] in ("paper-1", "paper-2") and abs(row["final_speed_mps"] - 15.0) > SPEED_TOL:
+        bad.append("final speed")
+    if row["scenario"] == "paper-2" and want == 1:
+        if min(row["min_gap_m"]) < MIN_GAP_M:
+            bad.append("gap < 2 m")
+        if row["max_drac"][1] > MAX_DRAC:
+            bad.append("DRAC > 6")
+    return bad
+
+
+def cases(quick: bool) -> list[tuple[str, float | None]]:
+    xs = QUICK_XS if quick else YIELD_XS + MERGE_XS
+    return [("paper-1", None), ("paper-2", None)] + [("paper-1", x) for x in xs]
+
+
+def _run(args: tuple[str | None, str, float | None]) -> dict[str, Any]:
+    return run_case(*args)
+
+
+def format_row(row: dict[str, Any]) -> str:
+    gaps = "/".join(f"{g:5.1f}" if math.isfinite(g) else "  inf" for g in row["min_gap_m"])
+    dracs = "/".join(f"{d:4.1f}" if math.isfinite(d) else " inf" for d in row["max_drac"])
+    name = row["scenario"] + ("" if row["scenario"] == "paper-2" else
+                              f" x2={row['second_x']:.0f}")
+    bad = failures(row)
+    return (f"{name:<16} {row['targets_ahead_at_merge']!s:>5} {row['success']!s:>7} "
+            f"{row['collision']!s:>9} {row['input_bound_violations']:>5} "
+            f"{row['final_speed_mps']:>6.2f} {row['min_eta']:>6.2f} {gaps:>11} {dracs:>9} "
+            f"{row['time_to_goal_s'] or float('nan'):>6.1f}  {'ok' if not bad else '; '.join(bad)}")
+
+
+HEADER = (f"{'case':<16} {'ahead':>5} {'success':>7} {'collision':>9} {'bound':>5} "
+          f"{'v_end':>6} {'min_eta':>6} {'min gap m':>11} {'DRAC':>9} {'t_goal':>6}  check")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=None, help="MPC config name or YAML (default: paper)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    ap.add_argument("--quick", action="store_true", help="paper-1, paper-2 and two sweep points")
+    a = ap.parse_args(argv)
+    if a.workers < 1:
+        ap.error(f"--workers must be >= 1, got {a.workers}")
+    jobs = [(a.config, sc, x) for sc, x in cases(a.quick)]
+    print(HEADER, flush=True)
+    ok = True
+    if a.workers == 1:
+        rows = map(_run, jobs)
+    else:
+        pool = ProcessPoolExecutor(a.workers)
+        rows = pool.map(_run, jobs)
+    for row in rows:
+        print(format_row(row), flush=True)
+        ok = ok and not failures(row)
+    print("all checks pass" if ok else "SOME CHECKS FAIL", flush=True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
