@@ -95,12 +95,35 @@ _POLICIES: dict[str | None, Any] = {}
 
 
 def _policy(config: str | None) -> Any:
-    """One MPCPolicy per config and process (its compile and warm-up are paid once)."""
+    """One MPCPolicy per config and process (its compile and warm-up are paid once).
+    ``config``: a name or YAML path, optionally followed by ``|key=value,...`` overrides."""
     from agents.mpc import MPCPolicy
 
     if config not in _POLICIES:
-        _POLICIES[config] = MPCPolicy(None, config)
+        _POLICIES[config] = MPCPolicy(None, _config(config))
     return _POLICIES[config]
+
+
+def _config(spec: str | None) -> Any:
+    """An MPCConfig from ``NAME`` or ``NAME|key=value,...`` (values parsed as YAML)."""
+    import yaml
+
+    from agents.mpc import load_mpc_config
+    from merge_env.config import from_dict
+
+    name, _, sets = (spec or "").partition("|")
+    cfg = load_mpc_config(name or None)
+    if not sets:
+        return cfg
+    changes = {}
+    for item in sets.split(","):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        changes[key.strip()] = yaml.safe_load(value)
+    from dataclasses import asdict
+
+    return from_dict(type(cfg), {**asdict(cfg), **changes}, "mpc")
 
 
 def expected_ahead(row: dict[str, Any]) -> int | None:
@@ -158,12 +181,16 @@ HEADER = (f"{'case':<16} {'ahead':>5} {'success':>7} {'collision':>9} {'bound':>
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=None, help="MPC config name or YAML (default: paper)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config field (repeatable), e.g. --set barrier_p=3")
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="paper-1, paper-2 and two sweep points")
     a = ap.parse_args(argv)
     if a.workers < 1:
         ap.error(f"--workers must be >= 1, got {a.workers}")
-    jobs = [(a.config, sc, x) for sc, x in cases(a.quick)]
+    spec = (a.config or "") + ("|" + ",".join(a.set) if a.set else "") or None
+    _config(spec)  # a bad config or override fails here, naming the field
+    jobs = [(spec, sc, x) for sc, x in cases(a.quick)]
     print(HEADER, flush=True)
     ok = True
     if a.workers == 1:

@@ -46,6 +46,7 @@ class MPCConfig:
     w_speed: float = 1.0  # w5, on (|v| - v_cap)^2 [m^2/s^2]
     w_col: float = 1.0  # w6, on the barrier h(eta)
     w_comfort: float = 10.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
+    w_overspeed: float = 0.0  # on max(0, |v| - v_limit)^2 [m^2/s^2] (soft speed limit)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
@@ -92,7 +93,8 @@ class MPCConfig:
                 f"n_samples must divide n_steps={self.n_steps}, got {self.n_samples}")
         _check("control_period", self.control_period, 0.0, self.n_steps * self.dt,
                lo_open=True)
-        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort"):
+        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort",
+                     "w_overspeed"):
             _check(name, getattr(self, name), 0.0, 1.0e9)
         if self.steer_cost not in ("change", "absolute"):
             raise ValueError(

@@ -18,8 +18,8 @@ from merge_env import safety
 # Layout of the packed cost parameters handed to the compiled functions.
 (C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
  C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
- C_SWITCH) = range(26)
-N_COST_PARAMS = 26
+ C_SWITCH, C_W8) = range(27)
+N_COST_PARAMS = 27
 
 
 @nb.njit(cache=True)
@@ -103,6 +103,14 @@ def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, 
     g[1] += 2.0 * w5 * ev * v_c / speed
     g[3] -= 2.0 * w5 * ev * dvc_dk * dkx
     g[4] -= 2.0 * w5 * ev * (dvc_dk * dky + dvc_dy)
+    # The speed limit as a soft bound (w8 on max(0, |v| - v_limit)^2): (18) alone costs 1 m/s
+    # over the limit like 1 m/s under it, and a target close behind pushes the ego over it.
+    over_limit = speed - cp[C_VLIM]
+    if over_limit > 0.0:
+        w8 = cp[C_W8]
+        per += w8 * over_limit * over_limit
+        g[0] += 2.0 * w8 * over_limit * v_l / speed
+        g[1] += 2.0 * w8 * over_limit * v_c / speed
     # Soft form of a_c = |omega| |v| <= alpha, the bound (17) derives v_cap from: v_cap alone
     # cannot see a plan that cuts the corner or accelerates while still yawing out of the turn.
     a_c = abs(omega) * speed

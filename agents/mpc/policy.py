@@ -44,6 +44,7 @@ from agents.mpc.cost import (
     C_W5,
     C_W6,
     C_W7,
+    C_W8,
     C_WFLOOR,
     N_COST_PARAMS,
 )
@@ -123,6 +124,7 @@ class MPCPolicy(Policy):
         cp[C_W1], cp[C_W2], cp[C_W3] = cfg.w_force, cfg.w_steer, cfg.w_dist
         cp[C_W4], cp[C_W5], cp[C_W6] = cfg.w_curv, cfg.w_speed, cfg.w_col
         cp[C_W7] = cfg.w_comfort
+        cp[C_W8] = cfg.w_overspeed
         cp[C_APREV] = cfg.approach_decel
         # v_cap at the turn's entry C1, eq (17) with k_c = k(t = 0).
         cp[C_VC1] = geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN, rm.comfort_accel,

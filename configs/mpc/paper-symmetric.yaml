@@ -1,3 +1,8 @@
+# The paper's symmetric safe region in the controller (d_bl = t_r max(v_j, v_e) + |v_e^2/2a_e -
+# v_j^2/2a_j| on both sides of the target, as the metric's eta) with the barrier this region was
+# tuned with before the directional default (P = 5, c = 0.5, d = 0.1). It keeps eta > 1 in both
+# paper scenarios and therefore lets both paper-2 targets pass (docs/mpc-design.md, "Finding").
+#
 # Move-blocking NMPC of Huang & Panagou (ACC 2017), Sec. III — the parameters of MPCPolicy.
 # Loaded by agents.mpc.load_mpc_config (unknown keys and out-of-range values raise ValueError
 # naming the field). docs/mpc-design.md explains the cost choices; docs/mpc-solver.md the solver.
@@ -43,6 +48,7 @@ reaction_time: 0.7          # [s] t_r (Sec. IV)
 ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
 target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
 lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
+braking_space: symmetric    # the paper's d_bl on both sides of the target
 target_half_length: 2.5     # [m] d_sl (Sec. IV)
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)

@@ -9,7 +9,8 @@ n_blocks: 8          # M: r = N / M = 40 steps (0.2 s) per block; U in R^16
 n_samples: 16        # K: cost sampled every N / K = 20 steps (0.1 s), at t = 0.1 ... 1.6 s
 control_period: 0.1  # [s] re-solved at 10 Hz; the first 0.1 s of the plan is applied
 
-# --- Cost weights (not given in the paper; tuned on paper-1, paper-2, paper-1-empty) -------
+# --- Cost weights (not given in the paper; tuned on paper-1, paper-2, paper-1-empty, the gap
+# sweep of merge_eval.paper_check and 100 random seeds) ------------------------------------
 # Per sample: 0.3 m of offset costs 4.5, 1 m/s of speed error 1, so line following dominates
 # speed, and both are small next to the barrier near eta = 1.
 w_force: 1.0e-3      # w1 on (F_lf / 1 kN)^2 per block: 8 kN costs 0.064, a mild tie-breaker
@@ -24,6 +25,9 @@ w_col: 1.0           # w6 on sum_n w_n h(eta); the barrier's height is set by ba
 w_comfort: 100.0     # on max(0, |omega| |v| - alpha)^2: the soft a_c <= alpha that (17) derives
                      # v_cap from (our addition: v_cap alone misses corner cutting and a plan
                      # that accelerates while still yawing out of the turn)
+w_overspeed: 100.0   # on max(0, |v| - v_limit)^2: the speed limit as a soft bound (our addition;
+                     # without it a target merging close behind pushes the ego to 16-17 m/s on
+                     # road gamma, since (18) prices 1 m/s over the limit like 1 m/s under it)
 approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^2 + 2 a |s|)):
                      # the turn's entry cap seen ahead at a comfortable deceleration (our
                      # addition; 0 restores the printed cliff from 15 to 4 m/s at C1, which makes
@@ -32,10 +36,13 @@ curvature_speed_eps: 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2): (16) is singu
 
 # --- Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c) ---------------------------
 # Infinite at eta = 0, decreasing for d > 0 (h' < 0 since 5 (eta - c)^4 + d > 0), ~P / eta^5
-# far away. With c = 0.5, d = 0.1: h(1) = 6.2 P, h(1.5) = 0.85 P, h(2) = 0.13 P, h(0.3) = 16 P.
-barrier_p: 5.0
-barrier_c: 0.5
-barrier_d: 0.1
+# far away. With c = 0.3, d = 0.05, P = 1: h(2) = 0.07, h(1.5) = 0.39, h(1) = 4.5,
+# h(0.5) = 36, h(0.2) = 81, h(0.1) = 141: negligible outside the region, a wall 30x higher at
+# eta = 0.1 than at its edge. Tuned with the directional region so that one parameter set yields
+# to both paper-1 targets and merges between the paper-2 ones (docs/mpc-design.md, "Decision").
+barrier_p: 1.0
+barrier_c: 0.3
+barrier_d: 0.05
 col_weight_floor: 0.5   # w_n of (23): 1 over samples 1-8, then linearly down to 0.5 at 16
 
 # --- Safe region (Fig. 4) and target prediction (19)-(21) ------------------------------------
@@ -43,8 +50,13 @@ reaction_time: 0.7          # [s] t_r (Sec. IV)
 ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
 target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
 lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
-braking_space: directional  # d_bl of whoever must brake (SPEC §5, docs/mpc-design.md)
-braking_switch_width: 1.0   # [m] w of the switch sigma(dl / w) between the two sides
+braking_space: directional  # d_bl of whoever must brake (SPEC section 5): behind a target the
+                            # ego's t_r v_e + max(0, v_e^2/2a_e - v_j^2/2a_j), ahead of it the
+                            # target's t_r v_j + max(0, v_j^2/2a_j - v_e^2/2a_e) (docs/mpc-design.md).
+                            # "symmetric" is the paper's printed d_bl on both sides (the metric's
+                            # region; configs/mpc/paper-symmetric.yaml)
+braking_switch_width: 1.0   # [m] w of the smooth switch sigma(dl / w) between the two sides, dl
+                            # the ego's longitudinal offset in the target's frame
 target_half_length: 2.5     # [m] d_sl (Sec. IV)
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
