@@ -87,7 +87,8 @@ def run_case(config: str | None, scenario: str, second_x: float | None, seed: in
     mm = merge_metrics(trace, veh.half_length, veh.half_width, tr.half_length, tr.half_width)
     env.close()
     x2 = second_x if second_x is not None else float(base.scenario.targets[1].x)
-    return {"scenario": scenario, "second_x": x2, "seed": seed, **record,
+    return {"scenario": scenario, "second_x": x2, "sweep": second_x is not None, "seed": seed,
+            **record,
             "min_gap_m": mm.min_gap_m, "max_drac": mm.max_drac}
 
 
@@ -143,9 +144,10 @@ def failures(row: dict[str, Any]) -> list[str]:
         bad.append("collision" if row["collision"] else "no success")
     if row["input_bound_violations"]:
         bad.append("input bound")
-    if row["scenario"] in ("paper-1", "paper-2") and abs(row["final_speed_mps"] - 15.0) > SPEED_TOL:
+    paper = not row.get("sweep", False)  # the two paper scenarios as shipped
+    if paper and abs(row["final_speed_mps"] - 15.0) > SPEED_TOL:
         bad.append("final speed")
-    if row["scenario"] == "paper-2" and want == 1:
+    if paper and row["scenario"] == "paper-2":
         if min(row["min_gap_m"]) < MIN_GAP_M:
             bad.append("gap < 2 m")
         if row["max_drac"][1] > MAX_DRAC:
@@ -165,8 +167,7 @@ def _run(args: tuple[str | None, str, float | None]) -> dict[str, Any]:
 def format_row(row: dict[str, Any]) -> str:
     gaps = "/".join(f"{g:5.1f}" if math.isfinite(g) else "  inf" for g in row["min_gap_m"])
     dracs = "/".join(f"{d:4.1f}" if math.isfinite(d) else " inf" for d in row["max_drac"])
-    name = row["scenario"] + ("" if row["scenario"] == "paper-2" else
-                              f" x2={row['second_x']:.0f}")
+    name = row["scenario"] + (f" x2={row['second_x']:.0f}" if row.get("sweep") else "")
     bad = failures(row)
     return (f"{name:<16} {row['targets_ahead_at_merge']!s:>5} {row['success']!s:>7} "
             f"{row['collision']!s:>9} {row['input_bound_violations']:>5} "

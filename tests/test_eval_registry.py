@@ -46,10 +46,11 @@ def test_labels() -> None:
 
 def test_mpc_config_spec_selects_the_config() -> None:
     plain = make_policy("mpc", RoadMap())
-    merge = make_policy("mpc:paper-merge", RoadMap())
-    assert plain.config != merge.config
-    assert merge.config.barrier_c == pytest.approx(0.0)
-    assert policy_label("mpc:paper-merge") == "mpc:paper-merge"
+    symmetric = make_policy("mpc:paper-symmetric", RoadMap())
+    assert plain.config != symmetric.config
+    assert plain.config.braking_space == "directional"
+    assert symmetric.config.braking_space == "symmetric"
+    assert policy_label("mpc:paper-symmetric") == "mpc:paper-symmetric"
 
 
 def test_mpc_config_spec_with_a_bad_name_is_named() -> None:

@@ -17,7 +17,9 @@ import pytest
 import merge_env  # noqa: F401  (registers merge_env/RightTurn-v0)
 from agents.mpc import MPCPolicy, load_mpc_config
 from merge_env import geometry as geo
+from merge_env.dynamics import VehicleParams
 from merge_eval.episode import run_episode
+from merge_eval.paper_check import MERGE_XS, YIELD_XS, MergeMetrics, merge_metrics
 
 TIMING_FREE = {"time_budget": 2.0}
 
@@ -31,7 +33,7 @@ def policy() -> MPCPolicy:
     return _policy()
 
 
-def _run(policy: MPCPolicy, scenario: str, seed: int = 0):
+def _run(policy: MPCPolicy, scenario, seed: int = 0):
     env = gym.make("merge_env/RightTurn-v0", scenario=scenario)
     record, trace = run_episode(env, policy, seed=seed, trace=True)
     env.close()
@@ -48,12 +50,17 @@ def paper2(policy: MPCPolicy):
     return _run(policy, "paper-2")
 
 
+def _paper_outcome(rec: dict, ahead: int) -> None:
+    """Issue 10's "Must hold" for a paper scenario with the default MPC."""
+    assert rec["success"] and not rec["collision"]
+    assert rec["targets_ahead_at_merge"] == ahead
+    assert rec["input_bound_violations"] == 0
+    assert abs(rec["final_speed_mps"] - 15.0) <= 0.5
+
+
 def test_paper1_yields_to_both_and_recovers_speed(paper1) -> None:
     rec, tr = paper1
-    assert rec["success"] and not rec["collision"]
-    assert rec["min_eta"] > 1.0
-    assert rec["targets_ahead_at_merge"] == 2
-    assert rec["input_bound_violations"] == 0
+    _paper_outcome(rec, ahead=2)
     speed = np.asarray(tr.speed)
     # It slowed down to let the targets pass, then climbs back towards 15 m/s.
     assert speed.min() < 5.0
@@ -61,29 +68,56 @@ def test_paper1_yields_to_both_and_recovers_speed(paper1) -> None:
     assert last[-1] >= 14.0 and last[-1] >= last[0] - 0.05
 
 
-def test_paper2_yields_to_the_first_target_safely(paper2) -> None:
-    """Success, no collision and eta > 1 hold. targets_ahead_at_merge == 1 does not with this
-    (safe) config: see test_paper2_merging_between_needs_eta_below_one and docs/mpc-design.md."""
-    rec, _ = paper2
+def _merge_metrics(tr) -> MergeMetrics:
+    veh, traffic = VehicleParams(), merge_env.load_scenario("paper-2").traffic
+    return merge_metrics(tr, veh.half_length, veh.half_width, traffic.half_length,
+                         traffic.half_width)
+
+
+def test_paper2_merges_between_the_targets(paper2) -> None:
+    """Fig. 8: yields to the first target, merges ahead of the second, with a margin: >= 2 m
+    bumper to bumper to each target, and the second target never needs more than 6 m/s^2 to
+    avoid the ego (DRAC, merge_eval.paper_check.merge_metrics)."""
+    rec, tr = paper2
+    _paper_outcome(rec, ahead=1)
+    mm = _merge_metrics(tr)
+    assert min(mm.min_gap_m) >= 2.0
+    assert 0.0 < mm.max_drac[1] <= 6.0
+    assert mm.max_drac[0] == 0.0  # the first target never follows the ego
+
+
+def test_symmetric_region_keeps_eta_above_one_and_yields_in_paper2() -> None:
+    """configs/mpc/paper-symmetric.yaml (the paper's printed region in the controller) keeps
+    eta > 1 and so lets both paper-2 targets pass: the 35 m gap cannot hold both symmetric
+    regions (docs/mpc-design.md, "Finding")."""
+    rec, _ = _run(_policy("paper-symmetric"), "paper-2")
     assert rec["success"] and not rec["collision"]
     assert rec["min_eta"] > 1.0
-    assert rec["input_bound_violations"] == 0
+    assert rec["targets_ahead_at_merge"] == 2
 
 
-def test_paper2_merging_between_needs_eta_below_one() -> None:
-    """With the weaker barrier of configs/mpc/paper-merge.yaml the MPC merges between the two
-    targets as in the paper (Fig. 8), without a collision, but eta to the first target then
-    drops below 1: the 35 m gap cannot hold both safe regions (docs/mpc-design.md)."""
-    rec, _ = _run(_policy(str(_config_path("paper-merge.yaml"))), "paper-2")
+def _sweep_case(policy: MPCPolicy, second_x: float) -> dict:
+    sc = merge_env.load_scenario("paper-1").with_target(1, x=second_x)
+    rec, _ = _run(policy, sc)
+    return rec
+
+
+@pytest.mark.parametrize("second_x, ahead", [(-50.0, 2), (-95.0, 1)])
+def test_gap_decision_one_point_each_side(policy: MPCPolicy, second_x: float, ahead: int
+                                          ) -> None:
+    rec = _sweep_case(policy, second_x)
     assert rec["success"] and not rec["collision"]
-    assert rec["targets_ahead_at_merge"] == 1
-    assert rec["min_eta"] < 1.0
+    assert rec["targets_ahead_at_merge"] == ahead
 
 
-def _config_path(name: str):
-    from merge_env.config import config_dir
-
-    return config_dir() / "mpc" / name
+@pytest.mark.slow
+def test_gap_decision_is_monotone(policy: MPCPolicy) -> None:
+    """Deliver 2 of issue 10: with the paper's speeds, yields to both for a second target at
+    45-60 m and merges between them from 78 m to 120 m (merge_eval.paper_check's positions)."""
+    for x in YIELD_XS + MERGE_XS:
+        rec = _sweep_case(policy, x)
+        assert rec["success"] and not rec["collision"], x
+        assert rec["targets_ahead_at_merge"] == (2 if x in YIELD_XS else 1), x
 
 
 def test_paper1_empty_tracks_line_and_speed_caps(policy: MPCPolicy) -> None:

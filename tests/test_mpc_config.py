@@ -26,6 +26,9 @@ def test_unknown_key_is_named() -> None:
     ("max_failures", 0, r"max_failures must be an integer in \[1, 1000\]"),
     ("steer_cost", "delta", "steer_cost must be one of"),
     ("solver", "fmincon", "solver must be one of"),
+    ("braking_space", "rss", "braking_space must be one of"),
+    ("braking_switch_width", 0.0, r"braking_switch_width must be a finite number in \(0.0"),
+    ("w_overspeed", -1.0, r"w_overspeed must be a finite number in \[0.0"),
     ("brake_force", 100.0, r"brake_force must be a finite number in \[-14000.0, 0.0\]"),
 ])
 def test_bad_values_name_field_and_range(field: str, value: object, pattern: str) -> None:
