@@ -1,7 +1,7 @@
 """Build any policy from a short spec: ``mpc``, ``rule``, ``idle``, ``random`` or a model path.
 
 ``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
-``mpc:paper-merge``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
+``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
 
 Heavy back ends (the MPC's solver, torch for RL) are imported only when asked for, so the
 evaluation tools start fast and work before those agents are installed.

@@ -151,7 +151,7 @@ def default_config_path() -> Path:
 
 def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCConfig:
     """An ``MPCConfig`` from an object, a mapping, a YAML path, a name of
-    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-merge"``), or (None) the paper defaults in
+    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-symmetric"``), or (None) the paper defaults in
     ``configs/mpc/paper.yaml``."""
     if isinstance(spec, MPCConfig):
         return spec
