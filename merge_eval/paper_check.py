@@ -1,6 +1,7 @@
 """The paper's decision, checked in one command: paper-1, paper-2 and the gap sweep (issue 10).
 
-    python -m merge_eval.paper_check [--config paper] [--workers 2] [--quick]
+    python -m merge_eval.paper_check [--config paper] [--set KEY=VALUE] [--seed 0] [--workers 2]
+                                     [--quick]
 
 runs the MPC on RightTurn-v0 in paper-1, paper-2 and paper-1 with the second target moved to
 x = -45 ... -120 m (the paper's speeds), and prints one row per run: the targets ahead at the
@@ -160,7 +161,7 @@ def cases(quick: bool) -> list[tuple[str, float | None]]:
     return [("paper-1", None), ("paper-2", None)] + [("paper-1", x) for x in xs]
 
 
-def _run(args: tuple[str | None, str, float | None]) -> dict[str, Any]:
+def _run(args: tuple[str | None, str, float | None, int]) -> dict[str, Any]:
     return run_case(*args)
 
 
@@ -186,12 +187,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="override a config field (repeatable), e.g. --set barrier_p=3")
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="paper-1, paper-2 and two sweep points")
+    ap.add_argument("--seed", type=int, default=0, help="episode seed (the targets' noise)")
     a = ap.parse_args(argv)
     if a.workers < 1:
         ap.error(f"--workers must be >= 1, got {a.workers}")
     spec = (a.config or "") + ("|" + ",".join(a.set) if a.set else "") or None
     _config(spec)  # a bad config or override fails here, naming the field
-    jobs = [(spec, sc, x) for sc, x in cases(a.quick)]
+    jobs = [(spec, sc, x, a.seed) for sc, x in cases(a.quick)]
     print(HEADER, flush=True)
     ok = True
     if a.workers == 1:
