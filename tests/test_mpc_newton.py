@@ -3,17 +3,19 @@ differences, the box QP against its optimality conditions, convergence to the to
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from agents.mpc import MPCPolicy
+from agents.mpc import MPCPolicy, load_mpc_config
 from agents.mpc.cost import (
     C_C,
     C_D,
     C_P,
     C_W6,
+    C_W8,
     N_RESIDUALS,
     barrier,
     barrier_curvature,
@@ -34,12 +36,17 @@ STATES = [
     [4.5, 0.0, -0.6, 2.0, 4.4, 0.9],                 # in the turn
     [8.0, 0.1, -0.2, 12.0, 7.3, 0.05],               # road gamma, just merged
     [0.3, 0.0, 0.0, 0.0, -1.0, 0.5 * math.pi],       # nearly stopped before C1
+    [16.5, 0.0, 0.0, -1.0, 7.0, 0.0],                # over the limit, 7 m ahead of target 1:
+                                                     # overspeed residual and directional switch
 ]
 
 
-@pytest.fixture(scope="module")
-def policy() -> MPCPolicy:
-    return MPCPolicy()
+@pytest.fixture(scope="module", params=["directional", "symmetric"])
+def policy(request: pytest.FixtureRequest) -> MPCPolicy:
+    """The default MPC with each braking-space reading of the controller's safe region (the
+    default, directional, one adds d d_l / d dl through the switch to d eta / d s)."""
+    return MPCPolicy(None, dataclasses.replace(load_mpc_config(),
+                                               braking_space=request.param))
 
 
 def _z(seed: int = 3) -> np.ndarray:
@@ -145,7 +152,8 @@ def test_curvature_residual_hessian_matches_finite_differences(policy: MPCPolicy
         for q in range(3):
             e = np.zeros(6)
             e[q] = 1e-6
-            r, dp, dm = np.empty(4), np.empty((4, 6)), np.empty((4, 6))
+            r = np.empty(N_RESIDUALS)
+            dp, dm = np.empty((N_RESIDUALS, 6)), np.empty((N_RESIDUALS, 6))
             tracking_residuals(s + e, cp, r, dp)
             tracking_residuals(s - e, cp, r, dm)
             fd[:, q] = (dp[1, :3] - dm[1, :3]) / 2e-6
@@ -195,12 +203,16 @@ def test_box_qp_reports_an_indefinite_matrix() -> None:
     assert box_qp(h, np.array([1.0, 1.0]), -np.ones(2), np.ones(2), np.zeros(2), 10) == -1
 
 
-@pytest.mark.parametrize("x0", STATES[:2])
+@pytest.mark.parametrize("x0", [STATES[0], STATES[3]])
 def test_newton_converges_to_the_tolerance(policy: MPCPolicy, x0: list[float]) -> None:
     """From the coasting start, to ||z - P(z - g)|| <= gtol (a KKT point of the box problem:
-    the problem is not convex, so which local minimum depends on the start), descending.
-    (STATES[2] from this start ends on a kink of J, where no solver here gets the projected
-    gradient below 1: docs/mpc-solver.md.)"""
+    the problem is not convex, so which local minimum depends on the start), descending; with
+    the default configuration. (STATES[1] and STATES[2] from this start end on a kink or jump
+    of J where no solver here gets the projected gradient below 1: docs/mpc-solver.md; with the
+    default barrier STATES[1]'s plan ends with a sample on v_cap's jump at C2, where J changes
+    by 68 for a 1e-5 change of z.)"""
+    if policy.config.braking_space != "directional":
+        pytest.skip("the default configuration only")
     prob = policy._problem(np.array(x0), TARGETS[1:], 0.0)
     z0 = policy._initial_guess()
     f0, _, _ = objective(z0, prob, False)
@@ -210,3 +222,22 @@ def test_newton_converges_to_the_tolerance(policy: MPCPolicy, x0: list[float]) -
     _, g, _ = objective(z, prob, True)
     assert projected_gradient(z, g) == pytest.approx(pg, rel=1e-6, abs=1e-12)
     assert f == pytest.approx(objective(z, prob, False)[0], rel=1e-12)
+
+
+def test_overspeed_residual_matches_finite_differences(policy: MPCPolicy) -> None:
+    """r_4 = sqrt(w_overspeed) max(0, |v| - v_limit) and d r_4 / d s, over and under 15 m/s
+    on road gamma (the soft speed limit the Gauss-Newton model carries as a residual)."""
+    cp = policy._cp
+    r, dr = np.empty(N_RESIDUALS), np.empty((N_RESIDUALS, 6))
+    rp, dp = np.empty(N_RESIDUALS), np.empty((N_RESIDUALS, 6))
+    for v in (12.0, 15.5, 17.0):
+        s = np.array([v, 0.3, 0.01, 20.0, 7.1, 0.0])
+        tracking_residuals(s, cp, r, dr)
+        assert r[4] == pytest.approx(math.sqrt(cp[C_W8]) * max(0.0, math.hypot(v, 0.3) - 15.0))
+        for q in range(6):
+            e = np.zeros(6)
+            e[q] = 1e-6
+            tracking_residuals(s + e, cp, rp, dp)
+            hi = rp[4]
+            tracking_residuals(s - e, cp, rp, dp)
+            assert dr[4, q] == pytest.approx((hi - rp[4]) / 2e-6, rel=1e-6, abs=1e-6)

@@ -82,6 +82,7 @@ class MPCConfig:
     w_speed: float = 1.0  # w5, on (|v| - v_cap)^2 [m^2/s^2]
     w_col: float = 1.0  # w6, on the barrier h(eta)
     w_comfort: float = 10.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
+    w_overspeed: float = 0.0  # on max(0, |v| - v_limit)^2 [m^2/s^2] (soft speed limit)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
@@ -94,6 +95,10 @@ class MPCConfig:
     ego_max_decel: float = 12.6  # [m/s^2] a_e,max = 2 |F_min| / m
     target_max_decel: float = 12.6  # [m/s^2] a_j,max
     lateral_braking_space: float = 0.5  # [m] d_bc
+    # d_bl of the controller's region: "symmetric" (the paper's, as the metric) or "directional"
+    # (the braking space of whoever must brake, SPEC section 5; docs/mpc-design.md).
+    braking_space: str = "symmetric"
+    braking_switch_width: float = 1.0  # [m] w of the directional switch sigma(dl / w)
     target_half_length: float = 2.5  # [m] d_sl of the targets
     target_half_width: float = 1.0  # [m] d_sc of the targets
     ego_half_length: float = 2.5  # [m] d_sl of the ego
@@ -124,7 +129,8 @@ class MPCConfig:
                 f"n_samples must divide n_steps={self.n_steps}, got {self.n_samples}")
         _check("control_period", self.control_period, 0.0, self.n_steps * self.dt,
                lo_open=True)
-        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort"):
+        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort",
+                     "w_overspeed"):
             _check(name, getattr(self, name), 0.0, 1.0e9)
         if self.steer_cost not in ("change", "absolute"):
             raise ValueError(
@@ -139,6 +145,10 @@ class MPCConfig:
         _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
         _check("target_max_decel", self.target_max_decel, 0.0, 50.0, lo_open=True)
         _check("lateral_braking_space", self.lateral_braking_space, 0.0, 10.0)
+        if self.braking_space not in ("symmetric", "directional"):
+            raise ValueError("braking_space must be one of ['directional', 'symmetric'], got "
+                             f"{self.braking_space!r}")
+        _check("braking_switch_width", self.braking_switch_width, 0.0, 100.0, lo_open=True)
         for name in ("target_half_length", "target_half_width", "ego_half_length"):
             _check(name, getattr(self, name), 0.0, 20.0, lo_open=True)
         _check("sigma_x2", self.sigma_x2, 0.0, 100.0)
@@ -177,7 +187,7 @@ def default_config_path() -> Path:
 
 def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCConfig:
     """An ``MPCConfig`` from an object, a mapping, a YAML path, a name of
-    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-merge"``), or (None) the paper defaults in
+    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-symmetric"``), or (None) the paper defaults in
     ``configs/mpc/paper.yaml``."""
     if isinstance(spec, MPCConfig):
         return spec

@@ -17,8 +17,9 @@ from merge_env import safety
 
 # Layout of the packed cost parameters handed to the compiled functions.
 (C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
- C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1) = range(24)
-N_COST_PARAMS = 24
+ C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
+ C_SWITCH, C_W8) = range(27)
+N_COST_PARAMS = 27
 
 
 @nb.njit(cache=True)
@@ -64,16 +65,18 @@ def _arc_kc_gradient(x: float, y: float) -> tuple[float, float]:
     return dk_dt * d1x / h, dk_dt * d1y / h
 
 
-N_RESIDUALS = 4  # least-squares residuals per sample: offset, curvature, speed, comfort
+N_RESIDUALS = 5  # least-squares residuals per sample: offset, curvature, speed, comfort,
+                 # overspeed
 
 
 @nb.njit(cache=True)
 def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndarray) -> None:
     """g_fol (16) and g_per (18) of one sampled state as least squares: the cost is
-    sum_k r_k^2 with r = sqrt(w) * (D, k_v - k_c, |v| - v_cap, max(0, a_c - alpha)).
+    sum_k r_k^2 with r = sqrt(w) * (D, k_v - k_c, |v| - v_cap, max(0, a_c - alpha),
+    max(0, |v| - v_limit)).
 
-    Writes the residuals into ``r`` (4,) and their exact derivatives d r_k / d s into ``dr``
-    (4, 6); the Gauss-Newton solver uses both, the gradient only needs 2 r_k dr_k."""
+    Writes the residuals into ``r`` (5,) and their exact derivatives d r_k / d s into ``dr``
+    (5, 6); the Gauss-Newton solver uses both, the gradient only needs 2 r_k dr_k."""
     v_l, v_c, omega, x, y = s[0], s[1], s[2], s[3], s[4]
     offset, _, heading, kc, s_route, region = geo.route_features(x, y)
     dkx, dky = 0.0, 0.0
@@ -116,6 +119,15 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     dr[2, 1] = q5 * v_c / speed
     dr[2, 3] = -q5 * dvc_dk * dkx
     dr[2, 4] = -q5 * (dvc_dk * dky + dvc_dy)
+    # The speed limit as a soft bound (w8 on max(0, |v| - v_limit)^2): (18) alone costs 1 m/s
+    # over the limit like 1 m/s under it, and a target close behind pushes the ego over it.
+    over_limit = speed - cp[C_VLIM]
+    r[4] = 0.0
+    if over_limit > 0.0:
+        q8 = math.sqrt(cp[C_W8])
+        r[4] = q8 * over_limit
+        dr[4, 0] = q8 * v_l / speed
+        dr[4, 1] = q8 * v_c / speed
     # Soft form of a_c = |omega| |v| <= alpha, the bound (17) derives v_cap from: v_cap alone
     # cannot see a plan that cuts the corner or accelerates while still yawing out of the turn.
     over = abs(omega) * speed - cp[C_ALPHA]
@@ -161,33 +173,79 @@ def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, 
     for k in range(N_RESIDUALS):
         for i in range(6):
             g[i] += 2.0 * r[k] * dr[k, i]
-    return r[0] * r[0] + r[1] * r[1], r[2] * r[2] + r[3] * r[3]
+    return r[0] * r[0] + r[1] * r[1], r[2] * r[2] + r[3] * r[3] + r[4] * r[4]
 
 
 @nb.njit(cache=True)
-def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
-                  p_cc: float, cp: np.ndarray, de: np.ndarray) -> float:
-    """eta of one sample and one target (merge_env.safety's safe region with the propagated
-    3-sigma axes); writes d eta / d s into ``de`` (6,)."""
-    v_l, x, y = max(s[0], 0.0), s[3], s[4]
-    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v_l, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
+def _braking_space_and_slope(v_f: float, v_l: float, t_r: float, a_f: float, a_l: float,
+                             ego_follows: bool) -> tuple[float, float]:
+    """safety.follower_braking_space(v_f, v_l, ...) and its derivative in the ego's speed,
+    which is v_f if ``ego_follows`` else v_l."""
+    value = safety.follower_braking_space(v_f, v_l, t_r, a_f, a_l)
+    closing = v_f * v_f / (2.0 * a_f) > v_l * v_l / (2.0 * a_l)
+    if ego_follows:
+        return value, t_r + (v_f / a_f if closing else 0.0)
+    return value, (-v_l / a_l if closing else 0.0)
+
+
+@nb.njit(cache=True)
+def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: float,
+                    vt: float, p_ll: float, p_cc: float, cp: np.ndarray
+                    ) -> tuple[float, float, float, float]:
+    """The controller's eta of the ego at (x, y) with speed ``v_ego`` [m/s] (v_l, clamped at 0)
+    to one predicted target, and d eta / d(v_l, x, y). The one place the MPC's safe region is
+    defined, so that any solver can reuse it (and differentiate it once more).
+
+    ``cp[C_DIRECTIONAL]`` = 0: the paper's symmetric region, merge_env.safety.safe_axes (the
+    metric's region with the propagated uncertainty). 1: the directional reading of SPEC
+    section 5 (docs/mpc-design.md): the braking space d_bl is that of whoever must brake,
+    safety.follower_braking_space(ego, target) behind the target and (target, ego) ahead of it,
+    blended by a logistic switch sigma(dl / w) on the longitudinal offset dl in the target's
+    frame, w = cp[C_SWITCH] [m], so eta and its gradient are smooth across dl = 0."""
+    v = max(v_ego, 0.0)
+    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
                                 cp[C_TR], cp[C_AE], cp[C_AT])
     c, sn = math.cos(th), math.sin(th)
     dx, dy = x - tx, y - ty
     dl = c * dx + sn * dy
     dc = -sn * dx + c * dy
+    t_r, a_e, a_t = cp[C_TR], cp[C_AE], cp[C_AT]
+    ddl_dv = 0.0  # d d_l / d v_l
+    ddl_dl = 0.0  # d d_l / d dl (directional only)
+    if cp[C_DIRECTIONAL] > 0.5:
+        d_l -= safety.braking_space(vt, v, t_r, a_e, a_t)
+        behind, s_behind = _braking_space_and_slope(v, vt, t_r, a_e, a_t, True)
+        ahead, s_ahead = _braking_space_and_slope(vt, v, t_r, a_t, a_e, False)
+        w = cp[C_SWITCH]
+        sig = 0.5 * (1.0 + math.tanh(0.5 * dl / w))  # 1: ego ahead of the target
+        d_l += sig * ahead + (1.0 - sig) * behind
+        ddl_dv = sig * s_ahead + (1.0 - sig) * s_behind
+        ddl_dl = sig * (1.0 - sig) / w * (ahead - behind)
+    else:
+        if v > vt:
+            ddl_dv += t_r
+        gap = v * v / (2.0 * a_e) - vt * vt / (2.0 * a_t)
+        ddl_dv += (1.0 if gap >= 0.0 else -1.0) * v / a_e
+    eta = (dl / d_l) ** 2 + (dc / d_c) ** 2
+    if v_ego <= 0.0:
+        ddl_dv = 0.0  # the clamp at v_l = 0 is active
+    # eta = dl^2 / d_l(v, dl)^2 + dc^2 / d_c^2
+    q = 2.0 * dl * dl / (d_l * d_l * d_l)
+    de_dl = 2.0 * dl / (d_l * d_l) - q * ddl_dl
+    de_dc = 2.0 * dc / (d_c * d_c)
+    de_v = -q * ddl_dv
+    return eta, de_v, de_dl * c - de_dc * sn, de_dl * sn + de_dc * c
+
+
+@nb.njit(cache=True)
+def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
+                  p_cc: float, cp: np.ndarray, de: np.ndarray) -> float:
+    """eta of one sample and one target (:func:`safe_region_eta`, the controller's region in
+    the configured braking-space reading); writes d eta / d s into ``de`` (6,)."""
+    eta, de_v, de_x, de_y = safe_region_eta(s[0], s[3], s[4], tx, ty, th, vt, p_ll, p_cc, cp)
     de[:] = 0.0
-    de[3] = 2.0 * dl * c / (d_l * d_l) - 2.0 * dc * sn / (d_c * d_c)
-    de[4] = 2.0 * dl * sn / (d_l * d_l) + 2.0 * dc * c / (d_c * d_c)
-    # d_l grows with the ego's speed through the braking space d_bl.
-    ddl = 0.0
-    if s[0] > 0.0:
-        if v_l > vt:
-            ddl += cp[C_TR]
-        gap = v_l * v_l / (2.0 * cp[C_AE]) - vt * vt / (2.0 * cp[C_AT])
-        ddl += (1.0 if gap >= 0.0 else -1.0) * v_l / cp[C_AE]
-    de[0] = -2.0 * dl * dl / (d_l * d_l * d_l) * ddl
-    return safety.eta(x, y, tx, ty, th, d_l, d_c)
+    de[0], de[3], de[4] = de_v, de_x, de_y
+    return eta
 
 
 @nb.njit(cache=True)

@@ -231,7 +231,7 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
         s = states[i + 1]
         tracking_residuals(s, cp, res, dres)
         fol += res[0] * res[0] + res[1] * res[1]
-        per += res[2] * res[2] + res[3] * res[3]
+        per += res[2] * res[2] + res[3] * res[3] + res[4] * res[4]
         if want_model:
             gs[:] = 0.0
             for k in range(N_RESIDUALS):

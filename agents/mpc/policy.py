@@ -26,10 +26,12 @@ from agents.mpc.cost import (
     C_C,
     C_D,
     C_DBC,
+    C_DIRECTIONAL,
     C_EL,
     C_EPS,
     C_P,
     C_STEER_CHANGE,
+    C_SWITCH,
     C_TL,
     C_TR,
     C_TW,
@@ -42,6 +44,7 @@ from agents.mpc.cost import (
     C_W5,
     C_W6,
     C_W7,
+    C_W8,
     C_WFLOOR,
     N_COST_PARAMS,
 )
@@ -135,6 +138,7 @@ class MPCPolicy(Policy):
         cp[C_W1], cp[C_W2], cp[C_W3] = cfg.w_force, cfg.w_steer, cfg.w_dist
         cp[C_W4], cp[C_W5], cp[C_W6] = cfg.w_curv, cfg.w_speed, cfg.w_col
         cp[C_W7] = cfg.w_comfort
+        cp[C_W8] = cfg.w_overspeed
         cp[C_APREV] = cfg.approach_decel
         # v_cap at the turn's entry C1, eq (17) with k_c = k(t = 0).
         cp[C_VC1] = geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN, rm.comfort_accel,
@@ -143,6 +147,8 @@ class MPCPolicy(Policy):
         cp[C_P], cp[C_C], cp[C_D] = cfg.barrier_p, cfg.barrier_c, cfg.barrier_d
         cp[C_TR], cp[C_AE], cp[C_AT] = cfg.reaction_time, cfg.ego_max_decel, cfg.target_max_decel
         cp[C_DBC] = cfg.lateral_braking_space
+        cp[C_DIRECTIONAL] = 1.0 if cfg.braking_space == "directional" else 0.0
+        cp[C_SWITCH] = cfg.braking_switch_width
         cp[C_TL], cp[C_TW], cp[C_EL] = (cfg.target_half_length, cfg.target_half_width,
                                          cfg.ego_half_length)
         cp[C_ALPHA], cp[C_VLIM] = rm.comfort_accel, rm.speed_limit

@@ -1,6 +1,7 @@
-# paper.yaml with a weaker, gentler barrier: the variant that merges BETWEEN the two targets of
-# paper-2 as the paper's Fig. 8 shows, at the price of eta < 1 (docs/mpc-design.md: with the
-# Fig. 4 safe region the 35 m gap cannot hold both ellipses). Only the barrier differs.
+# The paper's symmetric safe region in the controller (d_bl = t_r max(v_j, v_e) + |v_e^2/2a_e -
+# v_j^2/2a_j| on both sides of the target, as the metric's eta) with the barrier this region was
+# tuned with before the directional default (P = 5, c = 0.5, d = 0.1). It keeps eta > 1 in both
+# paper scenarios and therefore lets both paper-2 targets pass (docs/mpc-design.md, "Finding").
 #
 # Move-blocking NMPC of Huang & Panagou (ACC 2017), Sec. III — the parameters of MPCPolicy.
 # Loaded by agents.mpc.load_mpc_config (unknown keys and out-of-range values raise ValueError
@@ -35,11 +36,11 @@ approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^
 curvature_speed_eps: 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2): (16) is singular at rest
 
 # --- Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c) ---------------------------
-# c = 0, d = 1: h = P / (eta^5 + eta), a 1/eta wall near 0 and a gentle slope for eta in
-# (0.3, 1): h(0.3) = 3.3 P, h(1) = 0.5 P, h(2) = 0.03 P.
-barrier_p: 4.0
-barrier_c: 0.0
-barrier_d: 1.0
+# Infinite at eta = 0, decreasing for d > 0 (h' < 0 since 5 (eta - c)^4 + d > 0), ~P / eta^5
+# far away. With c = 0.5, d = 0.1: h(1) = 6.2 P, h(1.5) = 0.85 P, h(2) = 0.13 P, h(0.3) = 16 P.
+barrier_p: 5.0
+barrier_c: 0.5
+barrier_d: 0.1
 col_weight_floor: 0.5   # w_n of (23): 1 over samples 1-8, then linearly down to 0.5 at 16
 
 # --- Safe region (Fig. 4) and target prediction (19)-(21) ------------------------------------
@@ -47,6 +48,7 @@ reaction_time: 0.7          # [s] t_r (Sec. IV)
 ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
 target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
 lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
+braking_space: symmetric    # the paper's d_bl on both sides of the target
 target_half_length: 2.5     # [m] d_sl (Sec. IV)
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
