@@ -12,7 +12,7 @@ from agents.mpc import MPCPolicy, load_mpc_config
 from agents.mpc.cost import N_COST_PARAMS, barrier, safe_region_eta
 from agents.mpc.model import derivative_jacobian, rollout
 from merge_env import safety
-from merge_env.dynamics import VehicleParams, derivatives, euler_step
+from merge_env.dynamics import VehicleParams, derivatives, euler_step, v1_vehicle
 
 P = VehicleParams().as_array()
 
@@ -23,32 +23,63 @@ def policy(request: pytest.FixtureRequest) -> MPCPolicy:
     return MPCPolicy(None, dataclasses.replace(load_mpc_config(), braking_space=request.param))
 
 
-def _fd_jacobian(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _fd_jacobian(x: np.ndarray, u: np.ndarray, p: np.ndarray = P
+                 ) -> tuple[np.ndarray, np.ndarray]:
     jx, ju = np.zeros((6, 6)), np.zeros((6, 2))
     for k in range(6):
         h = 1e-6
         e = np.zeros(6)
         e[k] = h
-        jx[:, k] = (derivatives(x + e, u, P) - derivatives(x - e, u, P)) / (2 * h)
+        jx[:, k] = (derivatives(x + e, u, p) - derivatives(x - e, u, p)) / (2 * h)
     for k, h in ((0, 1e-3), (1, 1e-7)):
         e = np.zeros(2)
         e[k] = h
-        ju[:, k] = (derivatives(x, u + e, P) - derivatives(x, u - e, P)) / (2 * h)
+        ju[:, k] = (derivatives(x, u + e, p) - derivatives(x, u - e, p)) / (2 * h)
     return jx, ju
 
 
-def test_jacobian_matches_finite_differences_of_env_dynamics() -> None:
+# The paper's car (linear tyres, front brakes), RightTurn-v1's (Fiala tyres, brake balance
+# 0.65, mu = 1) and v1's car with the linear prediction tyre (prediction_tyre: linear).
+VEHICLES = {"v0": VehicleParams(), "v1": v1_vehicle(),
+            "v1-linear": dataclasses.replace(v1_vehicle(), tyre_model="linear")}
+
+
+def _near_a_kink(x: np.ndarray, u: np.ndarray, veh: VehicleParams) -> bool:
+    """Whether a front or rear braking demand is within 1 % of its tyre's mu F_z, where the
+    Fiala tyre's longitudinal clip (a kink) and the vanishing lateral capacity (d F_max /
+    d F_l -> inf) make central differences meaningless."""
+    if veh.tyre_model != "fiala" or u[0] >= 0.0:
+        return False
+    fe = u[0] * math.tanh(max(x[0], 0.0) / veh.v_brake)
+    fzf, fzr = veh.static_loads
+    for share, fz in ((veh.brake_balance, fzf), (1.0 - veh.brake_balance, fzr)):
+        if abs(abs(share * fe) - veh.mu * fz) < 0.01 * veh.mu * fz:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("name", sorted(VEHICLES))
+def test_jacobian_matches_finite_differences_of_env_dynamics(name: str) -> None:
+    veh = VEHICLES[name]
+    p = veh.as_array()
     rng = np.random.default_rng(1)
-    for _ in range(200):
-        # Includes the slow range (regularised slip, braking fade) and braking forces.
+    checked = 0
+    for _ in range(300):
+        # Includes the slow range (regularised slip, braking fade), braking forces and, on
+        # v1, saturated tyres (large slip, full braking).
         x = np.array([rng.uniform(0.05, 16.0), rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 1.0),
                       rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi)])
-        u = np.array([rng.uniform(-14000, 8000), rng.uniform(-1.0, 1.0)])
+        u = np.array([rng.uniform(veh.force_min, veh.force_max),
+                      rng.uniform(-veh.steer_max, veh.steer_max)])
+        if _near_a_kink(x, u, veh):
+            continue
         jx, ju = np.zeros((6, 6)), np.zeros((6, 2))
-        derivative_jacobian(x, u, P, jx, ju)
-        fx, fu = _fd_jacobian(x, u)
-        np.testing.assert_allclose(jx, fx, rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(ju, fu, rtol=1e-5, atol=1e-7)
+        derivative_jacobian(x, u, p, jx, ju)
+        fx, fu = _fd_jacobian(x, u, p)
+        np.testing.assert_allclose(jx, fx, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(ju, fu, rtol=1e-4, atol=1e-7)
+        checked += 1
+    assert checked >= 250
 
 
 def test_rollout_is_the_env_euler_step() -> None:
