@@ -28,6 +28,7 @@ def _check_int(name: str, value: int, lo: int, hi: int) -> None:
 
 
 SOLVER_NAMES = ("newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp")
+PREDICTION_TYRES = ("plant", "linear", "fiala")
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,15 @@ class MPCConfig:
     w_col: float = 1.0  # w6, on the barrier h(eta)
     w_comfort: float = 10.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
     w_overspeed: float = 0.0  # on max(0, |v| - v_limit)^2 [m^2/s^2] (soft speed limit)
+    # Comfort and actuator terms on the block inputs (our additions, docs/mpc-design.md):
+    # a_cmd = 2 F / m, the force's longitudinal acceleration.
+    w_lon_accel: float = 0.0  # on max(0, a_cmd - max)^2 + max(0, min - a_cmd)^2 [m^2/s^4]
+    lon_accel_min: float = -3.5  # [m/s^2]
+    lon_accel_max: float = 2.0  # [m/s^2]
+    w_lon_jerk: float = 0.0  # on max(0, |a_cmd change| - lon_jerk_max T)^2 per block [m^2/s^4]
+    lon_jerk_max: float = 4.0  # [m/s^3]
+    w_steer_rate: float = 0.0  # on max(0, |delta change| - steer_rate T)^2 per block [rad^2],
+    # steer_rate the vehicle's actuator limit (no term if the vehicle has none)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
@@ -113,6 +123,9 @@ class MPCConfig:
     # [s] a solve slower than this is discarded (fallback); None: no wall-clock limit, so the
     # closed loop is reproducible whatever the machine's load (the iteration cap bounds work).
     time_budget: float | None = None
+    # Tyre model of the prediction: "plant" (the env's vehicle as it is), or "linear" / "fiala"
+    # on the env's vehicle (its mass, geometry, brake balance, mu, input bounds).
+    prediction_tyre: str = "plant"
     # Failure handling.
     max_failures: int = 3  # consecutive failures before braking
     brake_force: float = -7000.0  # [N] F_lf of the braking action
@@ -130,8 +143,14 @@ class MPCConfig:
         _check("control_period", self.control_period, 0.0, self.n_steps * self.dt,
                lo_open=True)
         for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort",
-                     "w_overspeed"):
+                     "w_overspeed", "w_lon_accel", "w_lon_jerk", "w_steer_rate"):
             _check(name, getattr(self, name), 0.0, 1.0e9)
+        _check("lon_accel_min", self.lon_accel_min, -20.0, 0.0, lo_open=False)
+        _check("lon_accel_max", self.lon_accel_max, 0.0, 20.0)
+        _check("lon_jerk_max", self.lon_jerk_max, 0.0, 100.0, lo_open=True)
+        if self.prediction_tyre not in PREDICTION_TYRES:
+            raise ValueError(f"prediction_tyre must be one of {list(PREDICTION_TYRES)}, got "
+                             f"{self.prediction_tyre!r}")
         if self.steer_cost not in ("change", "absolute"):
             raise ValueError(
                 f"steer_cost must be one of ['absolute', 'change'], got {self.steer_cost!r}")

@@ -18,8 +18,9 @@ from merge_env import safety
 # Layout of the packed cost parameters handed to the compiled functions.
 (C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
  C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
- C_SWITCH, C_W8) = range(27)
-N_COST_PARAMS = 27
+ C_SWITCH, C_W8, C_WACC, C_AMIN, C_AMAX, C_WJERK, C_JMAX, C_WSRATE, C_SRATE, C_MASS, C_TBLOCK,
+ C_TPERIOD) = range(37)
+N_COST_PARAMS = 37
 
 
 @nb.njit(cache=True)
@@ -266,47 +267,99 @@ def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_
 
 
 @nb.njit(cache=True)
-def effort_cost(u_blocks: np.ndarray, prev_delta: float, cp: np.ndarray, g: np.ndarray
-                ) -> float:
-    """g_eff (15): w1 sum (F / 1 kN)^2 + w2 sum delta^2 (printed) or sum (delta change)^2
-    (the text's "change in steering angle", relative to the last applied steer first);
-    writes d/d(u_blocks) [per N, per rad] into ``g`` (M, 2)."""
+def _input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+                 g: np.ndarray, hu: np.ndarray, want_hess: bool) -> float:
+    """The effort (15) and the soft input bounds on the blocks: value, d/d(u_blocks) added to
+    ``g`` (M, 2) and, with ``want_hess``, the exact (piecewise constant) Hessian over
+    (F_0, delta_0, F_1, ...) added to ``hu`` (2M, 2M).
+
+    * g_eff: w1 sum (F / 1 kN)^2 + w2 sum delta^2 (printed) or sum (delta change)^2 (the
+      text's "change in steering angle", relative to the last applied steer first);
+    * longitudinal comfort (ours): a_i = 2 F_i / m against [a_min, a_max], and its change
+      a_i - a_{i-1} against j_max T_i (T_0 the control period, from the last command;
+      T_i the block length after);
+    * steering rate (ours): delta_i - delta_{i-1} against the actuator's rate T_i."""
     w1, w2 = cp[C_W1], cp[C_W2]
     total = 0.0
     change = cp[C_STEER_CHANGE] > 0.5
-    prev = prev_delta
-    for i in range(u_blocks.shape[0]):
-        f = u_blocks[i, 0] * 1e-3
+    m = u_blocks.shape[0]
+    k_acc = 2.0 / cp[C_MASS]  # a = k F
+    w_acc, a_lo, a_hi = cp[C_WACC], cp[C_AMIN], cp[C_AMAX]
+    w_j, j_max = cp[C_WJERK], cp[C_JMAX]
+    w_sr, s_rate = cp[C_WSRATE], cp[C_SRATE]
+    prev_d, prev_f = prev_delta, prev_force
+    for i in range(m):
+        f_n, dlt = u_blocks[i, 0], u_blocks[i, 1]
+        t_i = cp[C_TPERIOD] if i == 0 else cp[C_TBLOCK]
+        f = f_n * 1e-3
         total += w1 * f * f
         g[i, 0] += 2.0 * w1 * f * 1e-3
-        dlt = u_blocks[i, 1]
+        if want_hess:
+            hu[2 * i, 2 * i] += 2.0 * w1 * 1e-6
         if change:
-            e = dlt - prev
+            e = dlt - prev_d
             total += w2 * e * e
             g[i, 1] += 2.0 * w2 * e
+            if want_hess:
+                hu[2 * i + 1, 2 * i + 1] += 2.0 * w2
             if i > 0:
                 g[i - 1, 1] -= 2.0 * w2 * e
-            prev = dlt
+                if want_hess:
+                    hu[2 * i - 1, 2 * i - 1] += 2.0 * w2
+                    hu[2 * i + 1, 2 * i - 1] -= 2.0 * w2
+                    hu[2 * i - 1, 2 * i + 1] -= 2.0 * w2
         else:
             total += w2 * dlt * dlt
             g[i, 1] += 2.0 * w2 * dlt
+            if want_hess:
+                hu[2 * i + 1, 2 * i + 1] += 2.0 * w2
+        if w_acc > 0.0:
+            a = k_acc * f_n
+            ex = a - a_hi if a > a_hi else (a - a_lo if a < a_lo else 0.0)
+            if ex != 0.0:
+                total += w_acc * ex * ex
+                g[i, 0] += 2.0 * w_acc * ex * k_acc
+                if want_hess:
+                    hu[2 * i, 2 * i] += 2.0 * w_acc * k_acc * k_acc
+        # Rate terms on (x_i - x_{i-1}); x_{-1} the last command (a constant).
+        for j in range(2):
+            if j == 0:
+                w, lim, dx, kk = w_j, j_max * t_i, k_acc * (f_n - prev_f), k_acc
+            else:
+                w, lim, dx, kk = w_sr, s_rate * t_i, dlt - prev_d, 1.0
+            if w <= 0.0 or lim <= 0.0:
+                continue
+            ex = dx - lim if dx > lim else (dx + lim if dx < -lim else 0.0)
+            if ex == 0.0:
+                continue
+            total += w * ex * ex
+            g[i, j] += 2.0 * w * ex * kk
+            if i > 0:
+                g[i - 1, j] -= 2.0 * w * ex * kk
+            if want_hess:
+                c2 = 2.0 * w * kk * kk
+                hu[2 * i + j, 2 * i + j] += c2
+                if i > 0:
+                    hu[2 * (i - 1) + j, 2 * (i - 1) + j] += c2
+                    hu[2 * i + j, 2 * (i - 1) + j] -= c2
+                    hu[2 * (i - 1) + j, 2 * i + j] -= c2
+        prev_d, prev_f = dlt, f_n
     return total
 
 
 @nb.njit(cache=True)
-def effort_hessian(m: int, cp: np.ndarray, hu: np.ndarray) -> None:
-    """The (constant) Hessian of :func:`effort_cost` over the block inputs, flattened as
-    (F_0, delta_0, F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M)."""
-    w1, w2 = cp[C_W1], cp[C_W2]
-    change = cp[C_STEER_CHANGE] > 0.5
+def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+                g: np.ndarray) -> float:
+    """g_eff (15) and the soft input bounds (:func:`_input_terms`); writes d/d(u_blocks)
+    [per N, per rad] into ``g`` (M, 2)."""
+    return _input_terms(u_blocks, prev_delta, prev_force, cp, g, np.empty((0, 0)), False)
+
+
+@nb.njit(cache=True)
+def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+                   hu: np.ndarray) -> None:
+    """The Hessian of :func:`effort_cost` over the block inputs, flattened as (F_0, delta_0,
+    F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M): constant for the effort
+    alone, piecewise constant with the soft input bounds."""
     hu[:, :] = 0.0
-    for i in range(m):
-        hu[2 * i, 2 * i] = 2.0 * w1 * 1e-6
-        if change:
-            # (delta_i - delta_{i-1})^2: delta_i appears in terms i and i + 1.
-            hu[2 * i + 1, 2 * i + 1] = 2.0 * w2 * (2.0 if i < m - 1 else 1.0)
-            if i > 0:
-                hu[2 * i + 1, 2 * i - 1] = -2.0 * w2
-                hu[2 * i - 1, 2 * i + 1] = -2.0 * w2
-        else:
-            hu[2 * i + 1, 2 * i + 1] = 2.0 * w2
+    _input_terms(u_blocks, prev_delta, prev_force, cp, np.zeros(u_blocks.shape), hu, True)

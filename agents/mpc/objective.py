@@ -58,7 +58,7 @@ def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
     u = decode_inputs(z, prob.u_low, prob.u_high)
     rollout(prob.x0, u, prob.params, dt, n_steps, prob.block_len, states)
     gu = np.zeros((m, 2))
-    eff = effort_cost(u, prob.prev_delta, cp, gu)
+    eff = effort_cost(u, prob.prev_delta, prob.prev_force, cp, gu)
     n_samples = n_steps // every
     n_t = prob.t_heading.shape[0]
     gs = np.zeros((n_samples + 1, 6))  # dJ/d(sampled state)
@@ -181,9 +181,9 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
         scale[j] = 0.5 * (prob.u_high[j] - prob.u_low[j])  # du/dz
     # Effort: exact value, gradient and Hessian over the inputs, chained to z.
     gu = np.zeros((m, 2))
-    eff = effort_cost(u, prob.prev_delta, cp, gu)
+    eff = effort_cost(u, prob.prev_delta, prob.prev_force, cp, gu)
     hu = np.empty((nz, nz))
-    effort_hessian(m, cp, hu)
+    effort_hessian(u, prob.prev_delta, prob.prev_force, cp, hu)
     if want_model:
         for r in range(nz):
             grad[r] = gu[r // 2, r % 2] * scale[r % 2]

@@ -8,6 +8,7 @@ Failures fall back to the previous plan, then to braking (see :meth:`MPCPolicy._
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -21,6 +22,8 @@ from agents.mpc.config import MPCConfig, load_mpc_config
 from agents.mpc.cost import (
     C_AE,
     C_ALPHA,
+    C_AMAX,
+    C_AMIN,
     C_APREV,
     C_AT,
     C_C,
@@ -29,10 +32,15 @@ from agents.mpc.cost import (
     C_DIRECTIONAL,
     C_EL,
     C_EPS,
+    C_JMAX,
+    C_MASS,
     C_P,
+    C_SRATE,
     C_STEER_CHANGE,
     C_SWITCH,
+    C_TBLOCK,
     C_TL,
+    C_TPERIOD,
     C_TR,
     C_TW,
     C_VC1,
@@ -45,7 +53,10 @@ from agents.mpc.cost import (
     C_W6,
     C_W7,
     C_W8,
+    C_WACC,
     C_WFLOOR,
+    C_WJERK,
+    C_WSRATE,
     N_COST_PARAMS,
 )
 from agents.mpc.objective import objective
@@ -93,6 +104,7 @@ class _Slot:
     age_steps: int = 0  # Euler steps since the plan was solved
     failures: int = 0  # consecutive failed solves
     prev_delta: float = 0.0  # [rad] steering applied last period (wheels straight at start)
+    prev_force: float = 0.0  # [N] force commanded last period (coasting at start)
 
 
 class SolverFailure(Exception):
@@ -112,10 +124,11 @@ class MPCPolicy(Policy):
         self.config = load_mpc_config(config)
         self.vehicle = vehicle or VehicleParams()
         cfg, veh, rm = self.config, self.vehicle, self.road_map
-        self._p = veh.as_array()
+        self.prediction_vehicle = self._prediction_vehicle(cfg, veh)
+        self._p = self.prediction_vehicle.as_array()
         self._action_map = ActionMap.from_vehicle(veh)
         self._u_low, self._u_high = self._action_map.low, self._action_map.high
-        self._cp = self._cost_params(cfg, rm)
+        self._cp = self._cost_params(cfg, rm, veh)
         k = cfg.n_samples
         n = np.arange(1, k + 1)
         half = k / 2.0
@@ -133,8 +146,29 @@ class MPCPolicy(Policy):
     # ------------------------------------------------------------------ set-up
 
     @staticmethod
-    def _cost_params(cfg: MPCConfig, rm: RoadMap) -> np.ndarray:
+    def _prediction_vehicle(cfg: MPCConfig, veh: VehicleParams) -> VehicleParams:
+        """The env's vehicle with the configured prediction tyre (``prediction_tyre``)."""
+        pred = veh if cfg.prediction_tyre == "plant" else dataclasses.replace(
+            veh, tyre_model=cfg.prediction_tyre)
+        if pred.tyre_model != "linear" and pred.cg_height > 0.0:
+            # The MPC's Jacobian (agents/mpc/model.py) has static axle loads.
+            raise ValueError(
+                "prediction_tyre: a saturating-tyre prediction needs static axle loads "
+                f"(vehicle cg_height 0), got cg_height={pred.cg_height!r}; use "
+                "prediction_tyre: linear")
+        return pred
+
+    @staticmethod
+    def _cost_params(cfg: MPCConfig, rm: RoadMap, veh: VehicleParams | None = None
+                     ) -> np.ndarray:
+        veh = veh or VehicleParams()
         cp = np.zeros(N_COST_PARAMS)
+        cp[C_WACC], cp[C_AMIN], cp[C_AMAX] = cfg.w_lon_accel, cfg.lon_accel_min, cfg.lon_accel_max
+        cp[C_WJERK], cp[C_JMAX] = cfg.w_lon_jerk, cfg.lon_jerk_max
+        # No term for an instantaneous steering actuator (the paper's car).
+        cp[C_WSRATE], cp[C_SRATE] = cfg.w_steer_rate, veh.steer_rate or 0.0
+        cp[C_MASS] = veh.mass
+        cp[C_TBLOCK], cp[C_TPERIOD] = cfg.block_length * cfg.dt, cfg.control_period
         cp[C_W1], cp[C_W2], cp[C_W3] = cfg.w_force, cfg.w_steer, cfg.w_dist
         cp[C_W4], cp[C_W5], cp[C_W6] = cfg.w_curv, cfg.w_speed, cfg.w_col
         cp[C_W7] = cfg.w_comfort
@@ -167,8 +201,8 @@ class MPCPolicy(Policy):
 
     # ------------------------------------------------------------------ problem data
 
-    def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float
-                 ) -> MPCProblem:
+    def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float,
+                 prev_force: float = 0.0) -> MPCProblem:
         cfg = self.config
         k = cfg.n_samples
         nt = len(targets)
@@ -196,7 +230,8 @@ class MPCPolicy(Policy):
             u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
             block_len=cfg.block_length, every=cfg.sample_every, t_means=means,
             t_heading=heading, t_speed=speed, t_pll=pll, t_pcc=pcc, col_w=self._col_w,
-            cost_params=self._cp, prev_delta=float(prev_delta), states=self._states)
+            cost_params=self._cp, prev_delta=float(prev_delta),
+            prev_force=float(prev_force), states=self._states)
 
     def _objective(self, z: np.ndarray, args: MPCProblem, want_grad: bool
                    ) -> tuple[float, np.ndarray, np.ndarray]:
@@ -231,7 +266,7 @@ class MPCPolicy(Policy):
         cfg = self.config
         dec = decode_observation(obs, self.road_map.n_target_slots)
         x0 = dec.ego_state
-        args = self._problem(x0, dec.targets, slot.prev_delta)
+        args = self._problem(x0, dec.targets, slot.prev_delta, slot.prev_force)
         if slot.plan is not None:
             z0 = self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
         else:
@@ -251,7 +286,7 @@ class MPCPolicy(Policy):
         self._record(result.status, result.iterations, elapsed, cost, terms, result.z, False,
                      None, result, args, z0)
         action = result.z[:2].copy()
-        slot.prev_delta = float(self._to_physical(action)[0, 1])
+        slot.prev_force, slot.prev_delta = (float(v) for v in self._to_physical(action)[0])
         return action
 
     def _initial_guess(self) -> np.ndarray:
@@ -297,7 +332,7 @@ class MPCPolicy(Policy):
         cost, terms = evaluate(z, args)
         self._record(status, 0, elapsed, cost, terms, z, True, reason)
         action = np.clip(z[:2], -1.0, 1.0)
-        slot.prev_delta = float(self._to_physical(action)[0, 1])
+        slot.prev_force, slot.prev_delta = (float(v) for v in self._to_physical(action)[0])
         return action
 
     def _record(self, status: str, iterations: int, elapsed: float, cost: float,

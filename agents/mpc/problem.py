@@ -31,6 +31,7 @@ class MPCProblem(NamedTuple):
     col_w: np.ndarray  # (K,) w_n of eq (23)
     cost_params: np.ndarray  # packed weights, agents.mpc.cost.C_* layout
     prev_delta: float  # [rad] steering applied over the last period
+    prev_force: float  # [N] force command of the last period
     states: np.ndarray  # (N+1, 6) work buffer: every evaluation writes its trajectory here
 
     def copy(self) -> MPCProblem:
