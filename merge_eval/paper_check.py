@@ -1,13 +1,14 @@
 """The paper's decision, checked in one command: paper-1, paper-2 and the gap sweep (issue 10).
 
     python -m merge_eval.paper_check [--config paper] [--set KEY=VALUE] [--seed 0] [--workers 2]
-                                     [--quick]
+                                     [--quick] [--env merge_env/RightTurn-v1]
 
-runs the MPC on RightTurn-v0 in paper-1, paper-2 and paper-1 with the second target moved to
-x = -45 ... -120 m (the paper's speeds), and prints one row per run: the targets ahead at the
-merge, success, collision, input-bound violations, final speed, the smallest bumper-to-bumper
-gap to each target once they share the lane, and the largest DRAC of the target behind the
-ego. The exit status is 1 if any requirement of docs/mpc-design.md ("Checks") fails.
+runs the MPC on RightTurn-v0 (or ``--env``) in paper-1, paper-2 and paper-1 with the second
+target moved to x = -45 ... -120 m (the paper's speeds), and prints one row per run: the targets
+ahead at the merge, success, collision, input-bound violations, final speed, the smallest
+bumper-to-bumper gap to each target once they share the lane, and the largest DRAC of the
+target behind the ego. The exit status is 1 if any requirement of docs/mpc-design.md
+("Checks") fails.
 """
 
 from __future__ import annotations
@@ -69,9 +70,10 @@ def merge_metrics(trace: Any, ego_half_length: float, ego_half_width: float,
     return MergeMetrics(tuple(gaps), tuple(dracs))
 
 
-def run_case(config: str | None, scenario: str, second_x: float | None, seed: int = 0
-             ) -> dict[str, Any]:
-    """One closed-loop episode of the MPC; ``second_x`` moves paper-1's second target."""
+def run_case(config: str | None, scenario: str, second_x: float | None, seed: int = 0,
+             env_id: str = "merge_env/RightTurn-v0") -> dict[str, Any]:
+    """One closed-loop episode of the MPC in ``env_id`` (the MPC gets that world's vehicle);
+    ``second_x`` moves paper-1's second target."""
     import gymnasium as gym
 
     import merge_env
@@ -80,8 +82,8 @@ def run_case(config: str | None, scenario: str, second_x: float | None, seed: in
     sc: Any = scenario
     if second_x is not None:
         sc = merge_env.load_scenario(scenario).with_target(1, x=second_x)
-    env = gym.make("merge_env/RightTurn-v0", scenario=sc)
-    policy = _policy(config)
+    env = gym.make(env_id, scenario=sc)
+    policy = _policy(config, env.unwrapped.config.vehicle)
     record, trace = run_episode(env, policy, seed=seed, trace=True)
     base = env.unwrapped
     veh, tr = base.config.vehicle, base.scenario.traffic
@@ -89,21 +91,23 @@ def run_case(config: str | None, scenario: str, second_x: float | None, seed: in
     env.close()
     x2 = second_x if second_x is not None else float(base.scenario.targets[1].x)
     return {"scenario": scenario, "second_x": x2, "sweep": second_x is not None, "seed": seed,
+            "env_id": env_id,
             **record,
             "min_gap_m": mm.min_gap_m, "max_drac": mm.max_drac}
 
 
-_POLICIES: dict[str | None, Any] = {}
+_POLICIES: dict[tuple[str | None, Any], Any] = {}
 
 
-def _policy(config: str | None) -> Any:
-    """One MPCPolicy per config and process (its compile and warm-up are paid once).
+def _policy(config: str | None, vehicle: Any = None) -> Any:
+    """One MPCPolicy per config, vehicle and process (its compile and warm-up are paid once).
     ``config``: a name or YAML path, optionally followed by ``|key=value,...`` overrides."""
     from agents.mpc import MPCPolicy
 
-    if config not in _POLICIES:
-        _POLICIES[config] = MPCPolicy(None, _config(config))
-    return _POLICIES[config]
+    key = (config, vehicle)
+    if key not in _POLICIES:
+        _POLICIES[key] = MPCPolicy(None, _config(config), vehicle=vehicle)
+    return _POLICIES[key]
 
 
 def _config(spec: str | None) -> Any:
@@ -161,7 +165,7 @@ def cases(quick: bool) -> list[tuple[str, float | None]]:
     return [("paper-1", None), ("paper-2", None)] + [("paper-1", x) for x in xs]
 
 
-def _run(args: tuple[str | None, str, float | None, int]) -> dict[str, Any]:
+def _run(args: tuple[str | None, str, float | None, int, str]) -> dict[str, Any]:
     return run_case(*args)
 
 
@@ -188,12 +192,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--quick", action="store_true", help="paper-1, paper-2 and two sweep points")
     ap.add_argument("--seed", type=int, default=0, help="episode seed (the targets' noise)")
+    ap.add_argument("--env", default="merge_env/RightTurn-v0",
+                    help="env id (default merge_env/RightTurn-v0, the paper's model; "
+                         "merge_env/RightTurn-v1 the saturating-tyre world)")
     a = ap.parse_args(argv)
     if a.workers < 1:
         ap.error(f"--workers must be >= 1, got {a.workers}")
     spec = (a.config or "") + ("|" + ",".join(a.set) if a.set else "") or None
     _config(spec)  # a bad config or override fails here, naming the field
-    jobs = [(spec, sc, x, a.seed) for sc, x in cases(a.quick)]
+    import gymnasium as gym
+
+    import merge_env  # noqa: F401 - registers the env ids
+    try:
+        gym.spec(a.env)
+    except gym.error.Error as exc:
+        ap.error(f"--env: {exc}")
+    jobs = [(spec, sc, x, a.seed, a.env) for sc, x in cases(a.quick)]
     print(HEADER, flush=True)
     ok = True
     if a.workers == 1:

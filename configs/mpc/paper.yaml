@@ -28,6 +28,18 @@ w_comfort: 100.0     # on max(0, |omega| |v| - alpha)^2: the soft a_c <= alpha t
 w_overspeed: 100.0   # on max(0, |v| - v_limit)^2: the speed limit as a soft bound (our addition;
                      # without it a target merging close behind pushes the ego to 16-17 m/s on
                      # road gamma, since (18) prices 1 m/s over the limit like 1 m/s under it)
+w_lon_jerk: 10.0     # on max(0, |a_i - a_{i-1}| - j T_i)^2 per block, a_i = 2 F_i / m [m/s^2]: soft
+                     # longitudinal jerk bound for RightTurn-v1's comfort score (our addition;
+                     # nuPlan's |jerk| < 4.13 m/s^3; T_0 = control period from the last command)
+lon_jerk_max: 4.0    # [m/s^3] j
+w_lon_accel: 0.0     # on a_i outside [lon_accel_min, lon_accel_max] (nuPlan: -4.05, 2.40). Off: at
+                     # 100 with [-3.8, 2.2] paper-2 on v1 collides with the second target (merging
+                     # between needs ~5 m/s^2 for 1 s, docs/mpc-design.md "RightTurn-v1")
+lon_accel_min: -3.8  # [m/s^2]
+lon_accel_max: 2.2   # [m/s^2]
+w_steer_rate: 1000.0 # on max(0, |delta_i - delta_{i-1}| - r T_i)^2 [rad^2], r the vehicle's steering
+                     # rate limit (v1: 0.6 rad/s; none on v0): keeps the plan within what the
+                     # actuator can follow, since the prediction has no actuator lag
 approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^2 + 2 a |s|)):
                      # the turn's entry cap seen ahead at a comfortable deceleration (our
                      # addition; 0 restores the printed cliff from 15 to 4 m/s at C1, which makes
@@ -57,7 +69,10 @@ braking_space: directional  # d_bl of whoever must brake (SPEC section 5): behin
                             # region; configs/mpc/paper-symmetric.yaml)
 braking_switch_width: 1.0   # [m] w of the smooth switch sigma(dl / w) between the two sides, dl
                             # the ego's longitudinal offset in the target's frame
-target_half_length: 2.5     # [m] d_sl (Sec. IV)
+target_half_length: 3.5     # [m] d_sl (Sec. IV: 2.5, the car's half-length) plus a 1 m
+                            # longitudinal margin: with 2.5 the ego tucks in 0.8 m behind the
+                            # second paper-1 target and the TTC score term is 0
+                            # (docs/mpc-design.md, "RightTurn-v1")
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
 sigma_x2: 3.0               # [m^2/s^2] sigma_x^2 (Sec. IV)
@@ -82,6 +97,11 @@ time_budget: null        # [s] a solve slower than this is discarded (e.g. 0.08 
                          # at 10 Hz). null: no wall-clock limit, so evaluations are identical
                          # on a loaded or an idle machine; the 40-iteration cap bounds the work
                          # (measured max solve 40 ms, see docs/mpc-solver.md).
+
+# --- Prediction model ---------------------------------------------------------------------------
+prediction_tyre: plant   # the env's own vehicle (linear tyres on v0, Fiala on v1), or "linear" /
+                         # "fiala" on the env's vehicle (agents/mpc/model.py has the Jacobians
+                         # of both; docs/mpc-design.md "RightTurn-v1")
 
 # --- Failure handling ------------------------------------------------------------------------
 max_failures: 3          # consecutive failed solves before braking

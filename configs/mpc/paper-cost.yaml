@@ -1,0 +1,114 @@
+# The paper's cost alone: paper.yaml (same horizon, solver, directional safe region and barrier)
+# with every cost term or margin we added switched off, so the MPC minimises exactly (14)-(18),
+# (23) with the barrier (22): no soft a_c, speed-limit, jerk or steering-rate term, the printed
+# v_cap cliff at C1 (approach_decel 0) and the printed d_sl = 2.5 m. For comparison with the
+# default (docs/mpc-design.md, "RightTurn-v1"); not tuned to reproduce the paper's outcomes.
+#
+# Move-blocking NMPC of Huang & Panagou (ACC 2017), Sec. III — the parameters of MPCPolicy.
+# Loaded by agents.mpc.load_mpc_config (unknown keys and out-of-range values raise ValueError
+# naming the field). docs/mpc-design.md explains the cost choices; docs/mpc-solver.md the solver.
+
+# --- Horizon and move blocking (paper Sec. IV: T = 0.005 s, 1.6 s, M = 8, K = 16) ---------
+dt: 0.005            # [s] Euler step T of eq (9), the env's own dynamics functions
+n_steps: 320         # N: 320 x 0.005 s = 1.6 s horizon
+n_blocks: 8          # M: r = N / M = 40 steps (0.2 s) per block; U in R^16
+n_samples: 16        # K: cost sampled every N / K = 20 steps (0.1 s), at t = 0.1 ... 1.6 s
+control_period: 0.1  # [s] re-solved at 10 Hz; the first 0.1 s of the plan is applied
+
+# --- Cost weights (not given in the paper; tuned on paper-1, paper-2, paper-1-empty, the gap
+# sweep of merge_eval.paper_check and 100 random seeds) ------------------------------------
+# Per sample: 0.3 m of offset costs 4.5, 1 m/s of speed error 1, so line following dominates
+# speed, and both are small next to the barrier near eta = 1.
+w_force: 1.0e-3      # w1 on (F_lf / 1 kN)^2 per block: 8 kN costs 0.064, a mild tie-breaker
+w_steer: 1.0         # w2 on the steering term per block [rad^2]
+steer_cost: change   # "change": (delta_i - delta_{i-1})^2, the text's "change in steering
+                     # angle" (block 0 against the steer applied last period). The printed
+                     # delta_i^2 ("absolute") fights the steady steer a curve needs.
+w_dist: 50.0         # w3 on D^2 [m^2], D the distance to the region's centre-line section
+w_curv: 100.0        # w4 on (k_v - k_c)^2 [1/m^2]
+w_speed: 1.0         # w5 on (|v| - v_cap)^2 [m^2/s^2]
+w_col: 1.0           # w6 on sum_n w_n h(eta); the barrier's height is set by barrier_p
+w_comfort: 0.0     # on max(0, |omega| |v| - alpha)^2: the soft a_c <= alpha that (17) derives
+                     # v_cap from (our addition: v_cap alone misses corner cutting and a plan
+                     # that accelerates while still yawing out of the turn)
+w_overspeed: 0.0   # on max(0, |v| - v_limit)^2: the speed limit as a soft bound (our addition;
+                     # without it a target merging close behind pushes the ego to 16-17 m/s on
+                     # road gamma, since (18) prices 1 m/s over the limit like 1 m/s under it)
+w_lon_jerk: 0.0     # on max(0, |a_i - a_{i-1}| - j T_i)^2 per block, a_i = 2 F_i / m [m/s^2]: soft
+                     # longitudinal jerk bound for RightTurn-v1's comfort score (our addition;
+                     # nuPlan's |jerk| < 4.13 m/s^3; T_0 = control period from the last command)
+lon_jerk_max: 4.0    # [m/s^3] j
+w_lon_accel: 0.0     # on a_i outside [lon_accel_min, lon_accel_max] (nuPlan: -4.05, 2.40). Off: at
+                     # 100 with [-3.8, 2.2] paper-2 on v1 collides with the second target (merging
+                     # between needs ~5 m/s^2 for 1 s, docs/mpc-design.md "RightTurn-v1")
+lon_accel_min: -3.8  # [m/s^2]
+lon_accel_max: 2.2   # [m/s^2]
+w_steer_rate: 0.0 # on max(0, |delta_i - delta_{i-1}| - r T_i)^2 [rad^2], r the vehicle's steering
+                     # rate limit (v1: 0.6 rad/s; none on v0): keeps the plan within what the
+                     # actuator can follow, since the prediction has no actuator lag
+approach_decel: 0.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^2 + 2 a |s|)):
+                     # the turn's entry cap seen ahead at a comfortable deceleration (our
+                     # addition; 0 restores the printed cliff from 15 to 4 m/s at C1, which makes
+                     # the ego speed up and then brake at 12.6 m/s^2 just before the turn)
+curvature_speed_eps: 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2): (16) is singular at rest
+
+# --- Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c) ---------------------------
+# Infinite at eta = 0, decreasing for d > 0 (h' < 0 since 5 (eta - c)^4 + d > 0), ~P / eta^5
+# far away. With c = 0.3, d = 0.05, P = 1: h(2) = 0.07, h(1.5) = 0.39, h(1) = 4.5,
+# h(0.5) = 36, h(0.2) = 81, h(0.1) = 141: negligible outside the region, a wall 30x higher at
+# eta = 0.1 than at its edge. Tuned with the directional region so that one parameter set yields
+# to both paper-1 targets and merges between the paper-2 ones (docs/mpc-design.md, "Decision").
+barrier_p: 1.0
+barrier_c: 0.3
+barrier_d: 0.05
+col_weight_floor: 0.5   # w_n of (23): 1 over samples 1-8, then linearly down to 0.5 at 16
+
+# --- Safe region (Fig. 4) and target prediction (19)-(21) ------------------------------------
+reaction_time: 0.7          # [s] t_r (Sec. IV)
+ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
+target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
+lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
+braking_space: directional  # d_bl of whoever must brake (SPEC section 5): behind a target the
+                            # ego's t_r v_e + max(0, v_e^2/2a_e - v_j^2/2a_j), ahead of it the
+                            # target's t_r v_j + max(0, v_j^2/2a_j - v_e^2/2a_e) (docs/mpc-design.md).
+                            # "symmetric" is the paper's printed d_bl on both sides (the metric's
+                            # region; configs/mpc/paper-symmetric.yaml)
+braking_switch_width: 1.0   # [m] w of the smooth switch sigma(dl / w) between the two sides, dl
+                            # the ego's longitudinal offset in the target's frame
+target_half_length: 2.5     # [m] d_sl (Sec. IV: 2.5, the car's half-length) plus a 1 m
+                            # longitudinal margin: with 2.5 the ego tucks in 0.8 m behind the
+                            # second paper-1 target and the TTC score term is 0
+                            # (docs/mpc-design.md, "RightTurn-v1")
+target_half_width: 1.0      # [m] d_sc
+ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
+sigma_x2: 3.0               # [m^2/s^2] sigma_x^2 (Sec. IV)
+sigma_y2: 0.707             # [m^2/s^2] sigma_y^2
+covariance_dt: 0.1          # [s] T in P_{k+1} = P_k + R Q R^T T^2 per 0.1 s sample: the
+                            # simulator redraws W every 0.1 s, so this is the true spread
+                            # (3 sigma = 2.1 m longitudinally at 1.6 s)
+
+# --- Solver (docs/mpc-solver.md) -------------------------------------------------------------
+solver: newton           # projected Gauss-Newton, box QP per iteration, exact derivatives;
+                         # "bfgs" (projected BFGS), "scipy-lbfgsb", "scipy-slsqp" to compare
+newton:
+  max_iterations: 30     # cap (median 8-9 used on the benchmark problems, p95 18)
+  gtol: 1.0e-4           # converged: ||z - P(z - dJ/dz)||_inf <= gtol (box KKT residual, z in
+                         # [-1, 1]^16; 1e-4 of z is 1.1 N and 1e-4 rad)
+  max_failed_steps: 8    # stop after 8 rejected full steps in a row (z on a kink of J)
+bfgs:                    # settings of "bfgs" and the scipy solvers
+  max_iterations: 40
+  ftol: 1.0e-7           # stop when an iteration cuts J by less than this fraction
+  gtol: 1.0e-6           # or when the projected gradient's largest entry is below this
+time_budget: null        # [s] a solve slower than this is discarded (e.g. 0.08 for real time
+                         # at 10 Hz). null: no wall-clock limit, so evaluations are identical
+                         # on a loaded or an idle machine; the 40-iteration cap bounds the work
+                         # (measured max solve 40 ms, see docs/mpc-solver.md).
+
+# --- Prediction model ---------------------------------------------------------------------------
+prediction_tyre: plant   # the env's own vehicle (linear tyres on v0, Fiala on v1), or "linear" /
+                         # "fiala" on the env's vehicle (agents/mpc/model.py has the Jacobians
+                         # of both; docs/mpc-design.md "RightTurn-v1")
+
+# --- Failure handling ------------------------------------------------------------------------
+max_failures: 3          # consecutive failed solves before braking
+brake_force: -7000.0     # [N] F_lf of the braking action (~6.3 m/s^2), steering held
