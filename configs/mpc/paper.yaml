@@ -37,7 +37,7 @@ w_lon_accel: 0.0     # on a_i outside [lon_accel_min, lon_accel_max] (nuPlan: -4
                      # between needs ~5 m/s^2 for 1 s, docs/mpc-design.md "RightTurn-v1")
 lon_accel_min: -3.8  # [m/s^2]
 lon_accel_max: 2.2   # [m/s^2]
-w_steer_rate: 1000.0 # on max(0, |delta_i - delta_{i-1}| - r T_i)^2 [rad^2], r the vehicle's steering
+w_steer_rate: 1.0e+5 # on max(0, |delta_i - delta_{i-1}| - r T_i)^2 [rad^2], r the vehicle's steering
                      # rate limit (v1: 0.6 rad/s; none on v0): keeps the plan within what the
                      # actuator can follow, since the prediction has no actuator lag
 approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^2 + 2 a |s|)):
