@@ -102,7 +102,9 @@ class MPCConfig:
     col_weight_floor: float = 0.5  # w_n falls linearly from 1 to this over the second half
     # Safe region (Fig. 4) and target model (19)-(21).
     reaction_time: float = 0.7  # [s] t_r
-    ego_max_decel: float = 12.6  # [m/s^2] a_e,max = 2 |F_min| / m
+    # [m/s^2] a_e,max; None: the vehicle's own (VehicleParams.max_decel: 2 |F_min| / m, at most
+    # mu g with saturating tyres)
+    ego_max_decel: float | None = None
     target_max_decel: float = 12.6  # [m/s^2] a_j,max
     lateral_braking_space: float = 0.5  # [m] d_bc
     # d_bl of the controller's region: "symmetric" (the paper's, as the metric) or "directional"
@@ -161,7 +163,8 @@ class MPCConfig:
         _check("barrier_d", self.barrier_d, 0.0, 1.0e6, lo_open=True)
         _check("col_weight_floor", self.col_weight_floor, 0.0, 1.0)
         _check("reaction_time", self.reaction_time, 0.0, 5.0)
-        _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
+        if self.ego_max_decel is not None:
+            _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
         _check("target_max_decel", self.target_max_decel, 0.0, 50.0, lo_open=True)
         _check("lateral_braking_space", self.lateral_braking_space, 0.0, 10.0)
         if self.braking_space not in ("symmetric", "directional"):

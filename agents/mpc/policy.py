@@ -179,7 +179,8 @@ class MPCPolicy(Policy):
                               rm.speed_limit)
         cp[C_EPS] = cfg.curvature_speed_eps
         cp[C_P], cp[C_C], cp[C_D] = cfg.barrier_p, cfg.barrier_c, cfg.barrier_d
-        cp[C_TR], cp[C_AE], cp[C_AT] = cfg.reaction_time, cfg.ego_max_decel, cfg.target_max_decel
+        a_e = veh.max_decel if cfg.ego_max_decel is None else cfg.ego_max_decel
+        cp[C_TR], cp[C_AE], cp[C_AT] = cfg.reaction_time, a_e, cfg.target_max_decel
         cp[C_DBC] = cfg.lateral_braking_space
         cp[C_DIRECTIONAL] = 1.0 if cfg.braking_space == "directional" else 0.0
         cp[C_SWITCH] = cfg.braking_switch_width

@@ -65,7 +65,10 @@ col_weight_floor: 0.5   # w_n of (23): 1 over samples 1-8, then linearly down to
 
 # --- Safe region (Fig. 4) and target prediction (19)-(21) ------------------------------------
 reaction_time: 0.7          # [s] t_r (Sec. IV)
-ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
+ego_max_decel: null         # [m/s^2] a_e,max: null = the env vehicle's own, 2 |F_min| / m
+                            # (v0: 2 * 14000 / 2220 = 12.6), at most mu g with saturating tyres
+                            # (v1: 9.81); a fixed 12.6 on v1 lets the ego stop too late in the
+                            # turn (random seeds 23, 91 collide)
 target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
 lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
 braking_space: directional  # d_bl of whoever must brake (SPEC section 5): behind a target the
