@@ -124,3 +124,14 @@ def test_paper_outcomes_on_v1(policy: MPCPolicy, scenario: str, ahead: int) -> N
     if scenario == "paper-2":
         assert min(mm.min_gap_m) >= 2.0
         assert mm.max_drac[1] <= 6.0
+
+
+@pytest.mark.slow
+def test_random_traffic_100_seeds_on_v1(policy: MPCPolicy) -> None:
+    """Issue 10's Must hold on v1: random traffic, 100 seeds, no collision, >= 95 % success
+    (measured 100 of 100)."""
+    env = gym.make(RIGHT_TURN_V1, scenario="random")
+    records = [run_episode(env, policy, seed=seed)[0] for seed in range(100)]
+    env.close()
+    assert sum(r["collision"] for r in records) == 0
+    assert sum(r["success"] for r in records) >= 95
