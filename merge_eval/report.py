@@ -56,17 +56,18 @@ def summary_row(result: dict[str, Any]) -> dict[str, str]:
     }
 
 
-def text_table(rows: list[dict[str, str]]) -> str:
-    widths = {c: max(len(c), *(len(r[c]) for r in rows)) for c in COLUMNS}
-    lines = ["  ".join(c.ljust(widths[c]) for c in COLUMNS),
-             "  ".join("-" * widths[c] for c in COLUMNS)]
-    lines += ["  ".join(r[c].ljust(widths[c]) for c in COLUMNS) for r in rows]
+def text_table(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMNS) -> str:
+    """Aligned text; ``columns`` selects and orders them (e.g. the demo's ``world`` first)."""
+    widths = {c: max(len(c), *(len(r[c]) for r in rows)) for c in columns}
+    lines = ["  ".join(c.ljust(widths[c]) for c in columns),
+             "  ".join("-" * widths[c] for c in columns)]
+    lines += ["  ".join(r[c].ljust(widths[c]) for c in columns) for r in rows]
     return "\n".join(lines)
 
 
-def markdown_table(rows: list[dict[str, str]]) -> str:
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(r[c] for c in COLUMNS) + " |" for r in rows]
+def markdown_table(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMNS) -> str:
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
     note = ("\nRates: value [95 % Wilson interval]. Means: value ± half-width of the 95 % t "
             "interval. min_ttc_s, pet_s, min_eta: mean (worst episode), over the episodes where "
             "they are defined. score: nuPlan-style closed-loop score (docs/metrics.md). "

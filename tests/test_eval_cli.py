@@ -119,11 +119,26 @@ def test_demo_writes_table_and_figures(tmp_path: Path, capsys) -> None:
     assert code == 0
     names = {p.name for p in tmp_path.iterdir()}
     assert {"metrics.json", "metrics.md"} <= names
-    for sc in ("paper-1", "paper-2"):
-        for kind in ("snapshots", "speed", "eta", "inputs"):
-            assert f"rule-{sc}-{kind}.png" in names
+    assert not any(":" in n for n in names)
+    for world in ("v0", "v1"):
+        for sc in ("paper-1", "paper-2"):
+            for kind in ("snapshots", "speed", "eta", "inputs"):
+                assert f"rule-{world}-{sc}-{kind}.png" in names
     out = capsys.readouterr().out
-    assert "paper-1" in out and "paper-2" in out
+    # Progress lines, then one table with a world column and a row per world and scenario.
+    assert "[1/6] v0 paper-1 ..." in out and "[6/6] v1 paper-1-empty" in out
+    table = [line for line in out.splitlines() if line.startswith(("world", "v0 ", "v1 "))]
+    assert table[0].split()[:2] == ["world", "policy"]
+    assert sum(line.startswith("v1  ") and "paper-2" in line for line in table) == 1
+    assert len(table) == 1 + 6
+
+
+def test_demo_file_names_carry_no_colon() -> None:
+    from merge_eval.demo import file_label, world_tag
+
+    assert file_label("mpc:paper-symmetric") == "mpc-paper-symmetric"
+    assert file_label("models/ppo.zip") == "models-ppo.zip"
+    assert world_tag("merge_env/RightTurn-v1") == "v1"
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])

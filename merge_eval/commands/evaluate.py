@@ -4,11 +4,12 @@
   [--backend local|ray [--address auto|HOST:PORT]] [--plots DIR] [--video DIR]``
 * ``compare --policies mpc,rule,... --scenario S --episodes N [--seed S0] [--workers W]
   [--backend ...] --json FILE [--markdown FILE] [--plots DIR]``
-* ``demo [--out DIR]``: the MPC on paper-1 and paper-2, its metrics table, the paper's figures
-  and videos (the README's main job).
+* ``demo [--out DIR]``: the MPC on paper-1 and paper-2 on v0 and v1 (or ``--env``), one metrics
+  table with a world column, the paper's figures and videos (the README's main job).
 
 ``--env ID`` picks the world: ``merge_env/RightTurn-v1`` (default of evaluate and compare) or
-``-v0`` (the paper's model, the demo's default). Result JSON records ``env_id``.
+``-v0`` (the paper's model); the demo runs both unless given one. Result JSON records
+``env_id``.
 
 Bad input (unknown policy or scenario, missing model file, --episodes 0, ...) is one line on
 stderr naming it, exit code 2. Results are written atomically at the end, so an interrupted run
@@ -51,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="policy to demonstrate (default mpc; any evaluate --policy value)")
     demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     demo.add_argument("--no-video", action="store_true", help="skip the videos")
-    _env_arg(demo, "merge_env/RightTurn-v0, the paper's world")
+    _env_arg(demo, "both, merge_env/RightTurn-v0 (the paper's world) and -v1")
     demo.set_defaults(func=_run_demo)
 
 
@@ -272,13 +273,13 @@ def _run_demo(args: argparse.Namespace) -> int:
         check_policy_spec(args.policy)
     except ValueError as exc:
         raise CliError(f"--policy: {exc}") from None
-    from merge_env.registration import RIGHT_TURN_V0
+    from merge_eval.demo import WORLDS
 
-    env_id = _env_id(args, RIGHT_TURN_V0)
+    env_ids = WORLDS if args.env is None else (_env_id(args, WORLDS[0]),)
     t0 = time.perf_counter()
     try:
         paths = run_demo(args.policy, Path(args.out), seed=args.seed, video=not args.no_video,
-                         env_id=env_id)
+                         env_ids=env_ids)
     except ImportError as exc:
         raise CliError(f"policy {args.policy!r} is not available: {exc}") from None
     for p in paths:
