@@ -92,7 +92,7 @@ def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True,
             figures.append((env_id, name))
             written += paper_figures(trace, out, f"{stem}-{world_tag(env_id)}-{name}",
                                      load_scenario(name), config, reference=reference,
-                                     label=label)
+                                     label=f"{label} ({world_tag(env_id)})")
     if video:
         for env_id, name in figures:
             _progress(f"video {world_tag(env_id)} {name} ...")

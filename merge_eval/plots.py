@@ -144,11 +144,11 @@ def draw_scene(ax: plt.Axes, trace: Trace, i: int, scenario: Scenario, config: E
             for k in range(4, len(means), 4):
                 a, b, ang = covariance_ellipse(covs[k])
                 _ellipse(ax, means[k, 0], means[k, 1], max(a, 0.05), max(b, 0.05), ang,
-                         "#2ca02c", lw=0.7)
+                         colour, lw=0.7)  # the target's own colour: whose ellipse is whose
             d_l, d_c = safe_axes(0.0, 0.0, v, v_ego, tr.half_length, tr.half_width,
                                  veh.half_length, config.lateral_braking_space,
                                  config.reaction_time, veh.max_decel, tr.max_decel)
-            _ellipse(ax, tx, ty, d_l, d_c, th, "#d62728", ls="--")
+            _ellipse(ax, tx, ty, d_l, d_c, th, colour, ls="--")
         _box(ax, tx, ty, th, tr.half_length, tr.half_width, colour)
         ax.annotate(f"T{j + 1}", (tx, ty), textcoords="offset points", xytext=(-4, 6),
                     fontsize=7, zorder=6)
@@ -173,8 +173,10 @@ def plot_snapshots(trace: Trace, path: str | Path, scenario: Scenario, config: E
         ax.set_ylabel("y [m]")
     for ax in flat[len(idx):]:
         ax.axis("off")
-    handles = [plt.Line2D([], [], color="#2ca02c", lw=0.8, label="3σ uncertainty (0.4 s steps)"),
-               plt.Line2D([], [], color="#d62728", ls="--", label="safe region (η = 1)"),
+    handles = [plt.Line2D([], [], color="black", lw=0.8,
+                          label="3σ uncertainty (0.4 s steps), target's colour"),
+               plt.Line2D([], [], color="black", ls="--",
+                          label="safe region (η = 1), target's colour"),
                plt.Line2D([], [], color=EGO_COLOUR, lw=1.5, label="ego path"),
                plt.Line2D([], [], color="magenta", lw=1.2, label="policy's predicted path"),
                plt.Line2D([], [], color="#aaaaaa", ls=":", label="sensing radius")]
@@ -198,7 +200,8 @@ def plot_speed(trace: Trace, path: str | Path, reference: Trace | None = None,
                 label="without targets (paper-1-empty)")
     ax.plot(trace.time, trace.v_cap, color="#7f7f7f", lw=0.9, ls=":",
             label="v_cap at ego position, eq (17)")
-    ax.axhline(config.speed_limit, color="#7f7f7f", lw=0.6)
+    ax.axhline(config.speed_limit, color="#7f7f7f", lw=0.6,
+               label=f"speed limit {config.speed_limit:g} m/s")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("speed √(v_l² + v_c²) [m/s]")
     ax.set_ylim(0, config.speed_limit * 1.15)
@@ -245,15 +248,16 @@ def plot_inputs(trace: Trace, path: str | Path, config: EnvConfig | None = None,
         ax_f.axhline(b, color="#d62728", ls="--", lw=1.0)
     ax_f.set_ylabel("F_lf [N]")
     ax_f.set_ylim(veh.force_min * 1.12, veh.force_max * 1.25)
-    ax_f.text(0.01, 0.92, f"bounds [{veh.force_min:.0f}, {veh.force_max:.0f}] N",
-              transform=ax_f.transAxes, fontsize=8, color="#d62728", va="top")
+    # Bound labels above the axes, where no curve can run through them.
+    ax_f.text(1.0, 1.01, f"bounds (dashed) [{veh.force_min:.0f}, {veh.force_max:.0f}] N",
+              transform=ax_f.transAxes, fontsize=8, color="#d62728", ha="right", va="bottom")
     ax_d.step(t0, u[:, 1], where="post", color="black", lw=1.2, label="δ_f")
     for b in (-veh.steer_max, veh.steer_max):
         ax_d.axhline(b, color="#d62728", ls="--", lw=1.0)
     ax_d.set_ylabel("δ_f [rad]")
     ax_d.set_ylim(-veh.steer_max * 1.15, veh.steer_max * 1.15)
-    ax_d.text(0.01, 0.92, f"bounds ±{veh.steer_max:.3g} rad", transform=ax_d.transAxes, fontsize=8,
-              color="#d62728", va="top")
+    ax_d.text(1.0, 1.01, f"bounds (dashed) ±{veh.steer_max:.3g} rad", transform=ax_d.transAxes,
+              fontsize=8, color="#d62728", ha="right", va="bottom")
     ax_d.set_xlabel("time [s]")
     for ax in (ax_f, ax_d):
         ax.grid(alpha=0.3)
