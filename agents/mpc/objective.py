@@ -159,7 +159,8 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
     With S_n = dx_n/dz the sensitivity of sample n (exact, by the forward recursion
     S_{i+1} = (I + T df/dx) S_i + T df/du du/dz, the v_l clamp zeroing its row):
 
-    * effort (15): its exact, constant Hessian;
+    * effort (15) and the soft input bounds (cost._input_terms): their exact Hessian
+      (constant for the effort, piecewise constant for the bounds);
     * least-squares terms (16), (18) and the comfort term, sum r^2: 2 sum (S^T dr)(S^T dr)^T;
       plus, for the curvature residual r_1, its exact second-order term
       2 r_1 S^T (d^2 r_1 / ds^2) S over (v_l, v_c, omega) (cost.curvature_residual_hessian);
