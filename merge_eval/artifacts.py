@@ -12,7 +12,7 @@ from merge_env.registration import ENV_IDS
 from merge_eval.episode import Trace
 from merge_eval.evaluation import ENV_ID, EpisodeRunner
 from merge_eval.plots import paper_figures, plot_overlay
-from merge_eval.video import write_video
+from merge_eval.video import annotate_frames, write_video
 
 REFERENCE_SCENARIO = "paper-1-empty"  # the no-target run of Figs 7a/9a
 
@@ -49,7 +49,8 @@ def episode_video(policy_spec: str, scenario: str, seed: int, out_dir: str | Pat
     """Render one episode to ``{policy}-{scenario}-seed{seed}.{fmt}`` in ``out_dir``."""
     _, trace, _ = traced_episode(policy_spec, scenario, seed, frames=True, env_id=env_id)
     name = f"{policy_label(policy_spec)}-{load_scenario(scenario).name}-seed{seed}.{fmt}"
-    path = write_video(trace.frames, Path(out_dir) / name)
+    path = write_video(annotate_frames(trace.frames, trace, f"{policy_label(policy_spec)} on "
+                                       f"{scenario}"), Path(out_dir) / name)
     trace.frames = []
     return path, trace
 

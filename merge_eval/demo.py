@@ -23,7 +23,7 @@ from merge_eval.evaluation import EpisodeRunner, build_result
 from merge_eval.io import write_json_atomic, write_text_atomic
 from merge_eval.plots import paper_figures
 from merge_eval.report import COLUMNS, markdown_table, summary_row, text_table
-from merge_eval.video import write_video
+from merge_eval.video import annotate_frames, write_video
 
 SCENARIOS = ("paper-1", "paper-2")
 WORLDS = (RIGHT_TURN_V0, RIGHT_TURN_V1)
@@ -100,6 +100,7 @@ def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True,
                                    policy=traces[(env_id, name)][2], env_id=env_id)
             _, trace = runner.run(seed, trace=True, frames=True)
             runner.close()
-            written.append(write_video(trace.frames,
-                                       out / f"{stem}-{world_tag(env_id)}-{name}.gif"))
+            frames = annotate_frames(trace.frames, trace,
+                                     f"{label} on {name}, {world_tag(env_id)}")
+            written.append(write_video(frames, out / f"{stem}-{world_tag(env_id)}-{name}.gif"))
     return written

@@ -155,3 +155,29 @@ def test_unloadable_model_is_one_line_exit_2(tmp_path: Path, capsys, workers: st
 
 def test_json_pointing_at_a_directory(tmp_path: Path, capsys) -> None:
     _one_line_error(capsys, ["evaluate", "--policy", "rule", *BASE, str(tmp_path)], "--json")
+
+
+def test_video_frames_carry_time_labels_and_legend() -> None:
+    """annotate_frames writes the time, a label per target, a legend and a scale bar into
+    each frame (pixels change there) and leaves the input frames untouched."""
+    import numpy as np
+
+    from merge_env.traffic import N_TARGET_COLS, T_X, T_Y
+    from merge_eval.episode import Trace
+    from merge_eval.video import annotate_frames
+
+    tr = Trace()
+    tr.time = [0.1, 0.2]
+    ts = np.zeros((1, N_TARGET_COLS))
+    ts[0, T_X], ts[0, T_Y] = -10.0, 7.0
+    tr.target_states = [ts, ts]
+    frames = [np.full((500, 800, 3), 255, dtype=np.uint8) for _ in range(3)]
+    out = annotate_frames(frames, tr, "demo")
+    assert len(out) == 3 and all(np.all(f == 255) for f in frames)
+    for f in out:
+        assert np.any(f[:20, :200] != 255)  # the time line
+        assert np.any(f[-90:, :200] != 255)  # the legend
+        assert np.any(f[-30:, -100:] != 255)  # the scale bar
+    # T1 above the target (x = -10, y = 7 -> column 358, row 228 in the renderer's camera);
+    # frame 0 (the reset) has no recorded target state, so no label.
+    assert np.any(out[1][200:222, 345:375] != 255) and np.all(out[0][200:222, 345:375] == 255)
