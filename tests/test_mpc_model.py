@@ -130,8 +130,10 @@ def test_collision_term_uses_the_env_safe_region(policy: MPCPolicy) -> None:
     etas = []
     for n in range(1, 17):
         p_ll, p_cc = 3.0 * n * 0.01, 0.707 * n * 0.01  # eq (20) with T = 0.1 s, P_0 = 0
-        d_l, d_c = safety.safe_axes(p_ll, p_cc, 15.0, states[n, 0], 2.5, 1.0, 2.5, 0.5,
-                                    cfg.reaction_time, 12.6, 12.6)
+        d_l, d_c = safety.safe_axes(p_ll, p_cc, 15.0, states[n, 0], cfg.target_half_length,
+                                    cfg.target_half_width, cfg.ego_half_length,
+                                    cfg.lateral_braking_space, cfg.reaction_time,
+                                    policy.vehicle.max_decel, cfg.target_max_decel)
         etas.append(safety.eta(states[n, 3], states[n, 4], -12.0 + 1.5 * n, 7.0, 0.0, d_l, d_c))
     assert terms[4] == pytest.approx(min(etas), rel=1e-9)
 
@@ -146,9 +148,11 @@ def test_barrier_shape() -> None:
 
 
 def _cost_params(directional: bool, width: float = 1.0) -> np.ndarray:
+    # The paper's d_sl and a_e,max, so that the hand-computed lengths below hold.
     cfg = dataclasses.replace(load_mpc_config(),
                               braking_space="directional" if directional else "symmetric",
-                              braking_switch_width=width)
+                              braking_switch_width=width, target_half_length=2.5,
+                              ego_max_decel=12.6)
     cp = MPCPolicy._cost_params(cfg, MPCPolicy().road_map)
     assert cp.shape == (N_COST_PARAMS,)
     return cp
