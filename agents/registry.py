@@ -2,7 +2,7 @@
 model by name (``ppo``, ``sac``: ``models/NAME.zip``, found in a wheel too) or a model path.
 
 ``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
-``mpc:paper-merge``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
+``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
 
 Heavy back ends (the MPC's solver, torch for RL) are imported only when asked for, so the
 evaluation tools start fast and work before those agents are installed.
@@ -13,7 +13,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from merge_agents.base import Policy
-
 from merge_env.dynamics import VehicleParams
 from merge_env.resources import shipped_model, shipped_model_names
 from merge_env.road_map import RoadMap

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from merge_agents.base import Policy
 
 ALGOS = ("ppo", "sac", "td3")

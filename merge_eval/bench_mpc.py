@@ -26,8 +26,8 @@ import tempfile
 import time
 
 import numpy as np
-from merge_agents.mpc.config import MPCConfig, NewtonSettings
 
+from merge_agents.mpc.config import MPCConfig, NewtonSettings
 from merge_env.registration import RIGHT_TURN_V0
 
 SCENARIOS = ("paper-1", "paper-2")
@@ -143,9 +143,9 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
     cached) [s]; then the same problems replayed with every solver in ``solvers`` (default:
     the configured one and ``bfgs``), side by side, with the median-time ratios."""
     import gymnasium as gym
-    from merge_agents.mpc import MPCPolicy
 
     import merge_env  # noqa: F401  (registers the env)
+    from merge_agents.mpc import MPCPolicy
     from merge_eval.episode import run_episode
 
     figures: dict = {}

@@ -42,7 +42,6 @@ def mpc_config_with(policy_spec: str, overrides: dict[str, Any], path: str = "mp
     """The MPCConfig of ``policy_spec`` (``mpc`` or ``mpc:CONFIG``) with ``overrides`` applied,
     validated like a YAML file (unknown field, bad type or range: ValueError naming it)."""
     from merge_agents.mpc.config import MPCConfig, load_mpc_config
-
     from merge_env.config import from_dict
 
     if policy_spec != "mpc" and not policy_spec.startswith("mpc:"):

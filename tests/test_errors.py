@@ -10,9 +10,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from merge_agents.rule import RulePolicy
 
 import merge_env  # noqa: F401
+from merge_agents.rule import RulePolicy
 from merge_env.observation import field_name, non_finite_fields
 from merge_env.registration import RIGHT_TURN_V0
 from merge_eval import cli

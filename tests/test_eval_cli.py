@@ -119,11 +119,26 @@ def test_demo_writes_table_and_figures(tmp_path: Path, capsys) -> None:
     assert code == 0
     names = {p.name for p in tmp_path.iterdir()}
     assert {"metrics.json", "metrics.md"} <= names
-    for sc in ("paper-1", "paper-2"):
-        for kind in ("snapshots", "speed", "eta", "inputs"):
-            assert f"rule-{sc}-{kind}.png" in names
+    assert not any(":" in n for n in names)
+    for world in ("v0", "v1"):
+        for sc in ("paper-1", "paper-2"):
+            for kind in ("snapshots", "speed", "eta", "inputs"):
+                assert f"rule-{world}-{sc}-{kind}.png" in names
     out = capsys.readouterr().out
-    assert "paper-1" in out and "paper-2" in out
+    # Progress lines, then one table with a world column and a row per world and scenario.
+    assert "[1/6] v0 paper-1 ..." in out and "[6/6] v1 paper-1-empty" in out
+    table = [line for line in out.splitlines() if line.startswith(("world", "v0 ", "v1 "))]
+    assert table[0].split()[:2] == ["world", "policy"]
+    assert sum(line.startswith("v1  ") and "paper-2" in line for line in table) == 1
+    assert len(table) == 1 + 6
+
+
+def test_demo_file_names_carry_no_colon() -> None:
+    from merge_eval.demo import file_label, world_tag
+
+    assert file_label("mpc:paper-symmetric") == "mpc-paper-symmetric"
+    assert file_label("models/ppo.zip") == "models-ppo.zip"
+    assert world_tag("merge_env/RightTurn-v1") == "v1"
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])
@@ -140,3 +155,29 @@ def test_unloadable_model_is_one_line_exit_2(tmp_path: Path, capsys, workers: st
 
 def test_json_pointing_at_a_directory(tmp_path: Path, capsys) -> None:
     _one_line_error(capsys, ["evaluate", "--policy", "rule", *BASE, str(tmp_path)], "--json")
+
+
+def test_video_frames_carry_time_labels_and_legend() -> None:
+    """annotate_frames writes the time, a label per target, a legend and a scale bar into
+    each frame (pixels change there) and leaves the input frames untouched."""
+    import numpy as np
+
+    from merge_env.traffic import N_TARGET_COLS, T_X, T_Y
+    from merge_eval.episode import Trace
+    from merge_eval.video import annotate_frames
+
+    tr = Trace()
+    tr.time = [0.1, 0.2]
+    ts = np.zeros((1, N_TARGET_COLS))
+    ts[0, T_X], ts[0, T_Y] = -10.0, 7.0
+    tr.target_states = [ts, ts]
+    frames = [np.full((500, 800, 3), 255, dtype=np.uint8) for _ in range(3)]
+    out = annotate_frames(frames, tr, "demo")
+    assert len(out) == 3 and all(np.all(f == 255) for f in frames)
+    for f in out:
+        assert np.any(f[:20, :200] != 255)  # the time line
+        assert np.any(f[-90:, :200] != 255)  # the legend
+        assert np.any(f[-30:, -100:] != 255)  # the scale bar
+    # T1 above the target (x = -10, y = 7 -> column 358, row 228 in the renderer's camera);
+    # frame 0 (the reset) has no recorded target state, so no label.
+    assert np.any(out[1][200:222, 345:375] != 255) and np.all(out[0][200:222, 345:375] == 255)

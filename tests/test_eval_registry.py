@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from merge_agents.registry import POLICY_NAMES, make_policy, policy_label
 
+from merge_agents.registry import POLICY_NAMES, make_policy, policy_label
 from merge_env.road_map import RoadMap
 
 
@@ -46,10 +46,11 @@ def test_labels() -> None:
 
 def test_mpc_config_spec_selects_the_config() -> None:
     plain = make_policy("mpc", RoadMap())
-    merge = make_policy("mpc:paper-merge", RoadMap())
-    assert plain.config != merge.config
-    assert merge.config.barrier_c == pytest.approx(0.0)
-    assert policy_label("mpc:paper-merge") == "mpc:paper-merge"
+    symmetric = make_policy("mpc:paper-symmetric", RoadMap())
+    assert plain.config != symmetric.config
+    assert plain.config.braking_space == "directional"
+    assert symmetric.config.braking_space == "symmetric"
+    assert policy_label("mpc:paper-symmetric") == "mpc:paper-symmetric"
 
 
 def test_mpc_config_spec_with_a_bad_name_is_named() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from merge_agents.mpc import MPCConfig, load_mpc_config
 
 
@@ -32,6 +33,9 @@ def test_unknown_key_is_named() -> None:
      r"mpc.newton.max_failed_steps must be an integer in \[1, 10000\]"),
     ("bfgs", {"ftol": 2.0}, r"mpc.bfgs.ftol must be a finite number in \(0.0, 1.0\]"),
     ("newton", {"gtl": 1e-3}, r"mpc.newton.gtl.*unknown key"),
+    ("braking_space", "rss", "braking_space must be one of"),
+    ("braking_switch_width", 0.0, r"braking_switch_width must be a finite number in \(0.0"),
+    ("w_overspeed", -1.0, r"w_overspeed must be a finite number in \[0.0"),
     ("brake_force", 100.0, r"brake_force must be a finite number in \[-14000.0, 0.0\]"),
 ])
 def test_bad_values_name_field_and_range(field: str, value: object, pattern: str) -> None:

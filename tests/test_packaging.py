@@ -9,8 +9,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from merge_agents.registry import check_policy_spec, policy_label
 
+from merge_agents.registry import check_policy_spec, policy_label
 from merge_env import resources
 from merge_env.config import load_scenario, scenario_names
 

@@ -329,7 +329,6 @@ def test_collision_offroad_and_idle_episodes_score_zero(make_env, lane_keeping_a
     assert rec["offroad"] and rec["score"] == 0.0
     assert rec["score_terms"]["drivable_area_compliance"] == 0.0
     from merge_agents.registry import make_policy
-
     from merge_env.road_map import RoadMap
 
     env = make_env("paper-1")

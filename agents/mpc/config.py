@@ -15,6 +15,7 @@ from merge_env.validation import finite as _check
 from merge_env.validation import integer as _check_int
 
 SOLVER_NAMES = ("newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp")
+PREDICTION_TYRES = ("plant", "linear", "fiala")
 
 
 @dataclass(frozen=True)
@@ -72,19 +73,35 @@ class MPCConfig:
     w_speed: float = 1.0  # w5, on (|v| - v_cap)^2 [m^2/s^2]
     w_col: float = 1.0  # w6, on the barrier h(eta)
     w_comfort: float = 100.0  # on max(0, |omega| |v| - alpha)^2 [m^2/s^4] (soft a_c <= alpha)
+    w_overspeed: float = 100.0  # on max(0, |v| - v_limit)^2 [m^2/s^2] (soft speed limit)
+    # Comfort and actuator terms on the block inputs (our additions, docs/mpc-design.md):
+    # a_cmd = 2 F / m, the force's longitudinal acceleration.
+    w_lon_accel: float = 0.0  # on max(0, a_cmd - max)^2 + max(0, min - a_cmd)^2 [m^2/s^4]
+    lon_accel_min: float = -3.8  # [m/s^2]
+    lon_accel_max: float = 2.2  # [m/s^2]
+    w_lon_jerk: float = 10.0  # on max(0, |a_cmd change| - lon_jerk_max T)^2 per block [m^2/s^4]
+    lon_jerk_max: float = 4.0  # [m/s^3]
+    w_steer_rate: float = 1.0e5  # on max(0, |delta change| - steer_rate T)^2 per block [rad^2],
+    # steer_rate the vehicle's actuator limit (no term if the vehicle has none)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
-    barrier_p: float = 5.0
-    barrier_c: float = 0.5
-    barrier_d: float = 0.1
+    barrier_p: float = 1.0
+    barrier_c: float = 0.3
+    barrier_d: float = 0.05
     col_weight_floor: float = 0.5  # w_n falls linearly from 1 to this over the second half
     # Safe region (Fig. 4) and target model (19)-(21).
     reaction_time: float = 0.7  # [s] t_r
-    ego_max_decel: float = 12.6  # [m/s^2] a_e,max = 2 |F_min| / m
+    # [m/s^2] a_e,max; None: the vehicle's own (VehicleParams.max_decel: 2 |F_min| / m, at most
+    # mu g with saturating tyres)
+    ego_max_decel: float | None = None
     target_max_decel: float = 12.6  # [m/s^2] a_j,max
     lateral_braking_space: float = 0.5  # [m] d_bc
-    target_half_length: float = 2.5  # [m] d_sl of the targets
+    # d_bl of the controller's region: "symmetric" (the paper's, as the metric) or "directional"
+    # (the braking space of whoever must brake; docs/mpc-design.md).
+    braking_space: str = "directional"
+    braking_switch_width: float = 1.0  # [m] w of the directional switch sigma(dl / w)
+    target_half_length: float = 3.5  # [m] d_sl of the targets plus a 1 m margin (mpc-design.md)
     target_half_width: float = 1.0  # [m] d_sc of the targets
     ego_half_length: float = 2.5  # [m] d_sl of the ego
     sigma_x2: float = 3.0  # [m^2/s^2] sigma_x^2 of the target velocity model
@@ -98,6 +115,9 @@ class MPCConfig:
     # [s] a solve slower than this is discarded (fallback); None: no wall-clock limit, so the
     # closed loop is reproducible whatever the machine's load (the iteration cap bounds work).
     time_budget: float | None = None
+    # Tyre model of the prediction: "plant" (the env's vehicle as it is), or "linear" / "fiala"
+    # on the env's vehicle (its mass, geometry, brake balance, mu, input bounds).
+    prediction_tyre: str = "plant"
     # Failure handling.
     max_failures: int = 3  # consecutive failures before braking
     brake_force: float = -7000.0  # [N] F_lf of the braking action
@@ -114,8 +134,15 @@ class MPCConfig:
                 f"n_samples must divide n_steps={self.n_steps}, got {self.n_samples}")
         _check("control_period", self.control_period, 0.0, self.n_steps * self.dt,
                lo_open=True)
-        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort"):
+        for name in ("w_force", "w_steer", "w_dist", "w_curv", "w_speed", "w_col", "w_comfort",
+                     "w_overspeed", "w_lon_accel", "w_lon_jerk", "w_steer_rate"):
             _check(name, getattr(self, name), 0.0, 1.0e9)
+        _check("lon_accel_min", self.lon_accel_min, -20.0, 0.0, lo_open=False)
+        _check("lon_accel_max", self.lon_accel_max, 0.0, 20.0)
+        _check("lon_jerk_max", self.lon_jerk_max, 0.0, 100.0, lo_open=True)
+        if self.prediction_tyre not in PREDICTION_TYRES:
+            raise ValueError(f"prediction_tyre must be one of {list(PREDICTION_TYRES)}, got "
+                             f"{self.prediction_tyre!r}")
         if self.steer_cost not in ("change", "absolute"):
             raise ValueError(
                 f"steer_cost must be one of ['absolute', 'change'], got {self.steer_cost!r}")
@@ -126,9 +153,14 @@ class MPCConfig:
         _check("barrier_d", self.barrier_d, 0.0, 1.0e6, lo_open=True)
         _check("col_weight_floor", self.col_weight_floor, 0.0, 1.0)
         _check("reaction_time", self.reaction_time, 0.0, 5.0)
-        _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
+        if self.ego_max_decel is not None:
+            _check("ego_max_decel", self.ego_max_decel, 0.0, 50.0, lo_open=True)
         _check("target_max_decel", self.target_max_decel, 0.0, 50.0, lo_open=True)
         _check("lateral_braking_space", self.lateral_braking_space, 0.0, 10.0)
+        if self.braking_space not in ("symmetric", "directional"):
+            raise ValueError("braking_space must be one of ['directional', 'symmetric'], got "
+                             f"{self.braking_space!r}")
+        _check("braking_switch_width", self.braking_switch_width, 0.0, 100.0, lo_open=True)
         for name in ("target_half_length", "target_half_width", "ego_half_length"):
             _check(name, getattr(self, name), 0.0, 20.0, lo_open=True)
         _check("sigma_x2", self.sigma_x2, 0.0, 100.0)
@@ -167,7 +199,7 @@ def default_config_path() -> Path:
 
 def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCConfig:
     """An ``MPCConfig`` from an object, a mapping, a YAML path, a name of
-    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-merge"``), or (None) the paper defaults in
+    ``configs/mpc/NAME.yaml`` (e.g. ``"paper-symmetric"``), or (None) the paper defaults in
     ``configs/mpc/paper.yaml``."""
     if isinstance(spec, MPCConfig):
         return spec

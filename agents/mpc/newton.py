@@ -18,6 +18,7 @@ import math
 
 import numba as nb
 import numpy as np
+
 from merge_agents.mpc.objective import objective_gn
 from merge_agents.mpc.problem import MPCProblem
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+
 from merge_agents.mpc.cost import (
     C_C,
     C_D,
@@ -33,7 +34,6 @@ from merge_agents.mpc.cost import (
 )
 from merge_agents.mpc.model import derivative_jacobian, rollout
 from merge_agents.mpc.problem import MPCProblem
-
 from merge_env.dynamics import VL, euler_step
 
 
@@ -58,7 +58,7 @@ def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
     u = decode_inputs(z, prob.u_low, prob.u_high)
     rollout(prob.x0, u, prob.params, dt, n_steps, prob.block_len, states)
     gu = np.zeros((m, 2))
-    eff = effort_cost(u, prob.prev_delta, cp, gu)
+    eff = effort_cost(u, prob.prev_delta, prob.prev_force, cp, gu)
     n_samples = n_steps // every
     n_t = prob.t_heading.shape[0]
     gs = np.zeros((n_samples + 1, 6))  # dJ/d(sampled state)
@@ -159,7 +159,8 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
     With S_n = dx_n/dz the sensitivity of sample n (exact, by the forward recursion
     S_{i+1} = (I + T df/dx) S_i + T df/du du/dz, the v_l clamp zeroing its row):
 
-    * effort (15): its exact, constant Hessian;
+    * effort (15) and the soft input bounds (cost._input_terms): their exact Hessian
+      (constant for the effort, piecewise constant for the bounds);
     * least-squares terms (16), (18) and the comfort term, sum r^2: 2 sum (S^T dr)(S^T dr)^T;
       plus, for the curvature residual r_1, its exact second-order term
       2 r_1 S^T (d^2 r_1 / ds^2) S over (v_l, v_c, omega) (cost.curvature_residual_hessian);
@@ -181,9 +182,9 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
         scale[j] = 0.5 * (prob.u_high[j] - prob.u_low[j])  # du/dz
     # Effort: exact value, gradient and Hessian over the inputs, chained to z.
     gu = np.zeros((m, 2))
-    eff = effort_cost(u, prob.prev_delta, cp, gu)
+    eff = effort_cost(u, prob.prev_delta, prob.prev_force, cp, gu)
     hu = np.empty((nz, nz))
-    effort_hessian(m, cp, hu)
+    effort_hessian(u, prob.prev_delta, prob.prev_force, cp, hu)
     if want_model:
         for r in range(nz):
             grad[r] = gu[r // 2, r % 2] * scale[r % 2]
@@ -231,7 +232,7 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
         s = states[i + 1]
         tracking_residuals(s, cp, res, dres)
         fol += res[0] * res[0] + res[1] * res[1]
-        per += res[2] * res[2] + res[3] * res[3]
+        per += res[2] * res[2] + res[3] * res[3] + res[4] * res[4]
         if want_model:
             gs[:] = 0.0
             for k in range(N_RESIDUALS):

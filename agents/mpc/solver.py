@@ -17,11 +17,12 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from scipy.optimize import minimize
+
 from merge_agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
 from merge_agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
 from merge_agents.mpc.objective import objective, objective_gn
 from merge_agents.mpc.problem import MPCProblem
-from scipy.optimize import minimize
 
 
 @nb.njit(cache=True)

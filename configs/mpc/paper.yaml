@@ -9,7 +9,8 @@ n_blocks: 8          # M: r = N / M = 40 steps (0.2 s) per block; U in R^16
 n_samples: 16        # K: cost sampled every N / K = 20 steps (0.1 s), at t = 0.1 ... 1.6 s
 control_period: 0.1  # [s] re-solved at 10 Hz; the first 0.1 s of the plan is applied
 
-# --- Cost weights (not given in the paper; tuned on paper-1, paper-2, paper-1-empty) -------
+# --- Cost weights (not given in the paper; tuned on paper-1, paper-2, paper-1-empty, the gap
+# sweep of merge_eval.paper_check and 100 random seeds) ------------------------------------
 # Per sample: 0.3 m of offset costs 4.5, 1 m/s of speed error 1, so line following dominates
 # speed, and both are small next to the barrier near eta = 1.
 w_force: 1.0e-3      # w1 on (F_lf / 1 kN)^2 per block: 8 kN costs 0.064, a mild tie-breaker
@@ -24,6 +25,21 @@ w_col: 1.0           # w6 on sum_n w_n h(eta); the barrier's height is set by ba
 w_comfort: 100.0     # on max(0, |omega| |v| - alpha)^2: the soft a_c <= alpha that (17) derives
                      # v_cap from (our addition: v_cap alone misses corner cutting and a plan
                      # that accelerates while still yawing out of the turn)
+w_overspeed: 100.0   # on max(0, |v| - v_limit)^2: the speed limit as a soft bound (our addition;
+                     # without it a target merging close behind pushes the ego to 16-17 m/s on
+                     # road gamma, since (18) prices 1 m/s over the limit like 1 m/s under it)
+w_lon_jerk: 10.0     # on max(0, |a_i - a_{i-1}| - j T_i)^2 per block, a_i = 2 F_i / m [m/s^2]: soft
+                     # longitudinal jerk bound for RightTurn-v1's comfort score (our addition;
+                     # nuPlan's |jerk| < 4.13 m/s^3; T_0 = control period from the last command)
+lon_jerk_max: 4.0    # [m/s^3] j
+w_lon_accel: 0.0     # on a_i outside [lon_accel_min, lon_accel_max] (nuPlan: -4.05, 2.40). Off: at
+                     # 100 with [-3.8, 2.2] paper-2 on v1 collides with the second target (merging
+                     # between needs ~5 m/s^2 for 1 s, docs/mpc-design.md "RightTurn-v1")
+lon_accel_min: -3.8  # [m/s^2]
+lon_accel_max: 2.2   # [m/s^2]
+w_steer_rate: 1.0e+5 # on max(0, |delta_i - delta_{i-1}| - r T_i)^2 [rad^2], r the vehicle's steering
+                     # rate limit (v1: 0.6 rad/s; none on v0): keeps the plan within what the
+                     # actuator can follow, since the prediction has no actuator lag
 approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^2 + 2 a |s|)):
                      # the turn's entry cap seen ahead at a comfortable deceleration (our
                      # addition; 0 restores the printed cliff from 15 to 4 m/s at C1, which makes
@@ -32,18 +48,34 @@ curvature_speed_eps: 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2): (16) is singu
 
 # --- Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c) ---------------------------
 # Infinite at eta = 0, decreasing for d > 0 (h' < 0 since 5 (eta - c)^4 + d > 0), ~P / eta^5
-# far away. With c = 0.5, d = 0.1: h(1) = 6.2 P, h(1.5) = 0.85 P, h(2) = 0.13 P, h(0.3) = 16 P.
-barrier_p: 5.0
-barrier_c: 0.5
-barrier_d: 0.1
+# far away. With c = 0.3, d = 0.05, P = 1: h(2) = 0.07, h(1.5) = 0.39, h(1) = 4.5,
+# h(0.5) = 36, h(0.2) = 81, h(0.1) = 141: negligible outside the region, a wall 30x higher at
+# eta = 0.1 than at its edge. Tuned with the directional region so that one parameter set yields
+# to both paper-1 targets and merges between the paper-2 ones (docs/mpc-design.md, "Decision").
+barrier_p: 1.0
+barrier_c: 0.3
+barrier_d: 0.05
 col_weight_floor: 0.5   # w_n of (23): 1 over samples 1-8, then linearly down to 0.5 at 16
 
 # --- Safe region (Fig. 4) and target prediction (19)-(21) ------------------------------------
 reaction_time: 0.7          # [s] t_r (Sec. IV)
-ego_max_decel: 12.6         # [m/s^2] a_e,max = 2 |F_min| / m = 2 * 14000 / 2220 (env default)
+ego_max_decel: null         # [m/s^2] a_e,max: null = the env vehicle's own, 2 |F_min| / m
+                            # (v0: 2 * 14000 / 2220 = 12.6), at most mu g with saturating tyres
+                            # (v1: 9.81); a fixed 12.6 on v1 lets the ego stop too late in the
+                            # turn (random seeds 23, 91 collide)
 target_max_decel: 12.6      # [m/s^2] a_j,max, the same class of car (env default)
 lateral_braking_space: 0.5  # [m] d_bc (Sec. IV)
-target_half_length: 2.5     # [m] d_sl (Sec. IV)
+braking_space: directional  # d_bl of whoever must brake (SPEC section 5): behind a target the
+                            # ego's t_r v_e + max(0, v_e^2/2a_e - v_j^2/2a_j), ahead of it the
+                            # target's t_r v_j + max(0, v_j^2/2a_j - v_e^2/2a_e) (docs/mpc-design.md).
+                            # "symmetric" is the paper's printed d_bl on both sides (the metric's
+                            # region; configs/mpc/paper-symmetric.yaml)
+braking_switch_width: 1.0   # [m] w of the smooth switch sigma(dl / w) between the two sides, dl
+                            # the ego's longitudinal offset in the target's frame
+target_half_length: 3.5     # [m] d_sl (Sec. IV: 2.5, the car's half-length) plus a 1 m
+                            # longitudinal margin: with 2.5 the ego tucks in 0.8 m behind the
+                            # second paper-1 target and the TTC score term is 0
+                            # (docs/mpc-design.md, "RightTurn-v1")
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
 sigma_x2: 3.0               # [m^2/s^2] sigma_x^2 (Sec. IV)
@@ -68,6 +100,11 @@ time_budget: null        # [s] a solve slower than this is discarded (e.g. 0.08 
                          # at 10 Hz). null: no wall-clock limit, so evaluations are identical
                          # on a loaded or an idle machine; the 40-iteration cap bounds the work
                          # (measured max solve 40 ms, see docs/mpc-solver.md).
+
+# --- Prediction model ---------------------------------------------------------------------------
+prediction_tyre: plant   # the env's own vehicle (linear tyres on v0, Fiala on v1), or "linear" /
+                         # "fiala" on the env's vehicle (agents/mpc/model.py has the Jacobians
+                         # of both; docs/mpc-design.md "RightTurn-v1")
 
 # --- Failure handling ------------------------------------------------------------------------
 max_failures: 3          # consecutive failed solves before braking
