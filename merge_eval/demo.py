@@ -27,7 +27,27 @@ from merge_eval.video import annotate_frames, write_video
 
 SCENARIOS = ("paper-1", "paper-2")
 WORLDS = (RIGHT_TURN_V0, RIGHT_TURN_V1)
-TABLE_COLUMNS = ("world", *COLUMNS)
+TABLE_COLUMNS = ("world", *COLUMNS)  # metrics.md: every column
+# The terminal table: one episode per row, so single values (no intervals), within 100 columns.
+DEMO_COLUMNS = ("world", "scenario", "success", "collision", "ahead", "min_eta", "score",
+                "comfort", "goal_s", "final_v", "solve_ms")
+
+
+def demo_row(world: str, result: dict[str, Any]) -> dict[str, str]:
+    """The terminal table's row of one single-episode result."""
+    (e,) = result["episodes"]
+
+    def num(value: Any, fmt: str) -> str:
+        return "-" if value is None else f"{value:{fmt}}"
+
+    return {
+        "world": world, "scenario": result["scenario"],
+        "success": "yes" if e["success"] else "no", "collision": "yes" if e["collision"] else "no",
+        "ahead": num(e["targets_ahead_at_merge"], "d"), "min_eta": num(e["min_eta"], ".2f"),
+        "score": num(e["score"], ".3f"), "comfort": "yes" if e["comfortable"] else "no",
+        "goal_s": num(e["time_to_goal_s"], ".1f"), "final_v": num(e["final_speed_mps"], ".2f"),
+        "solve_ms": f"{result['timing']['summary']['solve_time_ms']['median']:.2f}",
+    }
 
 
 def world_tag(env_id: str) -> str:
@@ -52,6 +72,7 @@ def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True,
     written: list[Path] = []
     results: list[dict[str, Any]] = []
     rows: list[dict[str, str]] = []
+    short_rows: list[dict[str, str]] = []
     runs = [(env_id, name) for env_id in env_ids for name in (*SCENARIOS, REFERENCE_SCENARIO)]
     figures = []
     policy = None
@@ -72,11 +93,12 @@ def run_demo(policy_spec: str, out: Path, seed: int = 0, video: bool = True,
                               env_id=env_id)
         results.append(result)
         rows.append({"world": world, **summary_row(result)})
+        short_rows.append(demo_row(world, result))
         traces[(env_id, name)] = (trace, runner.env.unwrapped.config, policy)
         _progress(f"[{k}/{len(runs)}] {world} {name}: success={record['success']} "
                   f"collision={record['collision']} ahead={record['targets_ahead_at_merge']} "
                   f"score={record.get('score', float('nan')):.3f} ({wall:.1f} s)")
-    print(text_table(rows, TABLE_COLUMNS))
+    print(text_table(short_rows, DEMO_COLUMNS))
     written.append(write_json_atomic(out / "metrics.json",
                                      {"env_ids": list(env_ids), "seed": seed,
                                       "results": results}))

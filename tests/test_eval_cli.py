@@ -128,7 +128,8 @@ def test_demo_writes_table_and_figures(tmp_path: Path, capsys) -> None:
     # Progress lines, then one table with a world column and a row per world and scenario.
     assert "[1/6] v0 paper-1 ..." in out and "[6/6] v1 paper-1-empty" in out
     table = [line for line in out.splitlines() if line.startswith(("world", "v0 ", "v1 "))]
-    assert table[0].split()[:2] == ["world", "policy"]
+    assert table[0].split()[:2] == ["world", "scenario"]
+    assert max(len(line) for line in table) <= 100  # fits a 100-column terminal
     assert sum(line.startswith("v1  ") and "paper-2" in line for line in table) == 1
     assert len(table) == 1 + 6
 
