@@ -174,10 +174,21 @@ class RewardConfig:
     collision: float = 30.0  # once, on collision
     offroad: float = 5.0  # once, on leaving the road
     success: float = 20.0  # once, on reaching the goal
+    # Rule terms (what the score checks; off by default so v0's reward is unchanged; the v1
+    # training configs switch them on).
+    overspeed: float = 0.0  # per step, times -max(0, v - limit - tolerance) / 2.23 m/s
+    overspeed_tolerance: float = 0.0  # [m/s] above the limit before `overspeed` starts
+    accel_bounds: float = 0.0  # per step, times -(excess outside nuPlan's comfort box) [m/s^2]
+    accel_margin: float = 0.0  # [m/s^2] the box is shrunk by this on every side
+    tyre: float = 0.0  # per step, times -max(0, util - threshold) / (1 - threshold)
+    tyre_threshold: float = 0.9  # tyre utilisation where `tyre` starts, in [0, 1)
+    jerk: float = 0.0  # per step, times -max(0, |da_lon/dt| - 4.13) / 4.13
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             _finite(f.name, getattr(self, f.name), 0.0, 1e4)
+        _finite("tyre_threshold", self.tyre_threshold, 0.0, 0.99)
+        _finite("accel_margin", self.accel_margin, 0.0, 2.0)
 
 
 @dataclass(frozen=True)

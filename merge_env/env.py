@@ -114,8 +114,10 @@ class RightTurnEnv(gym.Env):
 
     The sum of the named terms of ``info["reward_terms"]``: ``progress`` (+ per metre along the
     route), ``speed``, ``lateral``, ``comfort``, ``safety`` (1 − min η when below 1),
-    ``effort``, ``time``, and the one-off ``collision``, ``offroad`` and ``success``. Weights
-    are ``EnvConfig.reward`` (docs/reward.md).
+    ``effort``, ``time``, the rule terms ``overspeed``, ``accel_bounds`` (nuPlan's comfort
+    box), ``tyre`` (utilisation near 1) and ``jerk`` (weight 0 by default), and the one-off
+    ``collision``, ``offroad`` and ``success``. Weights are ``EnvConfig.reward``
+    (docs/reward.md).
 
     ## Starting State
 
@@ -198,6 +200,7 @@ class RightTurnEnv(gym.Env):
         self._time = 0.0
         self._steps = 0
         self._route_s = 0.0
+        self._accel_lon = 0.0  # [m/s^2] previous step's, for the reward's jerk
         self._renderer = None
         self.overlay: dict[str, np.ndarray] = {}  # extra paths to draw (e.g. an MPC plan)
         self._was_reset = False
@@ -272,6 +275,7 @@ class RightTurnEnv(gym.Env):
         self._route_s = m["route_s"]
         obs = self._observation(m["_route"])
         info = self._info(m, self._applied, False, {}, False, False, False)
+        self._accel_lon = info["accel_lon"]  # the reward's jerk is its step difference
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -315,16 +319,22 @@ class RightTurnEnv(gym.Env):
                    and abs(offset) <= 0.5 * geo.LANE_WIDTH)
         progress = m["route_s"] - self._route_s
         self._route_s = m["route_s"]
+        rep = vehicle_report(self._ego, self._applied, self._params)
+        jerk_lon = float(rep[VR_A_LON] - self._accel_lon) / cfg.dt
+        self._accel_lon = float(rep[VR_A_LON])
         terms = reward_terms(
             cfg.reward, progress_m=progress, speed=m["speed"], v_cap=m["v_cap"],
             speed_limit=cfg.speed_limit, lateral_offset=offset, half_lane=0.5 * geo.LANE_WIDTH,
             lateral_accel=m["lateral_accel"], comfort_accel=cfg.comfort_accel,
             min_eta=m["min_eta"], action_sq=float(clipped @ clipped), collision=collision,
-            offroad=offroad, success=success)
+            offroad=offroad, success=success, accel_lon=float(rep[VR_A_LON]),
+            accel_lat=float(rep[VR_A_LAT]),
+            tyre_utilisation=float(max(rep[VR_UTIL_F], rep[VR_UTIL_R])), jerk_lon=jerk_lon)
         reward = float(sum(terms.values()))
         terminated = bool(collision or offroad or success)
         truncated = bool(not terminated and self._steps >= self._max_steps)
-        info = self._info(m, self._applied, input_clipped, terms, collision, offroad, success)
+        info = self._info(m, self._applied, input_clipped, terms, collision, offroad, success,
+                          rep)
         if self.render_mode == "human":
             self.render()
         return self._observation(m["_route"]), reward, terminated, truncated, info
@@ -382,9 +392,11 @@ class RightTurnEnv(gym.Env):
         }
 
     def _info(self, m: dict[str, Any], u: np.ndarray, input_clipped: bool,
-              terms: dict[str, float], collision: bool, offroad: bool, success: bool) -> dict:
+              terms: dict[str, float], collision: bool, offroad: bool, success: bool,
+              rep: np.ndarray | None = None) -> dict:
         info = {k: v for k, v in m.items() if k != "_route"}
-        rep = vehicle_report(self._ego, u, self._params)
+        if rep is None:
+            rep = vehicle_report(self._ego, u, self._params)
         info.update(accel_lon=float(rep[VR_A_LON]), accel_lat=float(rep[VR_A_LAT]),
                     yaw_accel=float(rep[VR_YAW_ACC]),
                     tyre_utilisation=np.array([rep[VR_UTIL_F], rep[VR_UTIL_R]]),

@@ -19,6 +19,7 @@ DESCRIPTION = ("The merge_env benchmark: evaluate and compare policies (MPC, rul
 COMMAND_MODULES = (
     "merge_eval.commands.benchmark",
     "merge_eval.commands.evaluate",
+    "merge_eval.commands.robustness",
     "merge_eval.commands.sweep",
     "merge_eval.commands.train",
 )

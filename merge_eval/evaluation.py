@@ -51,7 +51,8 @@ class EpisodeRunner:
 
     def __init__(self, policy_spec: str, scenario: Any, seed: int = 0,
                  render_mode: str | None = None, policy: Any = None, *,
-                 env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None) -> None:
+                 env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None,
+                 env_config: Any = None) -> None:
         import gymnasium as gym
 
         import merge_env  # noqa: F401  (registers the env id)
@@ -60,7 +61,8 @@ class EpisodeRunner:
         t0 = time.perf_counter()
         check_env_id(env_id)
         self.env_id = env_id
-        self.env = gym.make(env_id, scenario=scenario, render_mode=render_mode)
+        self.env = gym.make(env_id, scenario=scenario, render_mode=render_mode,
+                            env_config=env_config)
         self.env_setup_s = time.perf_counter() - t0
         road_map = RoadMap.from_env_config(self.env.unwrapped.config)
         t0 = time.perf_counter()
@@ -170,13 +172,15 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
              *, progress: bool | None = None,
              on_episode: Callable[[dict[str, Any]], None] | None = None,
              backend: str | Backend = "local", address: str | None = None,
-             env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None
-             ) -> dict[str, Any]:
+             env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None,
+             env_config: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run ``episodes`` episodes (seeds ``seed + k``) of ``policy_spec`` on ``scenario``.
 
     ``backend`` is ``"local"`` or ``"ray"`` (a session opened and closed here; ``address``
     joins a Ray cluster) or an open :class:`~merge_eval.backends.Backend` session, which a
-    caller running several evaluations reuses. ``mpc_overrides`` replaces MPC config fields.
+    caller running several evaluations reuses. ``mpc_overrides`` replaces MPC config fields;
+    ``env_config`` overrides EnvConfig fields of the id's defaults (e.g. ``{"sensors":
+    {"position_noise": 0.5}}``, merge_env.config.load_env_config), validated here.
     Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
     defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad argument."""
     check_policy_spec(policy_spec)
@@ -190,11 +194,16 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
         from merge_eval.sweep_spec import mpc_config_with
 
         mpc_config_with(policy_spec, mpc_overrides)  # a bad key fails here, not in a worker
+    if env_config is not None:
+        from merge_env.config import load_env_config
+
+        load_env_config(env_config, ENV_IDS.index(env_id))  # a bad key fails here
     workers = min(workers, episodes)
     seeds = [seed + k for k in range(episodes)]
     # The loaded scenario, not its name or path: a worker on another node need not have the
     # YAML file.
-    task = TaskSpec(policy_spec, scen, seed, env_id, TaskSpec.overrides(mpc_overrides))
+    task = TaskSpec(policy_spec, scen, seed, env_id, TaskSpec.overrides(mpc_overrides),
+                    env_config)
     show = sys.stderr.isatty() if progress is None else progress
     from tqdm import tqdm
 

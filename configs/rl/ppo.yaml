@@ -1,4 +1,4 @@
-# PPO on merge_env/RightTurn-v0, scenario `random` (rl-zoo style; docs/rl-training.md).
+# PPO on merge_env/RightTurn-v1, scenario `random` (rl-zoo style; docs/rl-training.md).
 # Every key is validated (merge_eval.training.config.TrainConfig); unknown keys are errors.
 algo: ppo
 seed: 0
@@ -8,12 +8,12 @@ policy: MlpPolicy
 vec_env: dummy            # measured faster than subproc on this 2-core machine (docs)
 torch_threads: 1
 check_nan: true
-initial_action: [0.273, 0.0]   # untrained mean: zero tyre force, straight wheels
+initial_action: [0.294, 0.0]   # untrained mean: zero force on v1 ([-11000, 6000] N), straight
 checkpoint_freq: 100000   # [env steps]
 keep_checkpoints: 2
 log_interval_s: 30
 env:
-  id: merge_env/RightTurn-v0   # one of merge_env.registration.ENV_IDS
+  id: merge_env/RightTurn-v1   # merge_env.registration.ENV_IDS; v0 agents: models/
   scenario: random
   env_config:              # EnvConfig overrides; RL reward weights (docs/reward.md)
     reward:
@@ -27,6 +27,14 @@ env:
       collision: 30.0
       offroad: 5.0
       success: 20.0
+      # rule terms: what the score checks (docs/reward.md, "Rule terms")
+      overspeed: 1.0          # per step per 2.23 m/s above the limit
+      overspeed_tolerance: 0.0
+      accel_bounds: 0.5       # per step per m/s^2 outside nuPlan's comfort box
+      accel_margin: 0.3       # [m/s^2] the box shrunk by this
+      tyre: 0.5               # per step, 0 at utilisation 0.9, 0.5 at 1 (sliding)
+      tyre_threshold: 0.9
+      jerk: 0.05              # per step per 4.13 m/s^3 above nuPlan's |jerk_lon|
 normalize:
   norm_obs: true
   norm_reward: true

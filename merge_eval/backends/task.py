@@ -23,6 +23,9 @@ class TaskSpec:
     seed: int = 0
     env_id: str = DEFAULT_ENV_ID
     mpc_overrides: tuple[tuple[str, Any], ...] = field(default=())
+    # EnvConfig overrides (a mapping, as gym.make's ``env_config`` takes it, merged onto the
+    # id's defaults) or None: the env id's default config. Not hashed (a dict).
+    env_config: Any = field(default=None, hash=False)
 
     @staticmethod
     def overrides(mapping: dict[str, Any] | None) -> tuple[tuple[str, Any], ...]:
@@ -33,7 +36,8 @@ class TaskSpec:
         from merge_eval.evaluation import EpisodeRunner
 
         return EpisodeRunner(self.policy, self.scenario, self.seed, env_id=self.env_id,
-                             mpc_overrides=dict(self.mpc_overrides) or None)
+                             mpc_overrides=dict(self.mpc_overrides) or None,
+                             env_config=self.env_config)
 
 
 def run_episode_record(runner: Any, seed: int, worker: str) -> dict[str, Any]:

@@ -14,13 +14,13 @@ from typing import Any
 
 import yaml
 
-from merge_env.config import EnvConfig, config_dir, from_dict, load_scenario
-from merge_env.registration import ENV_IDS, RIGHT_TURN_V0
+from merge_env.config import EnvConfig, config_dir, from_dict, load_env_config, load_scenario
+from merge_env.registration import ENV_IDS, RIGHT_TURN_V1
 
 ALGOS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
 # The env trained on unless the config's ``env.id`` says otherwise.
-DEFAULT_ENV_ID = RIGHT_TURN_V0
+DEFAULT_ENV_ID = RIGHT_TURN_V1
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
@@ -198,6 +198,10 @@ class EnvSection:
 
     def __post_init__(self) -> None:
         _one_of("id", self.id, ENV_IDS)
+        # The id's car (v1: saturating tyres), so the resolved config.yaml records the car the
+        # run really drove, not the paper's default that gym.make would swap.
+        object.__setattr__(self, "env_config",
+                           load_env_config(self.env_config, ENV_IDS.index(self.id)))
         try:
             load_scenario(self.scenario)
         except ValueError as exc:

@@ -1,0 +1,119 @@
+"""``merge-env robustness --policies P1,P2,... [--conditions NAME|YAML] [--episodes N]
+[--seed S0] --json FILE [--markdown FILE] [--plots DIR] [--backend local|ray] [--workers W]``:
+every policy on the same seeds under each robustness condition (docs/robustness.md).
+
+The conditions file (default ``configs/robustness/default.yaml``) and every policy are
+validated before any episode runs (one line naming the field, exit code 2); the JSON, table and
+heat map are written atomically when every cell is done.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from merge_eval.commands.evaluate import backend_args, check_backend_args, open_session
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("robustness", help="Evaluate policies under perturbed conditions (wet "
+                       "road, sensor noise, denser or more aggressive traffic, unseen gaps).",
+                       description="Every policy on the same seeds under every condition of "
+                                   "a conditions file; one table and a heat map.")
+    p.add_argument("--policies", required=True,
+                   help="comma-separated policies, e.g. mpc,ppo,sac,rule,idle")
+    p.add_argument("--conditions", default="default", metavar="NAME|YAML",
+                   help="conditions file (default: configs/robustness/default.yaml)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per cell (default: the conditions file's)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="first seed S0 (default: the conditions file's)")
+    p.add_argument("--only", default=None, metavar="NAMES",
+                   help="comma-separated subset of the file's condition names")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    backend_args(p)
+    p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
+    p.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
+    p.add_argument("--plots", metavar="DIR", help="write the heat map robustness.png here")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from merge_agents.registry import check_policy_spec
+
+    from merge_eval.backends import WorkerLost
+    from merge_eval.errors import CliError
+    from merge_eval.io import check_writable, write_json_atomic, write_text_atomic
+    from merge_eval.robustness import (
+        heatmap_figure,
+        load_conditions,
+        markdown_table,
+        run_robustness,
+    )
+
+    if args.workers < 1:
+        raise CliError(f"--workers must be >= 1, got {args.workers}")
+    if args.episodes is not None and args.episodes < 1:
+        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.seed is not None and args.seed < 0:
+        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    if not policies:
+        raise CliError("--policies: give at least one policy, e.g. mpc,rule")
+    if len(set(policies)) != len(policies):
+        raise CliError(f"--policies: duplicate entries in {args.policies!r}")
+    for spec in policies:
+        try:
+            check_policy_spec(spec)
+        except (ImportError, ValueError) as exc:
+            raise CliError(f"--policies: {exc}") from None
+    check_backend_args(args)
+    for flag in ("json", "markdown", "plots"):
+        target = getattr(args, flag, None)
+        if target is not None:
+            try:
+                check_writable(target, directory=flag == "plots")
+            except ValueError as exc:
+                raise CliError(f"--{flag}: {exc}") from None
+    try:
+        spec = load_conditions(args.conditions)
+    except (OSError, ValueError) as exc:
+        raise CliError(f"--conditions: {exc}") from None
+    if args.only:
+        wanted = [n.strip() for n in args.only.split(",") if n.strip()]
+        known = [c.name for c in spec.conditions]
+        bad = [n for n in wanted if n not in known]
+        if bad or not wanted:
+            raise CliError(f"--only: unknown condition(s) {bad} (the file has {known})")
+        spec = dataclasses.replace(
+            spec, conditions=tuple(c for c in spec.conditions if c.name in wanted))
+    if args.episodes is not None:
+        spec = dataclasses.replace(spec, episodes=args.episodes)
+    if args.seed is not None:
+        spec = dataclasses.replace(spec, seed=args.seed)
+    print(f"{len(policies)} policies x {len(spec.conditions)} conditions x {spec.episodes} "
+          f"episodes on {spec.env_id}, backend {args.backend}, {args.workers} worker(s)")
+
+    def report(c: dict) -> None:
+        print(f"  {c['policy']} / {c['condition']}: score {c['score']['mean']:.3f}, success "
+              f"{100 * c['success']['rate']:.0f}%, collision "
+              f"{100 * c['collision']['rate']:.0f}%", flush=True)
+
+    try:
+        with open_session(args) as backend:
+            doc = run_robustness(spec, policies, backend, args.workers, on_cell=report)
+    except WorkerLost as exc:
+        raise CliError(str(exc)) from None
+    except (ImportError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    table = markdown_table(doc)
+    write_json_atomic(args.json, doc)
+    print(table)
+    if args.markdown:
+        write_text_atomic(args.markdown, table)
+        print(f"wrote {args.markdown}")
+    if args.plots:
+        print(f"wrote {heatmap_figure(doc, Path(args.plots) / 'robustness.png')}")
+    print(f"wrote {args.json}")
+    return 0
