@@ -108,7 +108,7 @@ def _condition(i: int, data: Any, base: str, version: int) -> Condition:
         try:
             load_env_config(env_config, version)
         except ValueError as exc:
-            raise ValueError(f"{path}.env_config.{exc}") from None
+            raise ValueError(f"{path}.{exc}") from None  # exc names env_config.FIELD
     return Condition(name, description, scenario, env_config)
 
 

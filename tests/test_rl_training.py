@@ -3,6 +3,7 @@ and kill -9 then --resume (the step count, normalisation and replay buffer carri
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -67,6 +68,29 @@ def test_smoke_training_under_vec_check_nan(algo: str, tmp_path: Path) -> None:
     if algo == "sac":
         ck, _ = latest_checkpoint(run)
         assert (ck / "replay_buffer.pkl").exists()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_smoke_training_on_v1_with_the_shipped_reward(algo: str, tmp_path: Path) -> None:
+    """configs/rl/<algo>.yaml's env section (v1, the rule terms on), at tiny scale: the reward
+    the eval callback reports is the sum of the named terms, rule terms included."""
+    from merge_env.registration import RIGHT_TURN_V1
+    from merge_eval.training import load_train_config
+
+    shipped = load_train_config(algo)
+    weights = dataclasses.asdict(shipped.env.env_config.reward)
+    cfg = tiny_config(algo, n_timesteps=1024, eval={"freq": 1024, "episodes": 1},
+                      env={"id": RIGHT_TURN_V1, "env_config": {"reward": weights}})
+    assert cfg.env.id == RIGHT_TURN_V1 and cfg.env.env_config.reward.overspeed > 0
+    assert cfg.env.env_config.vehicle == shipped.env.env_config.vehicle  # v1's car
+    summary = train(cfg, tmp_path / "run", quiet=True)
+    assert summary["num_timesteps"] >= 1024 and summary["complete"]
+    recorded = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    assert recorded["env"]["id"] == RIGHT_TURN_V1
+    assert recorded["env"]["env_config"]["reward"]["accel_bounds"] == weights["accel_bounds"]
+    assert recorded["env"]["env_config"]["vehicle"]["tyre_model"] == "fiala"  # not the paper's
+    rows = (tmp_path / "run" / "eval.csv").read_text().splitlines()
+    assert len(rows) >= 2
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
