@@ -171,11 +171,13 @@ class TrainingCallback(BaseCallback):
                "offroad_rate": res["offroad_rate"], "timeout_rate": res["timeout_rate"],
                "min_eta_mean": res["min_eta_mean"], "min_eta_median": res["min_eta_median"],
                "time_to_goal_s_mean": res["time_to_goal_s_mean"],
-               "return_mean": res["return_mean"], "eval_s": round(dt, 2)}
+               "return_mean": res["return_mean"], "score_mean": res["score_mean"],
+               "comfortable_rate": res["comfortable_rate"],
+               "speeding_s_mean": res["speeding_s_mean"], "eval_s": round(dt, 2)}
         self.eval_rows.append(row)
         write_eval_csv(self.run_dir / "eval.csv", self.eval_rows)
         for k in ("success_rate", "collision_rate", "offroad_rate", "timeout_rate",
-                  "return_mean"):
+                  "return_mean", "score_mean", "comfortable_rate", "speeding_s_mean"):
             self.logger.record(f"eval/{k}", res[k])
         if res["min_eta_mean"] is not None:
             self.logger.record("eval/min_eta", res["min_eta_mean"])
@@ -189,7 +191,9 @@ class TrainingCallback(BaseCallback):
         self.log(f"step {n} eval success {res['success_rate']:.3f} collision "
                  f"{res['collision_rate']:.3f} offroad {res['offroad_rate']:.3f} timeout "
                  f"{res['timeout_rate']:.3f} min_eta {res['min_eta_mean']} return "
-                 f"{res['return_mean']:.2f}{' (new best)' if best else ''} [{dt:.1f}s]")
+                 f"{res['return_mean']:.2f} comfortable {res['comfortable_rate']:.3f} "
+                 f"speeding_s {res['speeding_s_mean']:.2f}"
+                 f"{' (new best)' if best else ''} [{dt:.1f}s]")
         self.logger.dump(n)
 
     # ---- checkpoints

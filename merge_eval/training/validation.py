@@ -63,6 +63,10 @@ def headline(summary: dict[str, Any], records: list[dict[str, Any]]) -> dict[str
         "time_to_goal_s_mean": means["time_to_goal_s"]["mean"],
         "return_mean": means["return"]["mean"],
         "steps_mean": means["steps"]["mean"],
+        # what the v1 reward's rule terms aim at (docs/reward.md)
+        "score_mean": means["score"]["mean"],
+        "comfortable_rate": rates["comfortable"]["rate"],
+        "speeding_s_mean": means["speeding_s"]["mean"],
     }
 
 
