@@ -36,7 +36,8 @@ def test_help_says_what_every_subcommand_is_for() -> None:
     parser = build_parser()
     (sub,) = [a for a in parser._actions if a.dest == "command"]
     helps = {c.dest: c.help for c in sub._choices_actions}
-    assert set(helps) == {"benchmark", "evaluate", "compare", "demo", "train", "sweep"}
+    assert set(helps) == {"benchmark", "evaluate", "compare", "demo", "train", "sweep",
+                          "robustness"}
     for name, text in helps.items():
         assert text and text.endswith(".") and len(text.split()) >= 6, (name, text)
 
