@@ -41,7 +41,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from merge_agents.registry import check_policy_spec
-
     from merge_eval.backends import WorkerLost
     from merge_eval.errors import CliError
     from merge_eval.io import check_writable, write_json_atomic, write_text_atomic
