@@ -35,9 +35,8 @@ def projected_gradient(z: np.ndarray, g: np.ndarray) -> float:
 
 
 @nb.njit(cache=True, inline="always")
-def _cholesky_solve(a: np.ndarray, idx: np.ndarray, nf: int, rhs: np.ndarray,
-                    low: np.ndarray, out: np.ndarray) -> bool:
-    """Solve a[idx, idx] out = rhs (first ``nf`` indices) by Cholesky; False if not PD."""
+def _cholesky_factor(a: np.ndarray, idx: np.ndarray, nf: int, low: np.ndarray) -> bool:
+    """Cholesky factor of a[idx, idx] (first ``nf`` indices) into ``low``; False if not PD."""
     for r in range(nf):
         for c in range(r + 1):
             acc = a[idx[r], idx[c]]
@@ -49,6 +48,15 @@ def _cholesky_solve(a: np.ndarray, idx: np.ndarray, nf: int, rhs: np.ndarray,
                 low[r, r] = math.sqrt(acc)
             else:
                 low[r, c] = acc / low[c, c]
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _cholesky_solve(a: np.ndarray, idx: np.ndarray, nf: int, rhs: np.ndarray,
+                    low: np.ndarray, out: np.ndarray) -> bool:
+    """Solve a[idx, idx] out = rhs (first ``nf`` indices) by Cholesky; False if not PD."""
+    if not _cholesky_factor(a, idx, nf, low):
+        return False
     for r in range(nf):  # L y = rhs
         acc = rhs[r]
         for k in range(r):
@@ -59,24 +67,6 @@ def _cholesky_solve(a: np.ndarray, idx: np.ndarray, nf: int, rhs: np.ndarray,
         for k in range(r + 1, nf):
             acc -= low[k, r] * out[k]
         out[r] = acc / low[r, r]
-    return True
-
-
-@nb.njit(cache=True, inline="always")
-def _positive_definite(a: np.ndarray, low: np.ndarray) -> bool:
-    """Whether the Cholesky factorisation of ``a`` succeeds (``low`` is scratch)."""
-    n = a.shape[0]
-    for r in range(n):
-        for c in range(r + 1):
-            acc = a[r, c]
-            for k in range(c):
-                acc -= low[r, k] * low[c, k]
-            if r == c:
-                if acc <= 0.0 or not math.isfinite(acc):
-                    return False
-                low[r, r] = math.sqrt(acc)
-            else:
-                low[r, c] = acc / low[c, c]
     return True
 
 
@@ -168,12 +158,13 @@ def newton_step(z: np.ndarray, g: np.ndarray, h: np.ndarray, mu: float, d: np.nd
     mu_floor = 1e-6 * max(diag / n, 1e-6)
     b = np.empty((n, n))
     low = np.empty((n, n))
+    every = np.arange(n)  # factor the whole matrix: is H + mu I positive definite?
     for _ in range(80):
         for r in range(n):
             for c in range(n):
                 b[r, c] = h[r, c]
             b[r, r] += mu
-        if _positive_definite(b, low):
+        if _cholesky_factor(b, every, n, low):
             break
         mu = max(4.0 * mu, mu_floor)
     lo = np.empty(n)
