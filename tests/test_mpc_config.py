@@ -56,7 +56,8 @@ def test_missing_file() -> None:
 def test_paper_config_selects_newton_and_keeps_bfgs_settings() -> None:
     cfg = load_mpc_config()
     assert cfg.solver == "newton"
-    assert (cfg.newton.max_iterations, cfg.newton.gtol) == (30, 1e-4)
+    newton = cfg.newton
+    assert (newton.max_iterations, newton.gtol, newton.max_failed_steps) == (40, 1e-4, 10)
     assert (cfg.bfgs.max_iterations, cfg.bfgs.ftol, cfg.bfgs.gtol) == (40, 1e-7, 1e-6)
 
 

@@ -22,13 +22,13 @@ PREDICTION_TYRES = ("plant", "linear", "fiala")
 class NewtonSettings:
     """Projected Gauss-Newton (``solver: newton``, agents/mpc/newton.py)."""
 
-    max_iterations: int = 30  # Gauss-Newton iterations (one model + box QP each)
+    max_iterations: int = 40  # Gauss-Newton iterations (one model + box QP each)
     # Converged when the projected gradient ||z - P(z - dJ/dz)||_inf, the first-order KKT
     # residual of the box problem on the normalised inputs z in [-1, 1]^2M, is at most this.
     gtol: float = 1.0e-4
     # Stop (not converged) after this many consecutive rejected full steps: z sits on a kink
     # or jump of J, where no step reaches gtol (docs/mpc-solver.md).
-    max_failed_steps: int = 8
+    max_failed_steps: int = 10
 
     def __post_init__(self) -> None:
         _check_int("max_iterations", self.max_iterations, 1, 10000)
@@ -84,6 +84,8 @@ class MPCConfig:
     w_steer_rate: float = 1.0e5  # on max(0, |delta change| - steer_rate T)^2 per block [rad^2],
     # steer_rate the vehicle's actuator limit (no term if the vehicle has none)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
+    exit_cap_blend: float = 0.0  # [m] v_cap's rise at C2 as a smoothstep over this (0 = jump)
+    curvature_blend: float = 2.0  # [m] C1 easement of the tracked k_c at C1, C2 (0 = printed step)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
     barrier_p: float = 1.0
@@ -101,6 +103,7 @@ class MPCConfig:
     # (the braking space of whoever must brake; docs/mpc-design.md).
     braking_space: str = "directional"
     braking_switch_width: float = 1.0  # [m] w of the directional switch sigma(dl / w)
+    braking_corner_width: float = 1.0  # [m] the max(0, .) of the directional d_bl, rounded
     target_half_length: float = 3.5  # [m] d_sl of the targets plus a 1 m margin (mpc-design.md)
     target_half_width: float = 1.0  # [m] d_sc of the targets
     ego_half_length: float = 2.5  # [m] d_sl of the ego
@@ -147,6 +150,9 @@ class MPCConfig:
             raise ValueError(
                 f"steer_cost must be one of ['absolute', 'change'], got {self.steer_cost!r}")
         _check("approach_decel", self.approach_decel, 0.0, 20.0)
+        _check("braking_corner_width", self.braking_corner_width, 0.0, 10.0)
+        _check("exit_cap_blend", self.exit_cap_blend, 0.0, 20.0)
+        _check("curvature_blend", self.curvature_blend, 0.0, 5.0)
         _check("curvature_speed_eps", self.curvature_speed_eps, 0.0, 10.0, lo_open=True)
         _check("barrier_p", self.barrier_p, 0.0, 1.0e12, lo_open=True)
         _check("barrier_c", self.barrier_c, 0.0, 10.0)

@@ -19,8 +19,8 @@ from merge_env import safety
 (C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
  C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
  C_SWITCH, C_W8, C_WACC, C_AMIN, C_AMAX, C_WJERK, C_JMAX, C_WSRATE, C_SRATE, C_MASS, C_TBLOCK,
- C_TPERIOD) = range(37)
-N_COST_PARAMS = 37
+ C_TPERIOD, C_AEXIT, C_VC2, C_KBLEND, C_KC1, C_KC2, C_BSMOOTH) = range(43)
+N_COST_PARAMS = 43
 
 
 @nb.njit(cache=True)
@@ -48,22 +48,78 @@ def barrier_curvature(eta: float, big_p: float, c: float, d: float) -> float:
 
 
 @nb.njit(cache=True)
-def _arc_kc_gradient(x: float, y: float) -> tuple[float, float]:
-    """d k_c / d(x, y) in the turn: k_c(t*(x, y)) with t* the closest-point parameter."""
+def _arc_t_gradient(x: float, y: float) -> tuple[float, float, float]:
+    """(t*, dt*/dx, dt*/dy): the closest-point parameter of the turn's ellipse and how it
+    slides with the position (0 where it is clamped at an end point)."""
     t = geo.arc_closest_t(x, y)
     if t <= 0.0 or t >= geo.HALF_PI:
-        return 0.0, 0.0  # clamped at an end point: k_c does not move with the position
+        return t, 0.0, 0.0
     a, b = geo.ARC_A, geo.ARC_B
     st, ct = math.sin(t), math.cos(t)
-    s2 = a * a * st * st + b * b * ct * ct
-    dk_dt = 3.0 * a * b * (a * a - b * b) * st * ct / s2 ** 2.5
     px, py = geo.ARC_CX - a * ct, b * st
     d1x, d1y = a * st, b * ct
     d2x, d2y = a * ct, -b * st
     h = d1x * d1x + d1y * d1y + (px - x) * d2x + (py - y) * d2y
     if h <= 1e-9:
+        return t, 0.0, 0.0
+    return t, d1x / h, d1y / h
+
+
+@nb.njit(cache=True)
+def _smoothstep(u: float) -> tuple[float, float]:
+    """3u^2 - 2u^3 on [0, 1] (0 below, 1 above) and its derivative: a C1 ramp."""
+    if u <= 0.0:
         return 0.0, 0.0
-    return dk_dt * d1x / h, dk_dt * d1y / h
+    if u >= 1.0:
+        return 1.0, 0.0
+    return u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u)
+
+
+@nb.njit(cache=True)
+def _arc_kc_gradient(t: float, dtx: float, dty: float) -> tuple[float, float]:
+    """d k_c / d(x, y) in the turn, k_c(t*(x, y)), from the closest point's gradient."""
+    a, b = geo.ARC_A, geo.ARC_B
+    st, ct = math.sin(t), math.cos(t)
+    s2 = a * a * st * st + b * b * ct * ct
+    dk_dt = 3.0 * a * b * (a * a - b * b) * st * ct / s2 ** 2.5
+    return dk_dt * dtx, dk_dt * dty
+
+
+@nb.njit(cache=True)
+def reference_curvature(region: int, kc: float, dkx: float, dky: float, s_route: float,
+                        t: float, dtx: float, dty: float, cp: np.ndarray
+                        ) -> tuple[float, float, float]:
+    """The curvature the follow term (16) tracks, k_ref, and d k_ref / d(x, y), given the
+    printed k_c and its gradient (and, in the turn, the closest point t* and its gradient).
+
+    The printed k_c steps at C1 (0 to -0.18 1/m) and C2 (-0.09 to 0), so J jumps wherever a
+    sample crosses them and no derivative-based solver converges there (docs/mpc-solver.md).
+    With ``C_KBLEND`` = L > 0, k_ref = w(s) k_arc(clamp(s, 0, L_arc)), w a smoothstep over
+    [-L/2, L/2] around C1 times one over [L_arc - L/2, L_arc + L/2] around C2: a C1 curvature
+    profile, the easement a car with rate-limited steering drives anyway. L = 0: the step."""
+    blend = cp[C_KBLEND]
+    if blend <= 0.0:
+        return kc, dkx, dky
+    k_ext = kc
+    if region == geo.REGION_APPROACH:
+        k_ext = cp[C_KC1]
+    elif region == geo.REGION_TARGET_ROAD:
+        k_ext = cp[C_KC2]
+    w1, dw1 = _smoothstep((s_route + 0.5 * blend) / blend)
+    w2, dw2 = _smoothstep((geo.ARC_LENGTH + 0.5 * blend - s_route) / blend)
+    w = w1 * w2
+    dw_ds = (dw1 * w2 - w1 * dw2) / blend
+    # ds/d(x, y): the route coordinate is y along road zeta and x (+ const) along road gamma;
+    # in the turn it is the closest point's arc length, ds = |p'(t)| dt.
+    if region == geo.REGION_APPROACH:
+        dsx, dsy = 0.0, 1.0
+    elif region == geo.REGION_TARGET_ROAD:
+        dsx, dsy = 1.0, 0.0
+    else:
+        st, ct = math.sin(t), math.cos(t)
+        speed_t = math.sqrt(geo.ARC_A ** 2 * st * st + geo.ARC_B ** 2 * ct * ct)
+        dsx, dsy = speed_t * dtx, speed_t * dty
+    return w * k_ext, w * dkx + k_ext * dw_ds * dsx, w * dky + k_ext * dw_ds * dsy
 
 
 N_RESIDUALS = 5  # least-squares residuals per sample: offset, curvature, speed, comfort,
@@ -80,9 +136,11 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     (5, 6); the Gauss-Newton solver uses both, the gradient only needs 2 r_k dr_k."""
     v_l, v_c, omega, x, y = s[0], s[1], s[2], s[3], s[4]
     offset, _, heading, kc, s_route, region = geo.route_features(x, y)
-    dkx, dky = 0.0, 0.0
+    t, dtx, dty, dkx, dky = 0.0, 0.0, 0.0, 0.0, 0.0
     if region == geo.REGION_TURN:
-        dkx, dky = _arc_kc_gradient(x, y)
+        t, dtx, dty = _arc_t_gradient(x, y)
+        dkx, dky = _arc_kc_gradient(t, dtx, dty)
+    k_ref, dkrx, dkry = reference_curvature(region, kc, dkx, dky, s_route, t, dtx, dty, cp)
     dr[:, :] = 0.0
     # D: the closest point slides with the position, so dD/dq is the unit normal.
     q3 = math.sqrt(cp[C_W3])
@@ -93,19 +151,19 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     eps = cp[C_EPS]
     vr = math.sqrt(v_l * v_l + v_c * v_c + eps * eps)
     q4 = math.sqrt(cp[C_W4])
-    r[1] = q4 * (omega / vr - kc)
+    r[1] = q4 * (omega / vr - k_ref)
     dr[1, 0] = -q4 * omega * v_l / (vr * vr * vr)
     dr[1, 1] = -q4 * omega * v_c / (vr * vr * vr)
     dr[1, 2] = q4 / vr
-    dr[1, 3] = -q4 * dkx
-    dr[1, 4] = -q4 * dky
-    # g_per: (|v| - v_cap)^2 with v_cap from (17).
+    dr[1, 3] = -q4 * dkrx
+    dr[1, 4] = -q4 * dkry
+    # g_per: (|v| - v_cap)^2 with v_cap from (17), on the printed (unblended) k_c.
     speed = math.sqrt(v_l * v_l + v_c * v_c + 1e-12)
     vcap = geo.v_cap(kc, region, cp[C_ALPHA], cp[C_VLIM])
     dvc_dk = 0.0
     if region == geo.REGION_TURN and kc < 0.0 and vcap < cp[C_VLIM]:
         dvc_dk = 0.5 * math.sqrt(cp[C_ALPHA]) * (-kc) ** -1.5
-    dvc_dy = 0.0
+    dvc_dx, dvc_dy = 0.0, 0.0
     a_prev = cp[C_APREV]
     if region == geo.REGION_APPROACH and a_prev > 0.0:
         # Optional preview (docs/mpc-design.md): on road zeta the cap is the speed from which
@@ -114,11 +172,21 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
         if v_prev < vcap:
             vcap = v_prev
             dvc_dy = -a_prev / v_prev if s_route < 0.0 else 0.0  # s = y on road zeta
+    exit_len = cp[C_AEXIT]
+    if region == geo.REGION_TARGET_ROAD and exit_len > 0.0:
+        # At C2 the printed cap jumps from the turn's exit cap (5.9 m/s) to the limit, a step
+        # of J wherever a sample crosses C2. Ours: the same rise as a smoothstep over the
+        # first exit_len metres of road gamma (C1, and as brisk as the jump beyond them).
+        ds = s_route - geo.ARC_LENGTH
+        if ds < exit_len:
+            w, dw = _smoothstep(ds / exit_len)
+            vcap = cp[C_VC2] + (cp[C_VLIM] - cp[C_VC2]) * w
+            dvc_dx = (cp[C_VLIM] - cp[C_VC2]) * dw / exit_len  # s = L_arc + (x - x_C2)
     q5 = math.sqrt(cp[C_W5])
     r[2] = q5 * (speed - vcap)
     dr[2, 0] = q5 * v_l / speed
     dr[2, 1] = q5 * v_c / speed
-    dr[2, 3] = -q5 * dvc_dk * dkx
+    dr[2, 3] = -q5 * (dvc_dk * dkx + dvc_dx)
     dr[2, 4] = -q5 * (dvc_dk * dky + dvc_dy)
     # The speed limit as a soft bound (w8 on max(0, |v| - v_limit)^2): (18) alone costs 1 m/s
     # over the limit like 1 m/s under it, and a target close behind pushes the ego over it.
@@ -178,15 +246,31 @@ def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, 
 
 
 @nb.njit(cache=True)
+def _smooth_max0(x: float, width: float) -> tuple[float, float]:
+    """max(0, x) with its corner rounded over |x| < width/2 by a parabola, and its slope:
+    (x + width/2)^2 / (2 width) there, exact outside. C1, never below max(0, x), at most
+    width/8 above it (at x = 0). width 0: the plain max."""
+    half = 0.5 * width
+    if x >= half:
+        return x, 1.0
+    if x <= -half:
+        return 0.0, 0.0
+    return (x + half) * (x + half) / (2.0 * width), (x + half) / width
+
+
+@nb.njit(cache=True)
 def _braking_space_and_slope(v_f: float, v_l: float, t_r: float, a_f: float, a_l: float,
-                             ego_follows: bool) -> tuple[float, float]:
-    """safety.follower_braking_space(v_f, v_l, ...) and its derivative in the ego's speed,
-    which is v_f if ``ego_follows`` else v_l."""
-    value = safety.follower_braking_space(v_f, v_l, t_r, a_f, a_l)
-    closing = v_f * v_f / (2.0 * a_f) > v_l * v_l / (2.0 * a_l)
+                             ego_follows: bool, width: float) -> tuple[float, float]:
+    """safety.follower_braking_space(v_f, v_l, ...), t_r v_f + max(0, v_f^2/2a_f - v_l^2/2a_l),
+    with the max's corner rounded over ``width`` [m] (:func:`_smooth_max0`: the corner sits
+    exactly where the ego matches a target's speed, the closed loop's usual state behind one,
+    and a kink there stalls the Newton solver; docs/mpc-solver.md "Continuity"), and its
+    derivative in the ego's speed, which is v_f if ``ego_follows`` else v_l."""
+    extra, slope = _smooth_max0(v_f * v_f / (2.0 * a_f) - v_l * v_l / (2.0 * a_l), width)
+    value = t_r * v_f + extra
     if ego_follows:
-        return value, t_r + (v_f / a_f if closing else 0.0)
-    return value, (-v_l / a_l if closing else 0.0)
+        return value, t_r + slope * v_f / a_f
+    return value, -slope * v_l / a_l
 
 
 @nb.njit(cache=True)
@@ -215,8 +299,8 @@ def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: 
     ddl_dl = 0.0  # d d_l / d dl (directional only)
     if cp[C_DIRECTIONAL] > 0.5:
         d_l -= safety.braking_space(vt, v, t_r, a_e, a_t)
-        behind, s_behind = _braking_space_and_slope(v, vt, t_r, a_e, a_t, True)
-        ahead, s_ahead = _braking_space_and_slope(vt, v, t_r, a_t, a_e, False)
+        behind, s_behind = _braking_space_and_slope(v, vt, t_r, a_e, a_t, True, cp[C_BSMOOTH])
+        ahead, s_ahead = _braking_space_and_slope(vt, v, t_r, a_t, a_e, False, cp[C_BSMOOTH])
         w = cp[C_SWITCH]
         sig = 0.5 * (1.0 + math.tanh(0.5 * dl / w))  # 1: ego ahead of the target
         d_l += sig * ahead + (1.0 - sig) * behind
@@ -267,11 +351,12 @@ def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_
 
 
 @nb.njit(cache=True)
-def _input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
                  g: np.ndarray, hu: np.ndarray, want_hess: bool) -> float:
     """The effort (15) and the soft input bounds on the blocks: value, d/d(u_blocks) added to
     ``g`` (M, 2) and, with ``want_hess``, the exact (piecewise constant) Hessian over
-    (F_0, delta_0, F_1, ...) added to ``hu`` (2M, 2M).
+    (F_0, delta_0, F_1, ...) added to ``hu`` (2M, 2M). (The Newton kernel calls it once for
+    all three; :func:`effort_cost` and :func:`effort_hessian` are the two halves.)
 
     * g_eff: w1 sum (F / 1 kN)^2 + w2 sum delta^2 (printed) or sum (delta change)^2 (the
       text's "change in steering angle", relative to the last applied steer first);
@@ -350,9 +435,9 @@ def _input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp:
 @nb.njit(cache=True)
 def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
                 g: np.ndarray) -> float:
-    """g_eff (15) and the soft input bounds (:func:`_input_terms`); writes d/d(u_blocks)
+    """g_eff (15) and the soft input bounds (:func:`input_terms`); writes d/d(u_blocks)
     [per N, per rad] into ``g`` (M, 2)."""
-    return _input_terms(u_blocks, prev_delta, prev_force, cp, g, np.empty((0, 0)), False)
+    return input_terms(u_blocks, prev_delta, prev_force, cp, g, np.empty((0, 0)), False)
 
 
 @nb.njit(cache=True)
@@ -362,4 +447,4 @@ def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, c
     F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M): constant for the effort
     alone, piecewise constant with the soft input bounds."""
     hu[:, :] = 0.0
-    _input_terms(u_blocks, prev_delta, prev_force, cp, np.zeros(u_blocks.shape), hu, True)
+    input_terms(u_blocks, prev_delta, prev_force, cp, np.zeros(u_blocks.shape), hu, True)

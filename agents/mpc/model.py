@@ -188,9 +188,12 @@ def derivative_jacobian(x: np.ndarray, u: np.ndarray, p: np.ndarray,
 def rollout(x0: np.ndarray, u_blocks: np.ndarray, p: np.ndarray, dt: float, n_steps: int,
             block_len: int, states: np.ndarray) -> None:
     """Euler rollout of the blocked inputs ``u_blocks`` (M, 2) [N, rad]: states (N+1, 6)."""
-    states[0, :] = x0
+    for k in range(6):  # element loops: see objective.objective_gn
+        states[0, k] = x0[k]
     for i in range(n_steps):
-        states[i + 1, :] = euler_step(states[i], u_blocks[i // block_len], p, dt)
+        xn = euler_step(states[i], u_blocks[i // block_len], p, dt)
+        for k in range(6):
+            states[i + 1, k] = xn[k]
 
 
 def sample_states(states: np.ndarray, every: int) -> np.ndarray:

@@ -28,7 +28,7 @@ from merge_agents.mpc.cost import (
     collision_eta,
     curvature_residual_hessian,
     effort_cost,
-    effort_hessian,
+    input_terms,
     tracking_cost,
     tracking_residuals,
 )
@@ -104,7 +104,8 @@ def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
             for k in range(6):
                 acc += jx[k, j] * lam[k]
             tmp[j] = lam[j] + dt * acc
-        lam[:] = tmp
+        for k in range(6):
+            lam[k] = tmp[k]
     for i in range(m):
         for j in range(2):
             grad[2 * i + j] = gu[i, j] * 0.5 * (prob.u_high[j] - prob.u_low[j])
@@ -159,7 +160,7 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
     With S_n = dx_n/dz the sensitivity of sample n (exact, by the forward recursion
     S_{i+1} = (I + T df/dx) S_i + T df/du du/dz, the v_l clamp zeroing its row):
 
-    * effort (15) and the soft input bounds (cost._input_terms): their exact Hessian
+    * effort (15) and the soft input bounds (cost.input_terms): their exact Hessian
       (constant for the effort, piecewise constant for the bounds);
     * least-squares terms (16), (18) and the comfort term, sum r^2: 2 sum (S^T dr)(S^T dr)^T;
       plus, for the curvature residual r_1, its exact second-order term
@@ -182,9 +183,8 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
         scale[j] = 0.5 * (prob.u_high[j] - prob.u_low[j])  # du/dz
     # Effort: exact value, gradient and Hessian over the inputs, chained to z.
     gu = np.zeros((m, 2))
-    eff = effort_cost(u, prob.prev_delta, prob.prev_force, cp, gu)
-    hu = np.empty((nz, nz))
-    effort_hessian(u, prob.prev_delta, prob.prev_force, cp, hu)
+    hu = np.zeros((nz, nz))
+    eff = input_terms(u, prob.prev_delta, prob.prev_force, cp, gu, hu, want_model)
     if want_model:
         for r in range(nz):
             grad[r] = gu[r // 2, r % 2] * scale[r % 2]
@@ -205,14 +205,19 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
     fol, per, col = 0.0, 0.0, 0.0
     min_eta = np.inf
     k6 = cp[C_W6]
-    states[0, :] = prob.x0
+    # Element loops, not slice assignments: an array-to-slice copy compiles numba's shape-
+    # mismatch error path (string formatting), ~3 s of the first-use set-up (measured).
+    for k in range(6):
+        states[0, k] = prob.x0[k]
     for i in range(n_steps):
         blk = i // block_len
         ncols = 2 * (blk + 1)  # later blocks have not acted yet: their columns stay zero
         x = states[i]
         if want_model:
             derivative_jacobian(x, u[blk], params, jx, ju)
-        states[i + 1, :] = euler_step(x, u[blk], params, dt)
+        xn = euler_step(x, u[blk], params, dt)
+        for k in range(6):
+            states[i + 1, k] = xn[k]
         if want_model:
             for r in range(6):
                 for c in range(ncols):

@@ -21,11 +21,13 @@ from merge_agents.base import Policy
 from merge_agents.mpc.config import MPCConfig, load_mpc_config
 from merge_agents.mpc.cost import (
     C_AE,
+    C_AEXIT,
     C_ALPHA,
     C_AMAX,
     C_AMIN,
     C_APREV,
     C_AT,
+    C_BSMOOTH,
     C_C,
     C_D,
     C_DBC,
@@ -33,6 +35,9 @@ from merge_agents.mpc.cost import (
     C_EL,
     C_EPS,
     C_JMAX,
+    C_KBLEND,
+    C_KC1,
+    C_KC2,
     C_MASS,
     C_P,
     C_SRATE,
@@ -44,6 +49,7 @@ from merge_agents.mpc.cost import (
     C_TR,
     C_TW,
     C_VC1,
+    C_VC2,
     C_VLIM,
     C_W1,
     C_W2,
@@ -182,6 +188,12 @@ class MPCPolicy(Policy):
         # v_cap at the turn's entry C1, eq (17) with k_c = k(t = 0).
         cp[C_VC1] = geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN, rm.comfort_accel,
                               rm.speed_limit)
+        # Its mirror at C2 (k_c = k(t = pi/2)), where road gamma's ramp starts.
+        cp[C_VC2] = geo.v_cap(geo.arc_curvature(geo.HALF_PI), geo.REGION_TURN,
+                              rm.comfort_accel, rm.speed_limit)
+        cp[C_AEXIT] = cfg.exit_cap_blend
+        cp[C_KBLEND] = cfg.curvature_blend
+        cp[C_KC1], cp[C_KC2] = geo.arc_curvature(0.0), geo.arc_curvature(geo.HALF_PI)
         cp[C_EPS] = cfg.curvature_speed_eps
         cp[C_P], cp[C_C], cp[C_D] = cfg.barrier_p, cfg.barrier_c, cfg.barrier_d
         a_e = veh.max_decel if cfg.ego_max_decel is None else cfg.ego_max_decel
@@ -189,6 +201,7 @@ class MPCPolicy(Policy):
         cp[C_DBC] = cfg.lateral_braking_space
         cp[C_DIRECTIONAL] = 1.0 if cfg.braking_space == "directional" else 0.0
         cp[C_SWITCH] = cfg.braking_switch_width
+        cp[C_BSMOOTH] = cfg.braking_corner_width
         cp[C_TL], cp[C_TW], cp[C_EL] = (cfg.target_half_length, cfg.target_half_width,
                                          cfg.ego_half_length)
         cp[C_ALPHA], cp[C_VLIM] = rm.comfort_accel, rm.speed_limit

@@ -44,6 +44,16 @@ approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^
                      # the turn's entry cap seen ahead at a comfortable deceleration (our
                      # addition; 0 restores the printed cliff from 15 to 4 m/s at C1, which makes
                      # the ego speed up and then brake at 12.6 m/s^2 just before the turn)
+exit_cap_blend: 0.0  # [m] > 0: v_cap's jump at C2 (turn's exit cap 5.9 m/s -> the limit) as a
+                     # smoothstep over this many metres of road gamma (our option). Off: the
+                     # printed jump. Measured (docs/mpc-solver.md "Continuity"): 0.5 m lowers
+                     # paper-2's min TTC on v0 from 0.87 to 0.78 s (below the score's bound),
+                     # 1-2 m let the ego, stopped near C2, never restart in paper-1 (entering road
+                     # gamma slowly costs (v - v_cap)^2 against a cap already near 15 m/s), and
+                     # a comfortable-acceleration ramp like approach_decel's delays the merge
+curvature_blend: 2.0 # [m] the tracked k_c ramps in over L around C1 and out over L around C2
+                     # (a smoothstep; our addition; 0 restores the printed step of k_c, the
+                     # other jump of J)
 curvature_speed_eps: 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2): (16) is singular at rest
 
 # --- Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c) ---------------------------
@@ -72,6 +82,10 @@ braking_space: directional  # d_bl of whoever must brake (SPEC section 5): behin
                             # region; configs/mpc/paper-symmetric.yaml)
 braking_switch_width: 1.0   # [m] w of the smooth switch sigma(dl / w) between the two sides, dl
                             # the ego's longitudinal offset in the target's frame
+braking_corner_width: 1.0   # [m] the max(0, v_f^2/2a_f - v_l^2/2a_l) of the directional d_bl
+                            # rounded by a parabola over 1 m (at most 0.125 m larger, never
+                            # smaller): its corner is where the ego matches a target's speed, and
+                            # a kink there stalls the solver (docs/mpc-solver.md "Continuity")
 target_half_length: 3.5     # [m] d_sl (Sec. IV: 2.5, the car's half-length) plus a 1 m
                             # longitudinal margin: with 2.5 the ego tucks in 0.8 m behind the
                             # second paper-1 target and the TTC score term is 0
@@ -88,10 +102,10 @@ covariance_dt: 0.1          # [s] T in P_{k+1} = P_k + R Q R^T T^2 per 0.1 s sam
 solver: newton           # projected Gauss-Newton, box QP per iteration, exact derivatives;
                          # "bfgs" (projected BFGS), "scipy-lbfgsb", "scipy-slsqp" to compare
 newton:
-  max_iterations: 30     # cap (median 8-9 used on the benchmark problems, p95 18)
+  max_iterations: 40     # cap (median 8-9 used on the benchmark problems, p95 20)
   gtol: 1.0e-4           # converged: ||z - P(z - dJ/dz)||_inf <= gtol (box KKT residual, z in
                          # [-1, 1]^16; 1e-4 of z is 1.1 N and 1e-4 rad)
-  max_failed_steps: 8    # stop after 8 rejected full steps in a row (z on a kink of J)
+  max_failed_steps: 10   # stop after 10 rejected full steps in a row (z on a kink of J)
 bfgs:                    # settings of "bfgs" and the scipy solvers
   max_iterations: 40
   ftol: 1.0e-7           # stop when an iteration cuts J by less than this fraction
