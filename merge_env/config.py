@@ -183,10 +183,16 @@ class RewardConfig:
     tyre: float = 0.0  # per step, times -max(0, util - threshold) / (1 - threshold)
     tyre_threshold: float = 0.9  # tyre utilisation where `tyre` starts, in [0, 1)
     jerk: float = 0.0  # per step, times -max(0, |da_lon/dt| - 4.13) / 4.13
+    # [m/s^2] > 0: on road zeta the `speed` term's v_cap is min(v_cap, sqrt(v_cap(C1)^2 +
+    # 2 a |s|)), the speed from which the turn's entry cap is reached braking at a, instead of
+    # the printed cliff from the limit to 4 m/s at C1 (which rewards arriving at the turn at
+    # 15 m/s; on v1 that leaves the road). 0: the printed v_cap (v0's agents).
+    speed_preview_decel: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             _finite(f.name, getattr(self, f.name), 0.0, 1e4)
+        _finite("speed_preview_decel", self.speed_preview_decel, 0.0, 20.0)
         _finite("tyre_threshold", self.tyre_threshold, 0.0, 0.99)
         _finite("accel_margin", self.accel_margin, 0.0, 2.0)
 

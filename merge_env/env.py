@@ -42,7 +42,7 @@ from merge_env.observation import (
     observation_table,
     sense_targets,
 )
-from merge_env.reward import reward_terms
+from merge_env.reward import reward_terms, speed_target
 from merge_env.traffic import (
     BEHAVIOURS,
     N_TARGET_COLS,
@@ -193,6 +193,9 @@ class RightTurnEnv(gym.Env):
         self._n_sub = cfg.substeps_per_step
         self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
         self._s_goal = geo.ARC_LENGTH + (cfg.x_goal - geo.C2[0])
+        # v_cap at the turn's entry C1 (eq. 17 at k_c = k(t = 0)): the reward's preview target.
+        self._v_cap_entry = float(geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN,
+                                            cfg.comfort_accel, cfg.speed_limit))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self._ego = np.zeros(N_STATE)
@@ -322,8 +325,10 @@ class RightTurnEnv(gym.Env):
         rep = vehicle_report(self._ego, self._applied, self._params)
         jerk_lon = float(rep[VR_A_LON] - self._accel_lon) / cfg.dt
         self._accel_lon = float(rep[VR_A_LON])
+        v_target = speed_target(m["v_cap"], m["region"], m["route_s"], self._v_cap_entry,
+                                cfg.reward.speed_preview_decel)
         terms = reward_terms(
-            cfg.reward, progress_m=progress, speed=m["speed"], v_cap=m["v_cap"],
+            cfg.reward, progress_m=progress, speed=m["speed"], v_cap=v_target,
             speed_limit=cfg.speed_limit, lateral_offset=offset, half_lane=0.5 * geo.LANE_WIDTH,
             lateral_accel=m["lateral_accel"], comfort_accel=cfg.comfort_accel,
             min_eta=m["min_eta"], action_sq=float(clipped @ clipped), collision=collision,

@@ -8,6 +8,9 @@ with; the v1 training configs switch them on (configs/rl/*.yaml).
 
 from __future__ import annotations
 
+import math
+
+from merge_env import geometry as geo
 from merge_env.config import RewardConfig
 from merge_env.scoring import COMFORT_BOUNDS, OVERSPEED_NORM_MPS
 
@@ -18,6 +21,17 @@ A_LAT_MAX = COMFORT_BOUNDS["max_abs_lat_accel"]  # [m/s^2] 4.89
 A_LON_MIN = COMFORT_BOUNDS["min_lon_accel"]  # [m/s^2] -4.05
 A_LON_MAX = COMFORT_BOUNDS["max_lon_accel"]  # [m/s^2] 2.40
 JERK_LON_MAX = COMFORT_BOUNDS["max_abs_lon_jerk"]  # [m/s^3] 4.13
+
+
+def speed_target(v_cap: float, region: int, route_s: float, v_cap_entry: float,
+                 preview_decel: float) -> float:
+    """The speed the `speed` term tracks [m/s]: the printed v_cap (eq. 17), or on road zeta
+    with ``preview_decel`` a > 0, min(v_cap, sqrt(v_entry^2 + 2 a |s|)): the turn's entry cap
+    ``v_cap_entry`` seen ahead at a comfortable deceleration (the MPC's ``approach_decel``)."""
+    if preview_decel <= 0.0 or region != geo.REGION_APPROACH:
+        return v_cap
+    return min(v_cap, math.sqrt(v_cap_entry * v_cap_entry
+                                + 2.0 * preview_decel * max(-route_s, 0.0)))
 
 
 def accel_excess(accel_lon: float, accel_lat: float, margin: float) -> float:

@@ -103,3 +103,30 @@ def test_v1_is_the_training_default_and_shipped_models_say_v0() -> None:
         assert shipped is not None
         meta = yaml.safe_load(shipped.with_name(f"{algo}.config.yaml").read_text())
         assert meta["env"]["id"] == RIGHT_TURN_V0  # the shipped agents are v0's
+
+
+def test_speed_preview_tracks_the_turns_entry_cap_on_the_approach() -> None:
+    """With speed_preview_decel a, the `speed` term on road zeta tracks
+    sqrt(v_cap(C1)^2 + 2 a |s|) (the speed from which braking at a reaches the turn's cap),
+    not the printed limit; elsewhere (and with a = 0) the printed v_cap is unchanged."""
+    from merge_env import geometry as geo
+    from merge_env.reward import speed_target
+
+    v_c1 = float(geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN, 3.0, 15.0))
+    assert speed_target(15.0, geo.REGION_APPROACH, -10.0, v_c1, 3.0) == pytest.approx(
+        np.sqrt(v_c1 ** 2 + 60.0))
+    assert speed_target(15.0, geo.REGION_APPROACH, -100.0, v_c1, 3.0) == 15.0  # far: the limit
+    assert speed_target(15.0, geo.REGION_APPROACH, -10.0, v_c1, 0.0) == 15.0  # off: printed
+    assert speed_target(15.0, geo.REGION_TARGET_ROAD, 20.0, v_c1, 3.0) == 15.0
+    # In the env: the ego starts 15.5 m before C1 at 9.3 m/s; the printed target there is
+    # 15 m/s, the preview's sqrt(v_c1^2 + 2 * 3 * 15.5) = 10.4 m/s.
+    terms = []
+    for a in (0.0, 3.0):
+        env = gym.make(RIGHT_TURN_V1, scenario="paper-1-empty",
+                       env_config={"reward": {"speed_preview_decel": a}})
+        env.reset(seed=0)
+        terms.append(env.step(np.zeros(2, dtype=np.float32))[4]["reward_terms"]["speed"])
+    printed, preview = terms
+    assert printed == pytest.approx(-0.1 * (15.0 - 9.3) / 15.0, abs=2e-3)
+    assert preview == pytest.approx(-0.1 * (np.sqrt(v_c1 ** 2 + 6.0 * 15.4) - 9.3) / 15.0,
+                                    abs=2e-3)

@@ -34,6 +34,7 @@ env:
       tyre: 0.5               # per step, 0 at utilisation 0.9, 0.5 at 1 (sliding)
       tyre_threshold: 0.9
       jerk: 0.05              # per step per 4.13 m/s^3 above nuPlan's |jerk_lon|
+      speed_preview_decel: 3.0  # [m/s^2] speed term: the turn's entry cap seen ahead (reward.md)
 normalize:
   norm_obs: true
   norm_reward: false
