@@ -24,3 +24,29 @@ def test_benchmark_env_rejects_bad_steps(capsys):
     assert main(["benchmark", "env", "--steps", "5"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--steps" in err[0]
+
+
+def test_benchmark_backends_rejects_bad_repeats(capsys):
+    assert main(["benchmark", "backends", "--repeats", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--repeats" in err[0] and ">= 1" in err[0]
+
+
+def test_benchmark_backends_pairs_interleaved_runs(monkeypatch):
+    """`--repeats N` runs N local/ray pairs in that order and reports the ratio of the mean
+    walls, each run's figures, and whether all episode lists were identical."""
+    from merge_eval import bench_backends
+
+    order = []
+
+    def fake(name, policy, scenario, episodes, workers, seed):
+        order.append(name)
+        wall = 10.0 if name == "local" else 12.5
+        return {"wall_s": wall, "episodes_per_s": episodes / wall}, "[]"
+
+    monkeypatch.setattr(bench_backends, "_timed_run", fake)
+    out = bench_backends.run_backend_benchmark("rule", "random", 20, 2, repeats=2)
+    assert order == ["local", "ray", "local", "ray"]
+    assert out["ray_over_local_episodes_per_s"] == 0.8
+    assert out["ray_over_local_per_repeat"] == [0.8, 0.8]
+    assert len(out["ray"]["runs"]) == 2 and out["identical_episodes"]

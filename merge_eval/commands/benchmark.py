@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     be.add_argument("--scenario", default="random", help="scenario (default random)")
     be.add_argument("--episodes", type=int, default=200, help="episodes (default 200)")
     be.add_argument("--workers", type=int, default=2, help="workers of both runs (default 2)")
+    be.add_argument("--repeats", type=int, default=1,
+                    help="interleaved local/ray pairs; the ratio is of the mean walls "
+                         "(default 1)")
     be.set_defaults(func=_run_backends)
 
 
@@ -95,9 +98,11 @@ def _run_backends(args: argparse.Namespace) -> int:
         raise CliError(f"--episodes must be >= 1, got {args.episodes}")
     if args.workers < 1:
         raise CliError(f"--workers must be >= 1, got {args.workers}")
+    if args.repeats < 1:
+        raise CliError(f"--repeats must be >= 1, got {args.repeats}")
     try:
         check_backend("ray")
     except BackendUnavailable as exc:
         raise CliError(f"benchmark backends: {exc}") from None
     return _emit(run_backend_benchmark(args.policy, args.scenario, args.episodes,
-                                       args.workers), args.json)
+                                       args.workers, repeats=args.repeats), args.json)
