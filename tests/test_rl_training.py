@@ -93,11 +93,15 @@ def test_smoke_training_on_v1_with_the_shipped_reward(algo: str, tmp_path: Path)
     assert len(rows) >= 2
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "sac-gsde"])
 def test_initial_action_sets_the_untrained_mean(algo: str) -> None:
+    """Also for SAC with gSDE (the shipped v1 config), whose mean ends in a Hardtanh clip."""
     from merge_eval.training import build_model, set_initial_action, wrap_normalize
 
-    cfg = tiny_config(algo, initial_action=[0.273, -0.1])
+    changes = {}
+    if algo == "sac-gsde":
+        algo, changes = "sac", {"hyperparameters": {"use_sde": True}}
+    cfg = tiny_config(algo, initial_action=[0.273, -0.1], **changes)
     venv = wrap_normalize(cfg, make_vec_env(cfg, 0), None)
     try:
         model = build_model(cfg, venv)

@@ -50,12 +50,15 @@ hyperparameters:
   batch_size: 256
   tau: 0.005
   gamma: 0.99
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8            # vec steps between updates; 8 x 8 transitions, then 8 gradient steps:
+  gradient_steps: 8        # the same ratio as 1/1, and gSDE's noise is redrawn every 0.8 s
   net_arch: [128, 128]
   activation_fn: relu
   ent_coef: auto_0.1       # learned; initial 0.1 (the default 1.0 swamps rewards of ~0.5 per step)
   target_entropy: auto
+  use_sde: true            # gSDE: exploration noise held for a rollout (0.8 s) instead of white;
+                           # v1's steering is rate-limited (0.6 rad/s), which filters white noise
+                           # out, and white-noise SAC never found the turn (docs/rl-training.md)
 curriculum:               # training only (docs/reward.md); evaluation uses the benchmark env
   traffic_count_start: 1      # targets in the random stream, annealed to the scenario's 8
   anneal_steps: 450000

@@ -78,6 +78,8 @@ def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> No
             layer.bias.copy_(a)
         elif algo == "sac":
             layer = model.policy.actor.mu
+            if isinstance(layer, torch.nn.Sequential):  # gSDE: Linear then a Hardtanh clip
+                layer = [m for m in layer if isinstance(m, torch.nn.Linear)][-1]
             layer.bias.copy_(torch.atanh(a))
         else:
             for actor in (model.policy.actor, model.policy.actor_target):
