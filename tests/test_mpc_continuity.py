@@ -1,8 +1,8 @@
-"""The MPC cost is C1 where the printed one jumps or kinks (docs/mpc-solver.md "Continuity"):
-the tracked curvature's easement at C1 and C2, the rounded corner of the directional braking
-space, and (optional) v_cap's blended rise at C2. Values are continuous across the region
-boundaries, the derivatives the solver uses match finite differences inside the blends, and
-a zero width restores the printed form exactly."""
+"""The MPC cost's continuity options (docs/mpc-solver.md "Continuity"): the rounded corner of
+the directional braking space (on by default), and the tracked curvature's easement at C1 and
+C2 and v_cap's blended rise at C2 (options, off by default). With them, values are continuous
+across the region boundaries, the derivatives the solver uses match finite differences inside
+the blends, and a zero width restores the printed form exactly."""
 
 from __future__ import annotations
 
@@ -29,8 +29,9 @@ from merge_env import safety
 
 @pytest.fixture(scope="module", params=[0.0, 1.5])
 def policy(request: pytest.FixtureRequest) -> MPCPolicy:
-    """The default MPC, and with v_cap's rise at C2 blended over 1.5 m too."""
-    return MPCPolicy(None, dataclasses.replace(load_mpc_config(),
+    """The MPC with the curvature easement (2 m), and with v_cap's rise at C2 blended over
+    1.5 m too."""
+    return MPCPolicy(None, dataclasses.replace(load_mpc_config(), curvature_blend=2.0,
                                                exit_cap_blend=request.param))
 
 
@@ -74,7 +75,8 @@ def test_residuals_are_continuous_across_c1_and_c2(policy: MPCPolicy) -> None:
 
 
 def test_zero_blend_is_the_printed_step() -> None:
-    printed = MPCPolicy(None, dataclasses.replace(load_mpc_config(), curvature_blend=0.0))
+    printed = MPCPolicy(None, load_mpc_config())  # the default: the printed k_c
+    assert printed.config.curvature_blend == 0.0
     before, _ = _residuals([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], printed._cp)
     after, _ = _residuals([5.0, 0.1, -0.5, 0.2, 0.001, 1.5], printed._cp)
     jump = math.sqrt(printed.config.w_curv) * abs(geo.arc_curvature(0.0))

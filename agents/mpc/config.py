@@ -85,7 +85,7 @@ class MPCConfig:
     # steer_rate the vehicle's actuator limit (no term if the vehicle has none)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
     exit_cap_blend: float = 0.0  # [m] v_cap's rise at C2 as a smoothstep over this (0 = jump)
-    curvature_blend: float = 2.0  # [m] C1 easement of the tracked k_c at C1, C2 (0 = printed step)
+    curvature_blend: float = 0.0  # [m] C1 easement of the tracked k_c at C1, C2 (0 = printed step)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
     # Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c).
     barrier_p: float = 1.0

@@ -218,7 +218,12 @@ def newton_solve(z0: np.ndarray, prob: MPCProblem, max_iter: int, gtol: float,
         zn = np.clip(z + d, -1.0, 1.0)
         fn, _ = objective_gn(zn, prob, True, gn, hn)
         nfev += 1
-        if math.isfinite(fn) and fn <= f + 1e-4 * slope:
+        # Armijo, or, near the solution, no change J can resolve: the model's predicted
+        # reduction is below J's rounding (~1e-16 |J|; the Hessian's eigenvalues reach 1e6, so
+        # a step that meets gtol = 1e-4 may lower J by 1e-12 of |J|). Without the second test
+        # such steps are "failures" and the solve stops just above the tolerance.
+        noise = 1e-13 * max(abs(f), 1.0)
+        if math.isfinite(fn) and (fn <= f + 1e-4 * slope or (pred <= noise and fn <= f + noise)):
             failures = 0
             rho = (f - fn) / pred if pred > 0.0 else 0.0
             if rho > 0.75:

@@ -51,9 +51,11 @@ exit_cap_blend: 0.0  # [m] > 0: v_cap's jump at C2 (turn's exit cap 5.9 m/s -> t
                      # 1-2 m let the ego, stopped near C2, never restart in paper-1 (entering road
                      # gamma slowly costs (v - v_cap)^2 against a cap already near 15 m/s), and
                      # a comfortable-acceleration ramp like approach_decel's delays the merge
-curvature_blend: 2.0 # [m] the tracked k_c ramps in over L around C1 and out over L around C2
-                     # (a smoothstep; our addition; 0 restores the printed step of k_c, the
-                     # other jump of J)
+curvature_blend: 0.0 # [m] > 0: the tracked k_c ramps in over L around C1 and out over L around
+                     # C2 (a smoothstep; our option). Off: the printed step. Measured
+                     # (docs/mpc-solver.md "Continuity"): with 2 m the converged fraction is the
+                     # same (0.988) once near-optimal steps are accepted, and on v1 random seeds
+                     # 23 and 91 collide (0.5-3 m: 1-2 of the two)
 curvature_speed_eps: 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2): (16) is singular at rest
 
 # --- Barrier (22): h = P / ((eta - c)^5 + d (eta - c) + c^5 + d c) ---------------------------
