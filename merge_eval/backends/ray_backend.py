@@ -89,6 +89,13 @@ class RayBackend:
         t0 = time.perf_counter()
         if not ray.is_initialized():
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+            # Ray starts its worker processes at nice 15 by default (RayConfig worker_niceness),
+            # below everything else on the machine, Ray's own processes included: measured, an
+            # MPC evaluation's compute ran 17 % slower than local's on an idle 2-core machine
+            # and 9x slower beside two nice-5 training jobs. Our actors are the work, so they
+            # run at normal priority. (Read when a local instance starts; a cluster started
+            # with `ray start` takes it from that command's environment, docs/scaling.md.)
+            os.environ.setdefault("RAY_worker_niceness", "0")
             opts: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                     "logging_level": "ERROR"}
             if self.address:
