@@ -24,7 +24,7 @@ env:
       effort: 0.0
       time: 0.01
       collision: 30.0
-      offroad: 5.0
+      offroad: 15.0            # (5 in the first v1 runs: leaving the road earned more progress than it cost, docs/reward.md)
       success: 20.0
       # rule terms: what the score checks (docs/reward.md, "Rule terms")
       overspeed: 1.0          # per step per 2.23 m/s above the limit
