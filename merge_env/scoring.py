@@ -16,7 +16,6 @@ from typing import Any
 
 import numba as nb
 import numpy as np
-from scipy.signal import savgol_coeffs
 
 from merge_env import geometry as geo
 from merge_env import surrogate_safety as ss
@@ -137,6 +136,10 @@ def _savgol_operators(window: int, dt: float) -> tuple[np.ndarray, np.ndarray, n
     the derivative of the quadratic least-squares fit to the first / last ``window`` samples.
     Cached, so a call costs a convolution instead of savgol_filter's fresh least-squares fits
     (tests/test_scoring.py checks the two agree)."""
+    # Imported here: scipy.signal costs ~0.6 s to import, and every `import merge_env` (the
+    # env, the MPC's set-up) would pay it before the first episode's metrics need it.
+    from scipy.signal import savgol_coeffs
+
     kernel = savgol_coeffs(window, JERK_POLY, deriv=1, delta=dt)
     x = np.arange(window) * dt
     fit = np.linalg.pinv(np.vander(x, JERK_POLY + 1))  # coefficients [x^2, x, 1] from samples

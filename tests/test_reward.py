@@ -89,7 +89,8 @@ def test_bad_rule_weights_name_the_field(data: dict, field: str) -> None:
         from_dict(RewardConfig, data, "reward")
 
 
-def test_v1_is_the_training_default_and_shipped_models_say_v0() -> None:
+def test_v1_is_the_training_default_and_the_shipped_models_say_their_world() -> None:
+    """ppo/sac are the v1 agents; ppo-v0/sac-v0 the first release's v0 agents."""
     import yaml
 
     from merge_env.resources import shipped_model
@@ -99,10 +100,11 @@ def test_v1_is_the_training_default_and_shipped_models_say_v0() -> None:
         assert cfg.env.id == RIGHT_TURN_V1
         assert cfg.env.env_config.vehicle == merge_env.config.default_vehicle(1)
         assert all(getattr(cfg.env.env_config.reward, k) > 0 for k in RULE_TERMS)
-        shipped = shipped_model(algo)
-        assert shipped is not None
-        meta = yaml.safe_load(shipped.with_name(f"{algo}.config.yaml").read_text())
-        assert meta["env"]["id"] == RIGHT_TURN_V0  # the shipped agents are v0's
+        for name, world in ((algo, RIGHT_TURN_V1), (f"{algo}-v0", RIGHT_TURN_V0)):
+            shipped = shipped_model(name)
+            assert shipped is not None
+            meta = yaml.safe_load(shipped.with_name(f"{name}.config.yaml").read_text())
+            assert meta["env"]["id"] == world
 
 
 def test_speed_preview_tracks_the_turns_entry_cap_on_the_approach() -> None:

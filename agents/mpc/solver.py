@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from scipy.optimize import minimize
 
 from merge_agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
 from merge_agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
@@ -227,6 +226,8 @@ class _ScipySolver:
         def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
             f, g, _ = objective(np.asarray(z, dtype=np.float64), prob, True)
             return f, g
+
+        from scipy.optimize import minimize  # ~0.25 s to import: only for the scipy solvers
 
         res = minimize(fun, np.clip(z0, -1.0, 1.0), jac=True, method=self.method,
                        bounds=[(-1.0, 1.0)] * z0.size, options=self.options)
