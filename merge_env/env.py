@@ -194,8 +194,7 @@ class RightTurnEnv(gym.Env):
         self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
         self._s_goal = geo.ARC_LENGTH + (cfg.x_goal - geo.C2[0])
         # v_cap at the turn's entry C1 (eq. 17 at k_c = k(t = 0)): the reward's preview target.
-        self._v_cap_entry = float(geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN,
-                                            cfg.comfort_accel, cfg.speed_limit))
+        self._v_cap_entry = float(geo.entry_v_cap(cfg.comfort_accel, cfg.speed_limit))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self._ego = np.zeros(N_STATE)

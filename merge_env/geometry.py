@@ -55,7 +55,8 @@ def arc_curvature(t: float) -> float:
 
 
 @nb.njit(cache=True)
-def _arc_speed(t: float) -> float:
+def arc_speed(t: float) -> float:
+    """|p'(t)| [m/rad]: arc length per unit of the ellipse parameter (ds = |p'(t)| dt)."""
     s, c = math.sin(t), math.cos(t)
     return math.sqrt(ARC_A * ARC_A * s * s + ARC_B * ARC_B * c * c)
 
@@ -171,6 +172,20 @@ def point_at_s(s: float) -> tuple[float, float, float]:
     t = arc_t_of_s(s)
     px, py = arc_point(t)
     return px, py, arc_heading(t)
+
+
+@nb.njit(cache=True)
+def entry_v_cap(comfort_accel: float, speed_limit: float) -> float:
+    """v_cap at the turn's entry C1, eq (17) at k_c = k(t = 0) [m/s]."""
+    return v_cap(arc_curvature(0.0), REGION_TURN, comfort_accel, speed_limit)
+
+
+@nb.njit(cache=True)
+def approach_preview(v_entry: float, decel: float, s: float) -> float:
+    """sqrt(v_entry^2 + 2 decel |s|) [m/s] on road zeta (s <= 0): the speed from which braking
+    at ``decel`` reaches the turn's entry cap ``v_entry`` at C1 (the MPC's ``approach_decel``
+    and the RL reward's ``speed_preview_decel`` both read v_cap this way)."""
+    return math.sqrt(v_entry * v_entry + 2.0 * decel * max(-s, 0.0))
 
 
 @nb.njit(cache=True)

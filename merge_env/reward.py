@@ -8,8 +8,6 @@ with; the v1 training configs switch them on (configs/rl/*.yaml).
 
 from __future__ import annotations
 
-import math
-
 from merge_env import geometry as geo
 from merge_env.config import RewardConfig
 from merge_env.scoring import COMFORT_BOUNDS, OVERSPEED_NORM_MPS
@@ -30,8 +28,7 @@ def speed_target(v_cap: float, region: int, route_s: float, v_cap_entry: float,
     ``v_cap_entry`` seen ahead at a comfortable deceleration (the MPC's ``approach_decel``)."""
     if preview_decel <= 0.0 or region != geo.REGION_APPROACH:
         return v_cap
-    return min(v_cap, math.sqrt(v_cap_entry * v_cap_entry
-                                + 2.0 * preview_decel * max(-route_s, 0.0)))
+    return min(v_cap, float(geo.approach_preview(v_cap_entry, preview_decel, route_s)))
 
 
 def accel_excess(accel_lon: float, accel_lat: float, margin: float) -> float:

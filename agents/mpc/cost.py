@@ -19,7 +19,7 @@ from merge_env import safety
 (C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
  C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
  C_SWITCH, C_W8, C_WACC, C_AMIN, C_AMAX, C_WJERK, C_JMAX, C_WSRATE, C_SRATE, C_MASS, C_TBLOCK,
- C_TPERIOD, C_AEXIT, C_VC2, C_KBLEND, C_KC1, C_KC2, C_BSMOOTH) = range(43)
+ C_TPERIOD, C_EXITBLEND, C_VC2, C_KBLEND, C_KC1, C_KC2, C_BSMOOTH) = range(43)
 N_COST_PARAMS = 43
 
 
@@ -116,8 +116,7 @@ def reference_curvature(region: int, kc: float, dkx: float, dky: float, s_route:
     elif region == geo.REGION_TARGET_ROAD:
         dsx, dsy = 1.0, 0.0
     else:
-        st, ct = math.sin(t), math.cos(t)
-        speed_t = math.sqrt(geo.ARC_A ** 2 * st * st + geo.ARC_B ** 2 * ct * ct)
+        speed_t = geo.arc_speed(t)
         dsx, dsy = speed_t * dtx, speed_t * dty
     return w * k_ext, w * dkx + k_ext * dw_ds * dsx, w * dky + k_ext * dw_ds * dsy
 
@@ -168,15 +167,16 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     if region == geo.REGION_APPROACH and a_prev > 0.0:
         # Optional preview (docs/mpc-design.md): on road zeta the cap is the speed from which
         # a_prev still reaches the turn's entry cap at C1, not a cliff from 15 to 4 m/s there.
-        v_prev = math.sqrt(cp[C_VC1] * cp[C_VC1] + 2.0 * a_prev * max(-s_route, 0.0))
+        v_prev = geo.approach_preview(cp[C_VC1], a_prev, s_route)
         if v_prev < vcap:
             vcap = v_prev
             dvc_dy = -a_prev / v_prev if s_route < 0.0 else 0.0  # s = y on road zeta
-    exit_len = cp[C_AEXIT]
+    exit_len = cp[C_EXITBLEND]
     if region == geo.REGION_TARGET_ROAD and exit_len > 0.0:
         # At C2 the printed cap jumps from the turn's exit cap (5.9 m/s) to the limit, a step
         # of J wherever a sample crosses C2. Ours: the same rise as a smoothstep over the
-        # first exit_len metres of road gamma (C1, and as brisk as the jump beyond them).
+        # first exit_len metres of road gamma (continuously differentiable, and as brisk as
+        # the jump beyond them).
         ds = s_route - geo.ARC_LENGTH
         if ds < exit_len:
             w, dw = _smoothstep(ds / exit_len)

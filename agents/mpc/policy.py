@@ -21,7 +21,6 @@ from merge_agents.base import Policy
 from merge_agents.mpc.config import MPCConfig, load_mpc_config
 from merge_agents.mpc.cost import (
     C_AE,
-    C_AEXIT,
     C_ALPHA,
     C_AMAX,
     C_AMIN,
@@ -34,6 +33,7 @@ from merge_agents.mpc.cost import (
     C_DIRECTIONAL,
     C_EL,
     C_EPS,
+    C_EXITBLEND,
     C_JMAX,
     C_KBLEND,
     C_KC1,
@@ -186,12 +186,11 @@ class MPCPolicy(Policy):
         cp[C_W8] = cfg.w_overspeed
         cp[C_APREV] = cfg.approach_decel
         # v_cap at the turn's entry C1, eq (17) with k_c = k(t = 0).
-        cp[C_VC1] = geo.v_cap(geo.arc_curvature(0.0), geo.REGION_TURN, rm.comfort_accel,
-                              rm.speed_limit)
+        cp[C_VC1] = geo.entry_v_cap(rm.comfort_accel, rm.speed_limit)
         # Its mirror at C2 (k_c = k(t = pi/2)), where road gamma's ramp starts.
         cp[C_VC2] = geo.v_cap(geo.arc_curvature(geo.HALF_PI), geo.REGION_TURN,
                               rm.comfort_accel, rm.speed_limit)
-        cp[C_AEXIT] = cfg.exit_cap_blend
+        cp[C_EXITBLEND] = cfg.exit_cap_blend
         cp[C_KBLEND] = cfg.curvature_blend
         cp[C_KC1], cp[C_KC2] = geo.arc_curvature(0.0), geo.arc_curvature(geo.HALF_PI)
         cp[C_EPS] = cfg.curvature_speed_eps
