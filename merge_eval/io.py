@@ -35,11 +35,15 @@ def _umask_mode() -> int:
             | stat.S_IWOTH) & ~mask
 
 
-def write_json_atomic(path: str | Path, data: Any) -> Path:
-    """Write ``data`` as JSON atomically (see :func:`write_text_atomic`).
+def json_text(data: Any) -> str:
+    """``data`` as indented JSON; non-finite floats become ``null`` (JSON has no inf/NaN)."""
+    return json.dumps(_clean(data), indent=2)
 
-    Non-finite floats become ``null`` (JSON has no inf/NaN)."""
-    return write_text_atomic(path, json.dumps(_clean(data), indent=2) + "\n")
+
+def write_json_atomic(path: str | Path, data: Any) -> Path:
+    """Write ``data`` as JSON atomically (see :func:`write_text_atomic`), as :func:`json_text`
+    encodes it."""
+    return write_text_atomic(path, json_text(data) + "\n")
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:

@@ -6,9 +6,10 @@
 runs the MPC on RightTurn-v0 (or ``--env``) in paper-1, paper-2 and paper-1 with the second
 target moved to x = -45 ... -120 m (the paper's speeds), and prints one row per run: the targets
 ahead at the merge, success, collision, input-bound violations, final speed, the smallest
-bumper-to-bumper gap to each target once they share the lane, and the largest DRAC of the
-target behind the ego. The exit status is 1 if any requirement of docs/mpc-design.md
-("Checks") fails.
+bumper-to-bumper gap to each target once they share the lane, the largest DRAC of the
+target behind the ego, the score, and the comfort figures (a_lon's range and the largest lon
+jerk, starred when nuPlan-comfortable; reported, not checked: docs/comfort.md). The exit
+status is 1 if any requirement of docs/mpc-design.md ("Checks") fails.
 """
 
 from __future__ import annotations
@@ -178,11 +179,21 @@ def format_row(row: dict[str, Any]) -> str:
     return (f"{name:<16} {row['targets_ahead_at_merge']!s:>5} {row['success']!s:>7} "
             f"{row['collision']!s:>9} {row['input_bound_violations']:>5} "
             f"{row['final_speed_mps']:>6.2f} {row['min_eta']:>6.2f} {gaps:>11} {dracs:>9} "
-            f"{row['time_to_goal_s'] or float('nan'):>6.1f}  {'ok' if not bad else '; '.join(bad)}")
+            f"{row['time_to_goal_s'] or float('nan'):>6.1f} {row['score']:>5.3f} "
+            f"{comfort_text(row):>20}  {'ok' if not bad else '; '.join(bad)}")
+
+
+def comfort_text(row: dict[str, Any]) -> str:
+    """a_lon's range [m/s^2] and the largest |lon jerk| [m/s^3], starred when the episode is
+    nuPlan-comfortable (reported, not checked: docs/comfort.md shows why paper-2 cannot be)."""
+    ct = row["comfort_terms"]
+    return (f"{ct['min_lon_accel']:5.2f}..{ct['max_lon_accel']:4.2f} {ct['max_abs_lon_jerk']:4.2f}"
+            f"{'*' if row['comfortable'] else ' '}")
 
 
 HEADER = (f"{'case':<16} {'ahead':>5} {'success':>7} {'collision':>9} {'bound':>5} "
-          f"{'v_end':>6} {'min_eta':>6} {'min gap m':>11} {'DRAC':>9} {'t_goal':>6}  check")
+          f"{'v_end':>6} {'min_eta':>6} {'min gap m':>11} {'DRAC':>9} {'t_goal':>6} {'score':>5} "
+          f"{'a_lon, lon jerk':>20}  check")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,7 +9,15 @@ import pytest
 
 from merge_env.traffic import N_TARGET_COLS, T_HEADING, T_VMEAN, T_X, T_Y
 from merge_eval.episode import Trace
-from merge_eval.paper_check import expected_ahead, failures, main, merge_metrics
+from merge_eval.paper_check import (
+    HEADER,
+    comfort_text,
+    expected_ahead,
+    failures,
+    format_row,
+    main,
+    merge_metrics,
+)
 
 
 def _trace(ego_xs: list[float], ego_v: float, target_xs: list[float], target_v: float,
@@ -59,3 +67,13 @@ def test_failures_name_each_requirement() -> None:
 def test_bad_override_is_named() -> None:
     with pytest.raises(ValueError, match="barrier_q"):
         main(["--quick", "--set", "barrier_q=1"])
+
+
+def test_row_reports_score_and_comfort_without_checking_them() -> None:
+    terms = {"min_lon_accel": -4.23, "max_lon_accel": 5.30, "max_abs_lon_jerk": 4.91}
+    row = _row(score=0.874, comfort_terms=terms, comfortable=False, min_eta=0.2,
+               time_to_goal_s=7.8)
+    text = format_row(row)
+    assert "0.874" in text and "-4.23..5.30 4.91" in text and text.endswith("ok")
+    assert comfort_text({**row, "comfortable": True}).endswith("*")
+    assert len(HEADER.split()) >= 12 and "lon jerk" in HEADER
