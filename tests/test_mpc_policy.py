@@ -124,8 +124,8 @@ def _faulty(kind: str, real):
     def solve(args, z0):
         if kind == "raise":
             raise RuntimeError("injected")
-        if kind == "sleep":
-            time.sleep(0.03)
+        if kind == "sleep":  # past the 0.25 s budget, which a real solve never nears even on a
+            time.sleep(0.3)  # loaded machine (measured max 40 ms): the test does not race it
             return real(args, z0)
         r = real(args, z0)
         z = r.z.copy()
@@ -147,7 +147,7 @@ def _faulty(kind: str, real):
 ])
 def test_fault_falls_back_to_previous_plan_then_brakes(kind: str, reason: str,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    cfg = _config(time_budget=0.02, max_failures=3) if kind == "sleep" else _config(
+    cfg = _config(time_budget=0.25, max_failures=3) if kind == "sleep" else _config(
         time_budget=1.0, max_failures=3)
     pol = MPCPolicy(RoadMap(), cfg)
     stream = _obs_stream()

@@ -12,6 +12,7 @@ it ran) and, on each worker's first episode, ``_setup`` ([(env_setup_s, policy_s
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -21,8 +22,8 @@ from merge_eval.backends.task import TaskSpec
 BACKENDS = ("local", "ray")
 DISTRIBUTED_HINT = 'pip install "merge_env[distributed]"'
 
-__all__ = ["BACKENDS", "Backend", "BackendUnavailable", "RunStats", "TaskSpec", "WorkerLost",
-           "check_backend", "open_backend"]
+__all__ = ["BACKENDS", "Backend", "BackendUnavailable", "Collector", "RunStats", "TaskSpec",
+           "WorkerLost", "check_backend", "check_workers", "open_backend"]
 
 
 class BackendUnavailable(RuntimeError):
@@ -41,6 +42,46 @@ class RunStats:
     # and policy set-up (Ray: actor start-up), as the caller waits for it.
     startup_s: float = 0.0
     workers: int = 1
+
+
+def check_workers(workers: int, n_seeds: int) -> int:
+    """ValueError for fewer than one worker; no more workers than seeds."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    return min(workers, n_seeds)
+
+
+class Collector:
+    """A run's records as they arrive, in any order: each is passed on to ``on_record``; at
+    the end :meth:`result` gives them in seed order with the run's start-up (from this
+    collector's creation until the first episode began on a worker)."""
+
+    def __init__(self, seeds: list[int],
+                 on_record: Callable[[dict[str, Any]], None] | None = None) -> None:
+        self.seeds = seeds
+        self.on_record = on_record
+        self.by_seed: dict[int, dict[str, Any]] = {}
+        self._t0 = time.perf_counter()
+        self._first_start: float | None = None
+
+    def add(self, seed: int, record: dict[str, Any]) -> None:
+        if self._first_start is None:
+            self._first_start = time.perf_counter() - record["wall_time_s"]
+        self.by_seed[seed] = record
+        if self.on_record is not None:
+            self.on_record(record)
+
+    def progress(self) -> str:
+        """``k of n episodes finished`` (for a failed run's message)."""
+        return f"{len(self.by_seed)} of {len(self.seeds)} episodes finished"
+
+    def result(self, workers: int) -> tuple[list[dict[str, Any]], RunStats]:
+        missing = [s for s in self.seeds if s not in self.by_seed]
+        if missing:
+            raise WorkerLost(f"no record for seeds {missing[:5]}; {self.progress()}")
+        first = self._first_start if self._first_start is not None else self._t0  # no seeds
+        return ([self.by_seed[s] for s in self.seeds],
+                RunStats(startup_s=first - self._t0, workers=workers))
 
 
 class Backend(Protocol):

@@ -11,13 +11,12 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import sys
-import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from merge_eval.backends import RunStats, WorkerLost
+from merge_eval.backends import Collector, RunStats, WorkerLost, check_workers
 from merge_eval.backends.task import TaskSpec, local_worker_id, run_episode_record
 
 # Modules the forkserver imports once; each worker is forked from it with them loaded. torch is
@@ -59,10 +58,8 @@ def _worker_episode(seed: int) -> dict[str, Any]:
     global _SETUP_REPORTED
     if _INIT_ERROR is not None:
         raise _INIT_ERROR
-    record = run_episode_record(_RUNNER, seed, local_worker_id())
-    if not _SETUP_REPORTED:  # each worker reports its set-up once
-        record["_setup"] = [(_RUNNER.env_setup_s, _RUNNER.policy_setup_s)]
-        _SETUP_REPORTED = True
+    record = run_episode_record(_RUNNER, seed, local_worker_id(), first=not _SETUP_REPORTED)
+    _SETUP_REPORTED = True  # each worker reports its set-up once
     return record
 
 
@@ -81,9 +78,7 @@ class LocalBackend:
     def run(self, task: TaskSpec, seeds: list[int], workers: int,
             on_record: Callable[[dict[str, Any]], None] | None = None
             ) -> tuple[list[dict[str, Any]], RunStats]:
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
-        workers = min(workers, len(seeds))
+        workers = check_workers(workers, len(seeds))
         if workers <= 1:
             return self._run_here(task, seeds, on_record)
         return self._run_pool(task, seeds, workers, on_record)
@@ -92,32 +87,23 @@ class LocalBackend:
     def _run_here(task: TaskSpec, seeds: list[int],
                   on_record: Callable[[dict[str, Any]], None] | None
                   ) -> tuple[list[dict[str, Any]], RunStats]:
-        t0 = time.perf_counter()
+        got = Collector(seeds, on_record)
         runner = task.build_runner()
-        stats = RunStats(startup_s=time.perf_counter() - t0, workers=1)
-        records = []
         try:
             for k, s in enumerate(seeds):
-                rec = run_episode_record(runner, s, local_worker_id())
-                if k == 0:
-                    rec["_setup"] = [(runner.env_setup_s, runner.policy_setup_s)]
-                records.append(rec)
-                if on_record is not None:
-                    on_record(rec)
+                got.add(s, run_episode_record(runner, s, local_worker_id(), first=k == 0))
         finally:
             runner.close()
-        return records, stats
+        return got.result(1)
 
     @staticmethod
     def _run_pool(task: TaskSpec, seeds: list[int], workers: int,
                   on_record: Callable[[dict[str, Any]], None] | None
                   ) -> tuple[list[dict[str, Any]], RunStats]:
-        t0 = time.perf_counter()
+        got = Collector(seeds, on_record)
         before = set(mp.active_children())
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(),
                                    initializer=_init_worker, initargs=(task,))
-        by_seed: dict[int, dict[str, Any]] = {}
-        first_start: float | None = None
         ours: list = []
         clean = False
         try:
@@ -134,13 +120,9 @@ class LocalBackend:
                         codes = sorted({p.exitcode for p in ours if p.exitcode is not None})
                         raise WorkerLost(
                             f"a local worker process died (exit code {codes or '?'}) while "
-                            f"seed {seed} was outstanding; {len(by_seed)} of {len(seeds)} "
-                            "episodes finished, no result written") from None
-                    if first_start is None:  # when the first episode began on its worker
-                        first_start = time.perf_counter() - rec["wall_time_s"]
-                    by_seed[seed] = rec
-                    if on_record is not None:
-                        on_record(rec)
+                            f"seed {seed} was outstanding; {got.progress()}, no result "
+                            "written") from None
+                    got.add(seed, rec)
             clean = True
         finally:
             # Done: let the workers exit. Interrupted or failed: nothing more will be read, so
@@ -151,5 +133,4 @@ class LocalBackend:
                     proc.terminate()
                 for proc in ours:
                     proc.join(timeout=5.0)
-        stats = RunStats(startup_s=first_start - t0, workers=workers)
-        return [by_seed[s] for s in seeds], stats
+        return got.result(workers)

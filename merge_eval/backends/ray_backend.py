@@ -18,7 +18,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from merge_eval.backends import BackendUnavailable, RunStats, WorkerLost
+from merge_eval.backends import BackendUnavailable, Collector, RunStats, WorkerLost, check_workers
 from merge_eval.backends.task import TaskSpec, run_episode_record
 
 # Restarts of one worker (and re-runs of its episodes) before the run gives up.
@@ -63,10 +63,10 @@ def _worker_class() -> Any:
             return self.where, self.error
 
         def episode(self, seed: int) -> dict[str, Any]:
-            record = run_episode_record(self.runner, seed, self.where)
-            if not self.setup_reported:  # once per actor process (again after a restart)
-                record["_setup"] = [(self.runner.env_setup_s, self.runner.policy_setup_s)]
-                self.setup_reported = True
+            # The set-up once per actor process (again after a restart).
+            record = run_episode_record(self.runner, seed, self.where,
+                                        first=not self.setup_reported)
+            self.setup_reported = True
             return record
 
     return EpisodeWorker
@@ -87,6 +87,8 @@ class RayBackend:
         import ray
 
         t0 = time.perf_counter()
+        if self.address:  # even when this process is already on a cluster: a wrong address
+            _check_reachable(self.address)  # is an error, not silently the other cluster
         if not ray.is_initialized():
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             # Ray starts its worker processes at nice 15 by default (RayConfig worker_niceness),
@@ -99,7 +101,6 @@ class RayBackend:
             opts: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                     "logging_level": "ERROR"}
             if self.address:
-                _check_reachable(self.address)
                 try:
                     ray.init(address=self.address, **opts)
                 except ConnectionError as exc:  # e.g. "auto" with no cluster running here
@@ -125,18 +126,15 @@ class RayBackend:
         import ray
         from ray.exceptions import RayActorError
 
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
-        workers = min(workers, len(seeds))
+        workers = check_workers(workers, len(seeds))
         cpus = int(ray.cluster_resources().get("CPU", 0))
         if workers > cpus:
             # Each actor holds one CPU; more actors than CPUs would wait forever.
             raise ValueError(f"workers must be <= the Ray cluster's {cpus} CPUs, got {workers}")
-        t0 = time.perf_counter()
+        got = Collector(seeds, on_record)
         worker_cls = _worker_class().options(scheduling_strategy="SPREAD")
         actors = [worker_cls.remote(task) for _ in range(workers)]
         pending: dict[Any, tuple[int, int]] = {}
-        by_seed: dict[int, dict[str, Any]] = {}
         try:
             for _, error in ray.get([a.ready.remote() for a in actors]):
                 if error is not None:
@@ -151,7 +149,6 @@ class RayBackend:
             for _ in range(IN_FLIGHT):
                 for i in range(workers):
                     feed(i)
-            first_start: float | None = None
             while pending:
                 (ref,), _ = ray.wait(list(pending), num_returns=1)
                 i, seed = pending.pop(ref)
@@ -160,18 +157,12 @@ class RayBackend:
                 except RayActorError as exc:
                     raise WorkerLost(
                         f"a Ray worker died {MAX_RESTARTS + 1} times while seed {seed} was "
-                        f"outstanding; {len(by_seed)} of {len(seeds)} episodes finished, no "
-                        f"result written ({type(exc).__name__})") from None
-                if first_start is None:
-                    first_start = time.perf_counter() - rec["wall_time_s"]
-                by_seed[seed] = rec
-                if on_record is not None:
-                    on_record(rec)
+                        f"outstanding; {got.progress()}, no result written "
+                        f"({type(exc).__name__})") from None
+                got.add(seed, rec)
                 feed(i)
         finally:
             # Done, interrupted or failed: cancel what is outstanding and free the CPUs.
             for a in actors:
                 ray.kill(a, no_restart=True)
-        assert first_start is not None and len(by_seed) == len(seeds)
-        return [by_seed[s] for s in seeds], RunStats(startup_s=first_start - t0,
-                                                     workers=workers)
+        return got.result(workers)

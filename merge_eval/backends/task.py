@@ -40,10 +40,14 @@ class TaskSpec:
                              env_config=self.env_config)
 
 
-def run_episode_record(runner: Any, seed: int, worker: str) -> dict[str, Any]:
-    """One episode's full record, tagged with where it ran."""
+def run_episode_record(runner: Any, seed: int, worker: str, first: bool = False
+                       ) -> dict[str, Any]:
+    """One episode's full record, tagged with where it ran; ``first`` (a worker's first
+    episode) adds the worker's set-up times as ``_setup``."""
     record, _ = runner.run(seed)
     record["_worker"] = worker
+    if first:
+        record["_setup"] = [(runner.env_setup_s, runner.policy_setup_s)]
     return record
 
 

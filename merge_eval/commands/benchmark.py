@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from merge_eval.io import write_json_atomic
+from merge_eval.commands.checks import check_at_least, check_outputs
+from merge_eval.io import json_text, write_json_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,18 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check_json(args: argparse.Namespace) -> None:
-    from merge_eval.errors import CliError
-    from merge_eval.io import check_writable
-
-    if args.json:
-        try:  # before the benchmark runs
-            check_writable(args.json)
-        except ValueError as exc:
-            raise CliError(f"--json: {exc}") from None
+    check_outputs(args, "json")  # before the benchmark runs
 
 
 def _emit(result: dict, path: str | None) -> int:
-    print(json.dumps(result, indent=2))
+    print(json_text(result))
     if path:
         write_json_atomic(path, result)
     return 0
@@ -94,12 +87,7 @@ def _run_backends(args: argparse.Namespace) -> int:
     from merge_eval.bench_backends import run_backend_benchmark
     from merge_eval.errors import CliError
 
-    if args.episodes < 1:
-        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.workers < 1:
-        raise CliError(f"--workers must be >= 1, got {args.workers}")
-    if args.repeats < 1:
-        raise CliError(f"--repeats must be >= 1, got {args.repeats}")
+    check_at_least(args, episodes=1, workers=1, repeats=1)
     try:
         check_backend("ray")
     except BackendUnavailable as exc:

@@ -127,24 +127,13 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
     """Validate before any work starts; returns the scenario's name."""
     from merge_agents.registry import check_policy_spec
     from merge_env.config import load_scenario
+    from merge_eval.commands.checks import check_at_least, check_outputs
     from merge_eval.errors import CliError
-    from merge_eval.io import check_writable
 
-    if args.episodes < 1:
-        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.workers < 1:
-        raise CliError(f"--workers must be >= 1, got {args.workers}")
-    if args.seed < 0:
-        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    check_at_least(args, episodes=1, workers=1, seed=0)
     check_backend_args(args)
     args.env = _env_id(args)
-    for flag in ("json", "markdown", "plots", "video"):
-        target = getattr(args, flag, None)
-        if target is not None:
-            try:  # before the run, not after it
-                check_writable(target, directory=flag in ("plots", "video"))
-            except ValueError as exc:
-                raise CliError(f"--{flag}: {exc}") from None
+    check_outputs(args, "json", "markdown", "plots", "video")
     for spec in policies:
         try:
             check_policy_spec(spec)
@@ -279,18 +268,15 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 def _run_demo(args: argparse.Namespace) -> int:
     from merge_agents.registry import check_policy_spec
+    from merge_eval.commands.checks import check_outputs
     from merge_eval.demo import run_demo
     from merge_eval.errors import CliError
-    from merge_eval.io import check_writable
 
     try:
         check_policy_spec(args.policy)
     except (ImportError, ValueError) as exc:
         raise CliError(f"--policy: {exc}") from None
-    try:
-        check_writable(args.out, directory=True)
-    except ValueError as exc:
-        raise CliError(f"--out: {exc}") from None
+    check_outputs(args, "out")
 
     from merge_eval.demo import WORLDS
 

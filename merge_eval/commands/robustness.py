@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from pathlib import Path
 
+from merge_eval.commands.checks import check_at_least, check_outputs, write_table_results
 from merge_eval.commands.evaluate import backend_args, check_backend_args, open_session
 
 
@@ -43,7 +43,6 @@ def _run(args: argparse.Namespace) -> int:
     from merge_agents.registry import check_policy_spec
     from merge_eval.backends import WorkerLost
     from merge_eval.errors import CliError
-    from merge_eval.io import check_writable, write_json_atomic, write_text_atomic
     from merge_eval.robustness import (
         heatmap_figure,
         load_conditions,
@@ -51,12 +50,7 @@ def _run(args: argparse.Namespace) -> int:
         run_robustness,
     )
 
-    if args.workers < 1:
-        raise CliError(f"--workers must be >= 1, got {args.workers}")
-    if args.episodes is not None and args.episodes < 1:
-        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.seed is not None and args.seed < 0:
-        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    check_at_least(args, workers=1, episodes=1, seed=0)
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     if not policies:
         raise CliError("--policies: give at least one policy, e.g. mpc,rule")
@@ -68,13 +62,7 @@ def _run(args: argparse.Namespace) -> int:
         except (ImportError, ValueError) as exc:
             raise CliError(f"--policies: {exc}") from None
     check_backend_args(args)
-    for flag in ("json", "markdown", "plots"):
-        target = getattr(args, flag, None)
-        if target is not None:
-            try:
-                check_writable(target, directory=flag == "plots")
-            except ValueError as exc:
-                raise CliError(f"--{flag}: {exc}") from None
+    check_outputs(args, "json", "markdown", "plots")
     try:
         spec = load_conditions(args.conditions)
     except (OSError, ValueError) as exc:
@@ -106,13 +94,6 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     except (ImportError, ValueError) as exc:
         raise CliError(str(exc)) from None
-    table = markdown_table(doc)
-    write_json_atomic(args.json, doc)
-    print(table)
-    if args.markdown:
-        write_text_atomic(args.markdown, table)
-        print(f"wrote {args.markdown}")
-    if args.plots:
-        print(f"wrote {heatmap_figure(doc, Path(args.plots) / 'robustness.png')}")
-    print(f"wrote {args.json}")
+    write_table_results(args, doc, markdown_table(doc),
+                        lambda d: heatmap_figure(doc, d / "robustness.png"))
     return 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from merge_eval.commands.checks import check_at_least, check_outputs, write_table_results
 from merge_eval.commands.evaluate import backend_args, check_backend_args, open_session
 
 
@@ -46,18 +47,11 @@ def _run(args: argparse.Namespace) -> int:
     from merge_env.config import load_scenario
     from merge_eval.backends import WorkerLost
     from merge_eval.errors import CliError
-    from merge_eval.io import write_json_atomic, write_text_atomic
     from merge_eval.sweep import markdown_table, pareto_figure, run_sweep
     from merge_eval.sweep_spec import load_sweep
 
-    if args.workers < 1:
-        raise CliError(f"--workers must be >= 1, got {args.workers}")
-    if args.episodes is not None and args.episodes < 1:
-        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
-    for flag in ("json", "markdown"):
-        target = getattr(args, flag, None)
-        if target is not None and Path(target).is_dir():
-            raise CliError(f"--{flag}: {target!r} is a directory, give a file name")
+    check_at_least(args, workers=1, episodes=1)
+    check_outputs(args, "json", "markdown", "plots")
     check_backend_args(args)
     path = _sweep_path(args.sweep)
     if not path.exists():
@@ -85,13 +79,6 @@ def _run(args: argparse.Namespace) -> int:
     except WorkerLost as exc:
         raise CliError(str(exc)) from None
     doc["sweep"]["file"] = str(path)
-    table = markdown_table(doc)
-    write_json_atomic(args.json, doc)
-    print(table)
-    if args.markdown:
-        write_text_atomic(args.markdown, table)
-        print(f"wrote {args.markdown}")
-    if args.plots:
-        print(f"wrote {pareto_figure(doc, Path(args.plots) / f'sweep-{path.stem}-pareto.png')}")
-    print(f"wrote {args.json}")
+    write_table_results(args, doc, markdown_table(doc),
+                        lambda d: pareto_figure(doc, d / f"sweep-{path.stem}-pareto.png"))
     return 0

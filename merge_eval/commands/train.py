@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from merge_eval.commands.checks import check_at_least
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -56,10 +58,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.config is None and args.resume is None:
         raise CliError("one of --config NAME|YAML or --resume DIR is required")
-    for flag, lo in (("seed", 0), ("n_timesteps", 1), ("n_envs", 1)):
-        v = getattr(args, flag)
-        if v is not None and v < lo:
-            raise CliError(f"--{flag.replace('_', '-')} must be >= {lo}, got {v}")
+    check_at_least(args, seed=0, n_timesteps=1, n_envs=1)
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise CliError(f"--max-minutes must be > 0, got {args.max_minutes}")
     if args.benchmark is not None:

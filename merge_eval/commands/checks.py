@@ -1,0 +1,52 @@
+"""The checks every command runs on its flags before any work starts, and the way the table
+commands write their results: one owner, so the same bad flag reads the same everywhere."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from merge_eval.errors import CliError
+
+DIRECTORY_FLAGS = ("plots", "video", "out")  # flags that name a directory; the rest name files
+
+
+def check_at_least(args: argparse.Namespace, **lows: int) -> None:
+    """``--flag must be >= lo, got v`` for each ``flag=lo`` whose value is set and below lo
+    (``check_at_least(args, workers=1, seed=0)``); flags left at None are not checked."""
+    for flag, lo in lows.items():
+        value = getattr(args, flag)
+        if value is not None and value < lo:
+            raise CliError(f"--{flag.replace('_', '-')} must be >= {lo}, got {value}")
+
+
+def check_outputs(args: argparse.Namespace, *flags: str) -> None:
+    """Every output flag that is set can be written (a file, or files in a directory for
+    :data:`DIRECTORY_FLAGS`): checked before the run, not after it."""
+    from merge_eval.io import check_writable
+
+    for flag in flags:
+        target = getattr(args, flag, None)
+        if target is not None:
+            try:
+                check_writable(target, directory=flag in DIRECTORY_FLAGS)
+            except ValueError as exc:
+                raise CliError(f"--{flag}: {exc}") from None
+
+
+def write_table_results(args: argparse.Namespace, doc: dict[str, Any], table: str,
+                        figure: Callable[[Path], Path] | None = None) -> None:
+    """``--json`` (always), the table printed and in ``--markdown``, and ``figure(dir)`` in
+    ``--plots``; each file written atomically, each named as it is written."""
+    from merge_eval.io import write_json_atomic, write_text_atomic
+
+    write_json_atomic(args.json, doc)
+    print(table)
+    if getattr(args, "markdown", None):
+        write_text_atomic(args.markdown, table)
+        print(f"wrote {args.markdown}")
+    if getattr(args, "plots", None) and figure is not None:
+        print(f"wrote {figure(Path(args.plots))}")
+    print(f"wrote {args.json}")
