@@ -1,0 +1,93 @@
+"""Random search over the MPC's comfort knobs on RightTurn-v1's paper-1 and paper-2 (seed 0),
+the measurement behind docs/mpc-design.md "RightTurn-v1" (the search of 2026-12-14).
+
+Run from the repository root: ``python docs/analysis/comfort_search.py [N] [SEED] [OUT]``
+(defaults 80, 1, results/comfort-search.jsonl). Each draw sets the fields of :data:`SPACE` on
+top of configs/mpc/paper.yaml and runs both scenarios; one JSON line per draw, the file
+written atomically at the end. ``--summary OUT`` prints the counts the docs quote.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+SPACE: dict[str, list[float]] = {
+    "w_lon_accel": [0, 10, 30, 100],
+    "lon_accel_max": [2.0, 2.2],
+    "w_lon_jerk": [10, 30, 100],
+    "lon_jerk_max": [3.0, 3.5, 4.0],
+    "approach_decel": [2.0, 2.5, 3.0],
+    "exit_cap_blend": [0.0, 5.0, 10.0, 20.0],
+    "target_half_length": [3.5, 4.0, 4.5],
+}
+
+
+def run(combo: dict[str, float]) -> dict[str, Any]:
+    import gymnasium as gym
+    import yaml
+
+    import merge_env  # noqa: F401  (registers the ids)
+    from merge_agents.mpc import MPCPolicy, load_mpc_config
+    from merge_eval.episode import run_episode
+
+    cfg = yaml.safe_load((ROOT / "configs/mpc/paper.yaml").read_text())
+    cfg.update(combo)
+    config = load_mpc_config(cfg)
+    vehicle = gym.make("merge_env/RightTurn-v1", scenario="paper-1").unwrapped.config.vehicle
+    policy = MPCPolicy(None, config, vehicle=vehicle)
+    out: dict[str, Any] = {"combo": combo}
+    for scenario in ("paper-1", "paper-2"):
+        rec, _ = run_episode(gym.make("merge_env/RightTurn-v1", scenario=scenario), policy, seed=0)
+        ct = rec["comfort_terms"]
+        out[scenario] = {"ahead": rec["targets_ahead_at_merge"], "collision": rec["collision"],
+                         "success": rec["success"], "score": round(rec["score"], 3),
+                         "comfortable": rec["comfortable"],
+                         "ttc_within_bound": rec["score_terms"]["ttc_within_bound"],
+                         "min_lon_accel": round(ct["min_lon_accel"], 2),
+                         "max_lon_accel": round(ct["max_lon_accel"], 2),
+                         "max_abs_lon_jerk": round(ct["max_abs_lon_jerk"], 2)}
+    return out
+
+
+def keeps_outcomes(row: dict[str, Any]) -> bool:
+    p1, p2 = row["paper-1"], row["paper-2"]
+    return (p1["ahead"] == 2 and p2["ahead"] == 1 and p1["success"] and p2["success"]
+            and not p1["collision"] and not p2["collision"])
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, int]:
+    comfy = [r for r in rows if r["paper-1"]["comfortable"]]
+    return {"draws": len(rows), "keep_both_outcomes": sum(map(keeps_outcomes, rows)),
+            "paper1_comfortable": len(comfy),
+            "paper1_comfortable_and_outcomes_kept": sum(map(keeps_outcomes, comfy)),
+            "paper1_comfortable_with_ttc_term_1": sum(
+                r["paper-1"]["ttc_within_bound"] == 1.0 for r in comfy),
+            "paper1_comfortable_paper2_collides": sum(r["paper-2"]["collision"] for r in comfy)}
+
+
+def main(argv: list[str]) -> int:
+    from merge_eval.io import write_text_atomic
+
+    if argv[:1] == ["--summary"]:
+        rows = [json.loads(line) for line in Path(argv[1]).read_text().splitlines() if line]
+        print(json.dumps(summary(rows), indent=2))
+        return 0
+    n = int(argv[0]) if argv else 80
+    rng = random.Random(int(argv[1]) if len(argv) > 1 else 1)
+    out = Path(argv[2]) if len(argv) > 2 else ROOT / "results/comfort-search.jsonl"
+    combos = [{k: rng.choice(v) for k, v in SPACE.items()} for _ in range(n)]
+    with ProcessPoolExecutor(2) as pool:
+        rows = list(pool.map(run, combos))
+    write_text_atomic(out, "".join(json.dumps(r) + "\n" for r in rows))
+    print(json.dumps(summary(rows), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
