@@ -164,28 +164,37 @@ def time_to_collision(
     ego: np.ndarray, t_x: float, t_y: float, t_heading: float, t_vx: float, t_vy: float,
     ego_l: float, ego_w: float, t_l: float, t_w: float, horizon: float,
 ) -> float:
-    """First time [s] at which, both vehicles moving at constant velocity, the target's centre
-    enters the same bounding box as :func:`collision_probability`; ``inf`` if not within
-    ``horizon``."""
+    """First time [s] at which, both vehicles moving at constant velocity with their headings
+    held (nuPlan's projection), the two footprints overlap; ``inf`` if not within ``horizon``.
+
+    The separating-axis test of :func:`rectangles_overlap` swept over time: on each of the four
+    axes (both rectangles' own) the projections overlap during one interval of t, and the
+    footprints overlap when all four do, so 0 means :func:`rectangles_overlap` holds now. (Only
+    the target's two axes, i.e. the ego's bounding box in the target frame, would report a
+    turned ego half a metre clear of a target as touching.)"""
     v_l, v_c, ex, ey, eth = ego[0], ego[1], ego[3], ego[4], ego[5]
-    evx = v_l * math.cos(eth) - v_c * math.sin(eth)
-    evy = v_l * math.sin(eth) + v_c * math.cos(eth)
-    c, s = math.cos(t_heading), math.sin(t_heading)
+    c1, s1 = math.cos(eth), math.sin(eth)
+    evx = v_l * c1 - v_c * s1
+    evy = v_l * s1 + v_c * c1
+    c2, s2 = math.cos(t_heading), math.sin(t_heading)
     rx, ry = t_x - ex, t_y - ey
     rvx, rvy = t_vx - evx, t_vy - evy
-    p_l, p_c = c * rx + s * ry, -s * rx + c * ry
-    v_l_rel, v_c_rel = c * rvx + s * rvy, -s * rvx + c * rvy
-    half_l, half_c = _footprint_extents(eth - t_heading, ego_l, ego_w, t_l, t_w)
+    axes = ((c1, s1), (-s1, c1), (c2, s2), (-s2, c2))
     lo, hi = 0.0, horizon
-    for p, v, half in ((p_l, v_l_rel, half_l), (p_c, v_c_rel, half_c)):
+    for k in range(4):
+        ax, ay = axes[k]
+        half = (ego_l * abs(c1 * ax + s1 * ay) + ego_w * abs(-s1 * ax + c1 * ay)
+                + t_l * abs(c2 * ax + s2 * ay) + t_w * abs(-s2 * ax + c2 * ay))
+        p = rx * ax + ry * ay
+        v = rvx * ax + rvy * ay
         if abs(v) < 1e-9:
-            if abs(p) >= half:
+            if abs(p) > half:
                 return math.inf
         else:
             t1, t2 = (-half - p) / v, (half - p) / v
             if t1 > t2:
                 t1, t2 = t2, t1
             lo, hi = max(lo, t1), min(hi, t2)
-    if lo <= hi:
-        return lo
-    return math.inf
+            if lo > hi:
+                return math.inf
+    return lo

@@ -232,6 +232,43 @@ def test_ttc_is_inf_when_diverging_and_zero_when_touching():
     assert safety.time_to_collision(ego, -20.0, 7.0, 0.0, 15.0, 0.0, *args) == pytest.approx(3.0)
 
 
+def test_ttc_of_a_turned_ego_clear_of_a_passing_target_is_not_zero():
+    """paper-1 on v1 with w_lon_accel 10, t = 4.1 s: the ego turned 70 degrees, its front edge
+    0.47 m below the rear corner of the second target, which drives away at 15 m/s. The
+    ego's bounding box in the target's frame overlaps the target (so the old, two-axis test
+    said 0.012 s); the footprints do not, and they separate."""
+    ego = np.array([2.75, 0.0, 0.0, 1.01, 3.16, math.radians(70.0)])
+    args = (EGO_L, EGO_W, T_L, T_W, 3.0)
+    assert not safety.rectangles_overlap(1.01, 3.16, math.radians(70.0), EGO_L, EGO_W,
+                                         4.74, 6.84, 0.0, T_L, T_W)
+    assert safety.time_to_collision(ego, 4.74, 6.84, 0.0, 15.0, 0.0, *args) == math.inf
+
+
+def test_ttc_is_zero_exactly_when_the_footprints_overlap():
+    """Swept over time, the separating-axis test is the collision check's: TTC = 0 if and
+    only if rectangles_overlap holds now, and the footprints overlap at t = TTC + 0, not
+    before (random poses and velocities)."""
+    rng = np.random.default_rng(7)
+    zero = finite = 0
+    for _ in range(3000):
+        ex, ey, eth = rng.uniform(-6, 6), rng.uniform(-6, 6), rng.uniform(-math.pi, math.pi)
+        tx, ty, tth = rng.uniform(-6, 6), rng.uniform(-6, 6), rng.uniform(-math.pi, math.pi)
+        v, tvx, tvy = rng.uniform(0, 10), rng.uniform(-10, 10), rng.uniform(-10, 10)
+        ego = np.array([v, 0.0, 0.0, ex, ey, eth])
+        ttc = safety.time_to_collision(ego, tx, ty, tth, tvx, tvy, EGO_L, EGO_W, T_L, T_W, 3.0)
+        now = safety.rectangles_overlap(ex, ey, eth, EGO_L, EGO_W, tx, ty, tth, T_L, T_W)
+        assert (ttc == 0.0) == now
+        zero += now
+        if 0.0 < ttc < math.inf:
+            finite += 1
+            evx, evy = v * math.cos(eth), v * math.sin(eth)
+            overlap = [safety.rectangles_overlap(ex + evx * t, ey + evy * t, eth, EGO_L, EGO_W,
+                                                 tx + tvx * t, ty + tvy * t, tth, T_L, T_W)
+                       for t in (ttc - 1e-6, ttc + 1e-6)]
+            assert overlap == [False, True]
+    assert zero > 100 and finite > 100  # both cases were exercised
+
+
 # --------------------------------------------------------------------------- env info
 
 
