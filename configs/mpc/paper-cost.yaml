@@ -80,8 +80,8 @@ braking_switch_width: 1.0   # [m] w of the smooth switch sigma(dl / w) between t
                             # the ego's longitudinal offset in the target's frame
 target_half_length: 2.5     # [m] d_sl (Sec. IV: 2.5, the car's half-length) plus a 1 m
                             # longitudinal margin: with 2.5 the ego tucks in 0.8 m behind the
-                            # second paper-1 target and the TTC score term is 0
-                            # (docs/mpc-design.md, "RightTurn-v1")
+                            # second paper-1 target while turned (the decision was tuned with
+                            # the margin; docs/mpc-design.md, "RightTurn-v1")
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
 sigma_x2: 3.0               # [m^2/s^2] sigma_x^2 (Sec. IV)

@@ -90,8 +90,8 @@ braking_corner_width: 1.0   # [m] the max(0, v_f^2/2a_f - v_l^2/2a_l) of the dir
                             # a kink there stalls the solver (docs/mpc-solver.md "Continuity")
 target_half_length: 3.5     # [m] d_sl (Sec. IV: 2.5, the car's half-length) plus a 1 m
                             # longitudinal margin: with 2.5 the ego tucks in 0.8 m behind the
-                            # second paper-1 target and the TTC score term is 0
-                            # (docs/mpc-design.md, "RightTurn-v1")
+                            # second paper-1 target while turned (the decision was tuned with
+                            # the margin; docs/mpc-design.md, "RightTurn-v1")
 target_half_width: 1.0      # [m] d_sc
 ego_half_length: 2.5        # [m] the ego as a disc of radius d_sl (merge_env/safety.py)
 sigma_x2: 3.0               # [m^2/s^2] sigma_x^2 (Sec. IV)
