@@ -87,7 +87,8 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
 
 def snapshot_indices(trace: Trace, n: int = 6) -> list[int]:
     """Telling moments: shortly after the start, the closest approach (min eta), the merge onto
-    road gamma, and the end; filled up with evenly spaced steps if some coincide."""
+    road gamma, and the end; filled up with the steps farthest from those already picked, so
+    that no two snapshots show nearly the same scene."""
     last = len(trace.time) - 1
     picks = {min(10, last), last}
     etas = [float(np.min(e)) if len(e) else math.inf for e in trace.eta]
@@ -96,10 +97,10 @@ def snapshot_indices(trace: Trace, n: int = 6) -> list[int]:
     merge = next((i for i, r in enumerate(trace.region) if r == geo.REGION_TARGET_ROAD), None)
     if merge is not None:
         picks.add(merge)
-    for i in np.linspace(0, last, n + 2).astype(int)[1:-1]:
-        if len(picks) >= n:
-            break
-        picks.add(int(i))
+    steps = np.arange(last + 1)
+    while len(picks) < min(n, last + 1):
+        gap = np.min(np.abs(steps[:, None] - np.array(sorted(picks))[None, :]), axis=1)
+        picks.add(int(np.argmax(gap)))  # the middle of the widest stretch without a snapshot
     return sorted(picks)[:n]
 
 
