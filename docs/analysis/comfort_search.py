@@ -5,6 +5,8 @@ Run from the repository root: ``python docs/analysis/comfort_search.py [N] [SEED
 (defaults 80, 1, results/comfort-search.jsonl). Each draw sets the fields of :data:`SPACE` on
 top of configs/mpc/paper.yaml and runs both scenarios; one JSON line per draw, the file
 written atomically at the end. ``--summary OUT`` prints the counts the docs quote.
+``--random [KEY=VALUE,...]`` runs `random` seeds 0-99 on v1 with those fields set (none: the
+default) and prints the comfortable rate, the colliding seeds and the mean score.
 """
 
 from __future__ import annotations
@@ -71,9 +73,43 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, int]:
             "paper1_comfortable_paper2_collides": sum(r["paper-2"]["collision"] for r in comfy)}
 
 
+def random_seeds(task: tuple[dict[str, Any], list[int]]) -> list[tuple[int, bool, bool, float]]:
+    """(seed, collision, comfortable, score) of `random` episodes on v1 with ``combo`` set."""
+    import gymnasium as gym
+    import yaml
+
+    import merge_env  # noqa: F401  (registers the ids)
+    from merge_agents.mpc import MPCPolicy, load_mpc_config
+    from merge_eval.episode import run_episode
+
+    combo, seeds = task
+    cfg = yaml.safe_load((ROOT / "configs/mpc/paper.yaml").read_text())
+    cfg.update(combo)
+    env = gym.make("merge_env/RightTurn-v1", scenario="random")
+    policy = MPCPolicy(None, load_mpc_config(cfg), vehicle=env.unwrapped.config.vehicle)
+    out = []
+    for seed in seeds:
+        rec, _ = run_episode(env, policy, seed=seed)
+        out.append((seed, bool(rec["collision"]), bool(rec["comfortable"]), float(rec["score"])))
+    return out
+
+
 def main(argv: list[str]) -> int:
+    import yaml
+
     from merge_eval.io import write_text_atomic
 
+    if argv[:1] == ["--random"]:
+        combo = {k: yaml.safe_load(v) for k, v in
+                 (kv.split("=") for kv in (argv[1] if len(argv) > 1 else "").split(",") if kv)}
+        with ProcessPoolExecutor(2) as pool:
+            halves = pool.map(random_seeds, [(combo, list(range(0, 100, 2))),
+                                             (combo, list(range(1, 100, 2)))])
+            rows = sorted(r for half in halves for r in half)
+        print(json.dumps({"set": combo, "comfortable": sum(r[2] for r in rows) / len(rows),
+                          "collision_seeds": [r[0] for r in rows if r[1]],
+                          "mean_score": round(sum(r[3] for r in rows) / len(rows), 3)}))
+        return 0
     if argv[:1] == ["--summary"]:
         rows = [json.loads(line) for line in Path(argv[1]).read_text().splitlines() if line]
         print(json.dumps(summary(rows), indent=2))
