@@ -66,6 +66,13 @@ def eta(ex: float, ey: float, tx: float, ty: float, t_heading: float, d_l: float
     return (dl / d_l) ** 2 + (dc / d_c) ** 2
 
 
+@nb.njit(cache=True, inline="always")
+def _projected_half(ax: float, ay: float, c: float, s: float, half_l: float, half_w: float
+                    ) -> float:
+    """Half the extent of a rectangle (heading (c, s), half sizes) projected on axis (ax, ay)."""
+    return half_l * abs(c * ax + s * ay) + half_w * abs(-s * ax + c * ay)
+
+
 @nb.njit(cache=True)
 def rectangles_overlap(
     x1: float, y1: float, h1: float, l1: float, w1: float,
@@ -77,9 +84,8 @@ def rectangles_overlap(
     axes = ((c1, s1), (-s1, c1), (c2, s2), (-s2, c2))
     for k in range(4):
         ax, ay = axes[k]
-        r1 = l1 * abs(c1 * ax + s1 * ay) + w1 * abs(-s1 * ax + c1 * ay)
-        r2 = l2 * abs(c2 * ax + s2 * ay) + w2 * abs(-s2 * ax + c2 * ay)
-        if abs(dx * ax + dy * ay) > r1 + r2:
+        half = _projected_half(ax, ay, c1, s1, l1, w1) + _projected_half(ax, ay, c2, s2, l2, w2)
+        if abs(dx * ax + dy * ay) > half:
             return False
     return True
 
@@ -183,8 +189,8 @@ def time_to_collision(
     lo, hi = 0.0, horizon
     for k in range(4):
         ax, ay = axes[k]
-        half = (ego_l * abs(c1 * ax + s1 * ay) + ego_w * abs(-s1 * ax + c1 * ay)
-                + t_l * abs(c2 * ax + s2 * ay) + t_w * abs(-s2 * ax + c2 * ay))
+        half = (_projected_half(ax, ay, c1, s1, ego_l, ego_w)
+                + _projected_half(ax, ay, c2, s2, t_l, t_w))
         p = rx * ax + ry * ay
         v = rvx * ax + rvy * ay
         if abs(v) < 1e-9:

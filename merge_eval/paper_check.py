@@ -113,25 +113,23 @@ def _policy(config: str | None, vehicle: Any = None) -> Any:
 
 
 def _config(spec: str | None) -> Any:
-    """An MPCConfig from ``NAME`` or ``NAME|key=value,...`` (values parsed as YAML)."""
+    """An MPCConfig from ``NAME`` or ``NAME|key=value,...`` (values parsed as YAML), the
+    overrides validated as a sweep's (merge_eval.sweep_spec.mpc_config_with)."""
     import yaml
 
     from merge_agents.mpc import load_mpc_config
-    from merge_env.config import from_dict
+    from merge_eval.sweep_spec import mpc_config_with
 
     name, _, sets = (spec or "").partition("|")
-    cfg = load_mpc_config(name or None)
     if not sets:
-        return cfg
+        return load_mpc_config(name or None)
     changes = {}
     for item in sets.split(","):
         key, eq, value = item.partition("=")
         if not eq:
             raise ValueError(f"--set expects key=value, got {item!r}")
         changes[key.strip()] = yaml.safe_load(value)
-    from dataclasses import asdict
-
-    return from_dict(type(cfg), {**asdict(cfg), **changes}, "mpc")
+    return mpc_config_with(f"mpc:{name}" if name else "mpc", changes)
 
 
 def expected_ahead(row: dict[str, Any]) -> int | None:

@@ -30,22 +30,23 @@ SPACE: dict[str, list[float]] = {
 }
 
 
+def _runner(scenario: str, combo: dict[str, Any]) -> Any:
+    """The default MPC with ``combo`` set, on v1 (merge_eval's runner, as `merge-env sweep`)."""
+    from merge_eval.evaluation import EpisodeRunner
+
+    return EpisodeRunner("mpc", scenario, env_id="merge_env/RightTurn-v1",
+                         mpc_overrides=combo or None)
+
+
 def run(combo: dict[str, float]) -> dict[str, Any]:
-    import gymnasium as gym
-    import yaml
+    from merge_eval.evaluation import EpisodeRunner
 
-    import merge_env  # noqa: F401  (registers the ids)
-    from merge_agents.mpc import MPCPolicy, load_mpc_config
-    from merge_eval.episode import run_episode
-
-    cfg = yaml.safe_load((ROOT / "configs/mpc/paper.yaml").read_text())
-    cfg.update(combo)
-    config = load_mpc_config(cfg)
-    vehicle = gym.make("merge_env/RightTurn-v1", scenario="paper-1").unwrapped.config.vehicle
-    policy = MPCPolicy(None, config, vehicle=vehicle)
+    first = _runner("paper-1", combo)
+    # paper-2 with the same policy (built, and compiled, once)
+    second = EpisodeRunner("mpc", "paper-2", env_id=first.env_id, policy=first.policy)
     out: dict[str, Any] = {"combo": combo}
-    for scenario in ("paper-1", "paper-2"):
-        rec, _ = run_episode(gym.make("merge_env/RightTurn-v1", scenario=scenario), policy, seed=0)
+    for scenario, runner in (("paper-1", first), ("paper-2", second)):
+        rec, _ = runner.run(0)
         ct = rec["comfort_terms"]
         out[scenario] = {"ahead": rec["targets_ahead_at_merge"], "collision": rec["collision"],
                          "success": rec["success"], "score": round(rec["score"], 3),
@@ -75,21 +76,11 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, int]:
 
 def random_seeds(task: tuple[dict[str, Any], list[int]]) -> list[tuple[int, bool, bool, float]]:
     """(seed, collision, comfortable, score) of `random` episodes on v1 with ``combo`` set."""
-    import gymnasium as gym
-    import yaml
-
-    import merge_env  # noqa: F401  (registers the ids)
-    from merge_agents.mpc import MPCPolicy, load_mpc_config
-    from merge_eval.episode import run_episode
-
     combo, seeds = task
-    cfg = yaml.safe_load((ROOT / "configs/mpc/paper.yaml").read_text())
-    cfg.update(combo)
-    env = gym.make("merge_env/RightTurn-v1", scenario="random")
-    policy = MPCPolicy(None, load_mpc_config(cfg), vehicle=env.unwrapped.config.vehicle)
+    runner = _runner("random", combo)
     out = []
     for seed in seeds:
-        rec, _ = run_episode(env, policy, seed=seed)
+        rec, _ = runner.run(seed)
         out.append((seed, bool(rec["collision"]), bool(rec["comfortable"]), float(rec["score"])))
     return out
 
