@@ -14,10 +14,6 @@ import pytest
 
 from merge_agents.mpc import MPCPolicy, load_mpc_config
 from merge_agents.mpc.cost import (
-    C_AE,
-    C_AT,
-    C_BSMOOTH,
-    C_TR,
     N_RESIDUALS,
     _braking_space_and_slope,
     _smooth_max0,
@@ -50,7 +46,7 @@ NEAR_C2 = [[6.0, 0.1, -0.3, x, 6.9, 0.1] for x in (8.2, 8.7, 8.95, 9.05, 9.4, 10
 @pytest.mark.parametrize("s", NEAR_C1 + NEAR_C2)
 def test_tracking_residuals_match_finite_differences_in_the_blends(policy: MPCPolicy,
                                                                    s: list[float]) -> None:
-    cp = policy._cp
+    cp = policy.cost_params
     _, dr = _residuals(s, cp)
     for q in range(6):
         e = np.zeros(6)
@@ -63,7 +59,7 @@ def test_tracking_residuals_match_finite_differences_in_the_blends(policy: MPCPo
 def test_residuals_are_continuous_across_c1_and_c2(policy: MPCPolicy) -> None:
     """The printed k_c steps by 0.18 1/m at C1: sqrt(w4) times that is a jump of 1.8 in r_1.
     With the easement, a 2 mm step across either boundary moves every residual by < 0.01."""
-    cp = policy._cp
+    cp = policy.cost_params
     for lo, hi in (([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], [5.0, 0.1, -0.5, 0.2, 0.001, 1.5]),
                    ([6.0, 0.1, -0.3, 8.999, 6.9, 0.1], [6.0, 0.1, -0.3, 9.001, 6.9, 0.1])):
         assert geo.region_of(lo[3], lo[4]) != geo.region_of(hi[3], hi[4])
@@ -77,8 +73,8 @@ def test_residuals_are_continuous_across_c1_and_c2(policy: MPCPolicy) -> None:
 def test_zero_blend_is_the_printed_step() -> None:
     printed = MPCPolicy(None, load_mpc_config())  # the default: the printed k_c
     assert printed.config.curvature_blend == 0.0
-    before, _ = _residuals([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], printed._cp)
-    after, _ = _residuals([5.0, 0.1, -0.5, 0.2, 0.001, 1.5], printed._cp)
+    before, _ = _residuals([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], printed.cost_params)
+    after, _ = _residuals([5.0, 0.1, -0.5, 0.2, 0.001, 1.5], printed.cost_params)
     jump = math.sqrt(printed.config.w_curv) * abs(geo.arc_curvature(0.0))
     assert abs(after[1] - before[1]) == pytest.approx(jump, rel=0.02)
 
@@ -99,8 +95,9 @@ def test_smooth_max_is_c1_and_within_an_eighth_of_the_width() -> None:
 def test_rounded_braking_space_and_its_slope(ego_follows: bool) -> None:
     """The directional d_bl at matched speeds (the corner) and away from it: never below the
     printed RSS distance, at most width / 8 above, and the slope is its derivative."""
-    cp = MPCPolicy(None)._cp
-    t_r, a_e, a_t, width = cp[C_TR], cp[C_AE], cp[C_AT], cp[C_BSMOOTH]
+    cp = MPCPolicy(None).cost_params
+    t_r, a_e, a_t = cp.reaction_time, cp.ego_max_decel, cp.target_max_decel
+    width = cp.braking_corner_width
     assert width > 0.0
     for v_ego in (5.0, 9.9, 10.0, 10.1, 14.0):
         v_t = 10.0

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from merge_agents.mpc import MPCPolicy, load_mpc_config
-from merge_agents.mpc.cost import N_COST_PARAMS, barrier, safe_region_eta
+from merge_agents.mpc.cost import barrier, safe_region_eta
 from merge_agents.mpc.model import derivative_jacobian, rollout
+from merge_agents.mpc.params import CostParams
 from merge_env import safety
 from merge_env.dynamics import VehicleParams, derivatives, euler_step, v1_vehicle
+from merge_env.road_map import RoadMap
 
 P = VehicleParams().as_array()
 
@@ -135,7 +137,7 @@ def test_collision_term_uses_the_env_safe_region(policy: MPCPolicy) -> None:
                                     cfg.lateral_braking_space, cfg.reaction_time,
                                     policy.vehicle.max_decel, cfg.target_max_decel)
         etas.append(safety.eta(states[n, 3], states[n, 4], -12.0 + 1.5 * n, 7.0, 0.0, d_l, d_c))
-    assert terms[4] == pytest.approx(min(etas), rel=1e-9)
+    assert terms.min_eta == pytest.approx(min(etas), rel=1e-9)
 
 
 def test_barrier_shape() -> None:
@@ -147,14 +149,14 @@ def test_barrier_shape() -> None:
     assert all(barrier(e, p, c, d)[1] < 0 for e in (0.2, 0.5, 1.0, 3.0))
 
 
-def _cost_params(directional: bool, width: float = 1.0) -> np.ndarray:
+def _cost_params(directional: bool, width: float = 1.0) -> CostParams:
     # The paper's d_sl and a_e,max, so that the hand-computed lengths below hold.
     cfg = dataclasses.replace(load_mpc_config(),
                               braking_space="directional" if directional else "symmetric",
                               braking_switch_width=width, target_half_length=2.5,
                               ego_max_decel=12.6)
-    cp = MPCPolicy._cost_params(cfg, MPCPolicy().road_map)
-    assert cp.shape == (N_COST_PARAMS,)
+    cp = CostParams.build(cfg, RoadMap())
+    assert cp.directional is directional and cp.braking_switch_width == width
     return cp
 
 
@@ -207,3 +209,52 @@ def test_directional_eta_grows_with_the_distance_on_both_sides() -> None:
     etas = np.array([safe_region_eta(5.9, x, 7.0, 0.0, 7.0, 0.0, 15.0, 0.0, 0.0, cp)[0]
                      for x in xs])
     assert np.all(np.diff(etas[xs > 0]) > 0) and np.all(np.diff(etas[xs < 0]) < 0)
+
+
+def test_cost_params_are_built_from_the_config_the_road_and_the_car() -> None:
+    """CostParams.build is the one place the compiled cost's parameters are made: the
+    weights from MPCConfig, alpha / v_limit and the turn's caps from the road, the mass,
+    steering rate and (unless configured) braking from the car."""
+    cfg = dataclasses.replace(load_mpc_config(), w_dist=7.0, steer_cost="absolute",
+                              braking_space="symmetric", ego_max_decel=None)
+    road = RoadMap(speed_limit=12.0, comfort_accel=2.5)
+    car = v1_vehicle()
+    cp = CostParams.build(cfg, road, car)
+    assert cp.w_dist == 7.0 and cp.steer_change is False and cp.directional is False
+    assert (cp.speed_limit, cp.comfort_accel) == (12.0, 2.5)
+    assert cp.entry_v_cap == pytest.approx(math.sqrt(2.5 / -cp.entry_curvature), rel=1e-12)
+    assert cp.exit_v_cap == pytest.approx(math.sqrt(2.5 / -cp.exit_curvature), rel=1e-12)
+    assert (cp.mass, cp.ego_max_decel) == (car.mass, car.max_decel)
+    assert cp.steer_rate == (car.steer_rate or 0.0)
+    assert cp.block_time == pytest.approx(cfg.block_length * cfg.dt, rel=1e-15)
+    # One compiled type whatever the YAML held: floats, and the two flags as bools.
+    assert all(type(v) is (bool if n in ("steer_change", "directional") else float)
+               for n, v in cp._asdict().items())
+
+
+def test_every_cost_parameter_is_read_by_a_kernel() -> None:
+    """No packed-but-unread field (the old array carried one): each CostParams field is read
+    as ``cp.<field>`` by the compiled cost (agents/mpc/cost.py, objective.py)."""
+    import merge_agents.mpc.cost as cost
+    import merge_agents.mpc.objective as objective
+
+    source = "".join(open(m.__file__, encoding="utf-8").read() for m in (cost, objective))
+    unread = [f for f in CostParams._fields if f"cp.{f}" not in source]
+    assert not unread
+
+
+def test_objective_terms_are_named_and_sum_to_j(policy: MPCPolicy) -> None:
+    """Both kernels return the same CostTerms, and J is the sum of the four cost terms."""
+    from merge_agents.mpc.objective import COST_TERM_NAMES, objective, objective_gn
+
+    x0 = np.array([6.0, 0.0, 0.0, 0.0, -3.0, 0.5 * math.pi])
+    target = {"x": -12.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0}
+    args = policy._problem(x0, [target], 0.0)
+    z = np.random.default_rng(5).uniform(-0.5, 0.5, 16)
+    f_adj, _, terms = objective(z, args, False)
+    f_gn, terms_gn = objective_gn(z, args, False, np.empty(0), np.empty((0, 0)))
+    assert terms._fields == COST_TERM_NAMES + ("min_eta",)
+    assert f_adj == pytest.approx(sum(getattr(terms, n) for n in COST_TERM_NAMES), rel=1e-12)
+    assert f_gn == pytest.approx(f_adj, rel=1e-12)
+    np.testing.assert_allclose(np.array(terms_gn), np.array(terms), rtol=1e-12)
+    assert terms.collision > 0.0 and 0.0 < terms.min_eta < math.inf

@@ -2,7 +2,8 @@
 
 Each function returns its value and writes d/d(state) (or d/d(inputs)) so the solver's adjoint
 sweep can chain them through the Euler steps. Geometry comes from merge_env.geometry (the same
-functions the env's metrics use), the safe region from merge_env.safety.
+functions the env's metrics use), the safe region from merge_env.safety. Their parameters
+``cp`` are one :class:`merge_agents.mpc.params.CostParams`, read by field.
 """
 
 from __future__ import annotations
@@ -12,15 +13,9 @@ import math
 import numba as nb
 import numpy as np
 
+from merge_agents.mpc.params import CostParams
 from merge_env import geometry as geo
 from merge_env import safety
-
-# Layout of the packed cost parameters handed to the compiled functions.
-(C_W1, C_W2, C_W3, C_W4, C_W5, C_W6, C_EPS, C_P, C_C, C_D, C_TR, C_AE, C_AT, C_DBC, C_TL,
- C_TW, C_EL, C_ALPHA, C_VLIM, C_STEER_CHANGE, C_WFLOOR, C_W7, C_APREV, C_VC1, C_DIRECTIONAL,
- C_SWITCH, C_W8, C_WACC, C_AMIN, C_AMAX, C_WJERK, C_JMAX, C_WSRATE, C_SRATE, C_MASS, C_TBLOCK,
- C_TPERIOD, C_EXITBLEND, C_VC2, C_KBLEND, C_KC1, C_KC2, C_BSMOOTH) = range(43)
-N_COST_PARAMS = 43
 
 
 @nb.njit(cache=True)
@@ -87,24 +82,24 @@ def _arc_kc_gradient(t: float, dtx: float, dty: float) -> tuple[float, float]:
 
 @nb.njit(cache=True)
 def reference_curvature(region: int, kc: float, dkx: float, dky: float, s_route: float,
-                        t: float, dtx: float, dty: float, cp: np.ndarray
+                        t: float, dtx: float, dty: float, cp: CostParams
                         ) -> tuple[float, float, float]:
     """The curvature the follow term (16) tracks, k_ref, and d k_ref / d(x, y), given the
     printed k_c and its gradient (and, in the turn, the closest point t* and its gradient).
 
     The printed k_c steps at C1 (0 to -0.18 1/m) and C2 (-0.09 to 0), so J jumps wherever a
     sample crosses them and no derivative-based solver converges there (docs/mpc-solver.md).
-    With ``C_KBLEND`` = L > 0, k_ref = w(s) k_arc(clamp(s, 0, L_arc)), w a smoothstep over
-    [-L/2, L/2] around C1 times one over [L_arc - L/2, L_arc + L/2] around C2: a C1 curvature
+    With ``cp.curvature_blend`` = L > 0, k_ref = w(s) k_arc(clamp(s, 0, L_arc)), w a smoothstep
+    over [-L/2, L/2] around C1 times one over [L_arc - L/2, L_arc + L/2] around C2: a C1 curvature
     profile, the easement a car with rate-limited steering drives anyway. L = 0: the step."""
-    blend = cp[C_KBLEND]
+    blend = cp.curvature_blend
     if blend <= 0.0:
         return kc, dkx, dky
     k_ext = kc
     if region == geo.REGION_APPROACH:
-        k_ext = cp[C_KC1]
+        k_ext = cp.entry_curvature
     elif region == geo.REGION_TARGET_ROAD:
-        k_ext = cp[C_KC2]
+        k_ext = cp.exit_curvature
     w1, dw1 = _smoothstep((s_route + 0.5 * blend) / blend)
     w2, dw2 = _smoothstep((geo.ARC_LENGTH + 0.5 * blend - s_route) / blend)
     w = w1 * w2
@@ -126,7 +121,7 @@ N_RESIDUALS = 5  # least-squares residuals per sample: offset, curvature, speed,
 
 
 @nb.njit(cache=True)
-def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndarray) -> None:
+def tracking_residuals(s: np.ndarray, cp: CostParams, r: np.ndarray, dr: np.ndarray) -> None:
     """g_fol (16) and g_per (18) of one sampled state as least squares: the cost is
     sum_k r_k^2 with r = sqrt(w) * (D, k_v - k_c, |v| - v_cap, max(0, a_c - alpha),
     max(0, |v| - v_limit)).
@@ -142,14 +137,14 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     k_ref, dkrx, dkry = reference_curvature(region, kc, dkx, dky, s_route, t, dtx, dty, cp)
     dr[:, :] = 0.0
     # D: the closest point slides with the position, so dD/dq is the unit normal.
-    q3 = math.sqrt(cp[C_W3])
+    q3 = math.sqrt(cp.w_dist)
     r[0] = q3 * offset
     dr[0, 3] = -q3 * math.sin(heading)
     dr[0, 4] = q3 * math.cos(heading)
     # Curvature of the followed path, k_v = omega / |v|, regularised near a standstill.
-    eps = cp[C_EPS]
+    eps = cp.curvature_speed_eps
     vr = math.sqrt(v_l * v_l + v_c * v_c + eps * eps)
-    q4 = math.sqrt(cp[C_W4])
+    q4 = math.sqrt(cp.w_curv)
     r[1] = q4 * (omega / vr - k_ref)
     dr[1, 0] = -q4 * omega * v_l / (vr * vr * vr)
     dr[1, 1] = -q4 * omega * v_c / (vr * vr * vr)
@@ -158,20 +153,20 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     dr[1, 4] = -q4 * dkry
     # g_per: (|v| - v_cap)^2 with v_cap from (17), on the printed (unblended) k_c.
     speed = math.sqrt(v_l * v_l + v_c * v_c + 1e-12)
-    vcap = geo.v_cap(kc, region, cp[C_ALPHA], cp[C_VLIM])
+    vcap = geo.v_cap(kc, region, cp.comfort_accel, cp.speed_limit)
     dvc_dk = 0.0
-    if region == geo.REGION_TURN and kc < 0.0 and vcap < cp[C_VLIM]:
-        dvc_dk = 0.5 * math.sqrt(cp[C_ALPHA]) * (-kc) ** -1.5
+    if region == geo.REGION_TURN and kc < 0.0 and vcap < cp.speed_limit:
+        dvc_dk = 0.5 * math.sqrt(cp.comfort_accel) * (-kc) ** -1.5
     dvc_dx, dvc_dy = 0.0, 0.0
-    a_prev = cp[C_APREV]
+    a_prev = cp.approach_decel
     if region == geo.REGION_APPROACH and a_prev > 0.0:
         # Optional preview (docs/mpc-design.md): on road zeta the cap is the speed from which
         # a_prev still reaches the turn's entry cap at C1, not a cliff from 15 to 4 m/s there.
-        v_prev = geo.approach_preview(cp[C_VC1], a_prev, s_route)
+        v_prev = geo.approach_preview(cp.entry_v_cap, a_prev, s_route)
         if v_prev < vcap:
             vcap = v_prev
             dvc_dy = -a_prev / v_prev if s_route < 0.0 else 0.0  # s = y on road zeta
-    exit_len = cp[C_EXITBLEND]
+    exit_len = cp.exit_cap_blend
     if region == geo.REGION_TARGET_ROAD and exit_len > 0.0:
         # At C2 the printed cap jumps from the turn's exit cap (5.9 m/s) to the limit, a step
         # of J wherever a sample crosses C2. Ours: the same rise as a smoothstep over the
@@ -180,9 +175,9 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
         ds = s_route - geo.ARC_LENGTH
         if ds < exit_len:
             w, dw = _smoothstep(ds / exit_len)
-            vcap = cp[C_VC2] + (cp[C_VLIM] - cp[C_VC2]) * w
-            dvc_dx = (cp[C_VLIM] - cp[C_VC2]) * dw / exit_len  # s = L_arc + (x - x_C2)
-    q5 = math.sqrt(cp[C_W5])
+            vcap = cp.exit_v_cap + (cp.speed_limit - cp.exit_v_cap) * w
+            dvc_dx = (cp.speed_limit - cp.exit_v_cap) * dw / exit_len  # s = L_arc + (x - x_C2)
+    q5 = math.sqrt(cp.w_speed)
     r[2] = q5 * (speed - vcap)
     dr[2, 0] = q5 * v_l / speed
     dr[2, 1] = q5 * v_c / speed
@@ -190,19 +185,19 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
     dr[2, 4] = -q5 * (dvc_dk * dky + dvc_dy)
     # The speed limit as a soft bound (w8 on max(0, |v| - v_limit)^2): (18) alone costs 1 m/s
     # over the limit like 1 m/s under it, and a target close behind pushes the ego over it.
-    over_limit = speed - cp[C_VLIM]
+    over_limit = speed - cp.speed_limit
     r[4] = 0.0
     if over_limit > 0.0:
-        q8 = math.sqrt(cp[C_W8])
+        q8 = math.sqrt(cp.w_overspeed)
         r[4] = q8 * over_limit
         dr[4, 0] = q8 * v_l / speed
         dr[4, 1] = q8 * v_c / speed
     # Soft form of a_c = |omega| |v| <= alpha, the bound (17) derives v_cap from: v_cap alone
     # cannot see a plan that cuts the corner or accelerates while still yawing out of the turn.
-    over = abs(omega) * speed - cp[C_ALPHA]
+    over = abs(omega) * speed - cp.comfort_accel
     r[3] = 0.0
     if over > 0.0:
-        q7 = math.sqrt(cp[C_W7])
+        q7 = math.sqrt(cp.w_comfort)
         sgn = 1.0 if omega >= 0.0 else -1.0
         r[3] = q7 * over
         dr[3, 0] = q7 * abs(omega) * v_l / speed
@@ -211,16 +206,16 @@ def tracking_residuals(s: np.ndarray, cp: np.ndarray, r: np.ndarray, dr: np.ndar
 
 
 @nb.njit(cache=True)
-def curvature_residual_hessian(s: np.ndarray, cp: np.ndarray, k: np.ndarray) -> None:
+def curvature_residual_hessian(s: np.ndarray, cp: CostParams, k: np.ndarray) -> None:
     """d^2 r_1 / d(v_l, v_c, omega)^2 of the curvature residual r_1 = sqrt(w4) (k_v - k_c),
     k_v = omega / sqrt(v_l^2 + v_c^2 + eps^2), into ``k`` (3, 3). The Newton model keeps
     r_1 times this (k_v couples yaw rate and speed: on the benchmark's problems it is the
     second-order term Gauss-Newton misses most; k_c's own curvature is dropped)."""
     v_l, v_c, omega = s[0], s[1], s[2]
-    eps = cp[C_EPS]
+    eps = cp.curvature_speed_eps
     vr2 = v_l * v_l + v_c * v_c + eps * eps
     vr = math.sqrt(vr2)
-    q4 = math.sqrt(cp[C_W4])
+    q4 = math.sqrt(cp.w_curv)
     i3 = q4 / (vr2 * vr)
     i5 = i3 / vr2
     k[0, 0] = omega * (3.0 * v_l * v_l - vr2) * i5
@@ -232,7 +227,7 @@ def curvature_residual_hessian(s: np.ndarray, cp: np.ndarray, k: np.ndarray) -> 
 
 
 @nb.njit(cache=True)
-def tracking_cost(s: np.ndarray, cp: np.ndarray, g: np.ndarray) -> tuple[float, float]:
+def tracking_cost(s: np.ndarray, cp: CostParams, g: np.ndarray) -> tuple[float, float]:
     """g_fol (16) and g_per (18) of one sampled state; adds d/ds to ``g``.
 
     Returns (fol, per)."""
@@ -275,33 +270,35 @@ def _braking_space_and_slope(v_f: float, v_l: float, t_r: float, a_f: float, a_l
 
 @nb.njit(cache=True)
 def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: float,
-                    vt: float, p_ll: float, p_cc: float, cp: np.ndarray
+                    vt: float, p_ll: float, p_cc: float, cp: CostParams
                     ) -> tuple[float, float, float, float]:
     """The controller's eta of the ego at (x, y) with speed ``v_ego`` [m/s] (v_l, clamped at 0)
     to one predicted target, and d eta / d(v_l, x, y). The one place the MPC's safe region is
     defined, so that any solver can reuse it (and differentiate it once more).
 
-    ``cp[C_DIRECTIONAL]`` = 0: the paper's symmetric region, merge_env.safety.safe_axes (the
-    metric's region with the propagated uncertainty). 1: the directional (RSS-style) reading
+    ``cp.directional`` False: the paper's symmetric region, merge_env.safety.safe_axes (the
+    metric's region with the propagated uncertainty). True: the directional (RSS-style) reading
     (docs/mpc-design.md): the braking space d_bl is that of whoever must brake,
     safety.follower_braking_space(ego, target) behind the target and (target, ego) ahead of it,
     blended by a logistic switch sigma(dl / w) on the longitudinal offset dl in the target's
-    frame, w = cp[C_SWITCH] [m], so eta and its gradient are smooth across dl = 0."""
+    frame, w = cp.braking_switch_width [m], so eta and its gradient are smooth across dl = 0."""
     v = max(v_ego, 0.0)
-    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v, cp[C_TL], cp[C_TW], cp[C_EL], cp[C_DBC],
-                                cp[C_TR], cp[C_AE], cp[C_AT])
+    d_l, d_c = safety.safe_axes(p_ll, p_cc, vt, v, cp.target_half_length, cp.target_half_width,
+                                cp.ego_half_length, cp.lateral_braking_space, cp.reaction_time,
+                                cp.ego_max_decel, cp.target_max_decel)
     c, sn = math.cos(th), math.sin(th)
     dx, dy = x - tx, y - ty
     dl = c * dx + sn * dy
     dc = -sn * dx + c * dy
-    t_r, a_e, a_t = cp[C_TR], cp[C_AE], cp[C_AT]
+    t_r, a_e, a_t = cp.reaction_time, cp.ego_max_decel, cp.target_max_decel
     ddl_dv = 0.0  # d d_l / d v_l
     ddl_dl = 0.0  # d d_l / d dl (directional only)
-    if cp[C_DIRECTIONAL] > 0.5:
+    if cp.directional:
         d_l -= safety.braking_space(vt, v, t_r, a_e, a_t)
-        behind, s_behind = _braking_space_and_slope(v, vt, t_r, a_e, a_t, True, cp[C_BSMOOTH])
-        ahead, s_ahead = _braking_space_and_slope(vt, v, t_r, a_t, a_e, False, cp[C_BSMOOTH])
-        w = cp[C_SWITCH]
+        corner = cp.braking_corner_width
+        behind, s_behind = _braking_space_and_slope(v, vt, t_r, a_e, a_t, True, corner)
+        ahead, s_ahead = _braking_space_and_slope(vt, v, t_r, a_t, a_e, False, corner)
+        w = cp.braking_switch_width
         sig = 0.5 * (1.0 + math.tanh(0.5 * dl / w))  # 1: ego ahead of the target
         d_l += sig * ahead + (1.0 - sig) * behind
         ddl_dv = sig * s_ahead + (1.0 - sig) * s_behind
@@ -324,7 +321,7 @@ def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: 
 
 @nb.njit(cache=True)
 def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
-                  p_cc: float, cp: np.ndarray, de: np.ndarray) -> float:
+                  p_cc: float, cp: CostParams, de: np.ndarray) -> float:
     """eta of one sample and one target (:func:`safe_region_eta`, the controller's region in
     the configured braking-space reading); writes d eta / d s into ``de`` (6,)."""
     eta, de_v, de_x, de_y = safe_region_eta(s[0], s[3], s[4], tx, ty, th, vt, p_ll, p_cc, cp)
@@ -335,15 +332,15 @@ def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_l
 
 @nb.njit(cache=True)
 def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
-                   p_cc: float, weight: float, cp: np.ndarray, g: np.ndarray
+                   p_cc: float, weight: float, cp: CostParams, g: np.ndarray
                    ) -> tuple[float, float]:
     """w6 w_n h(eta) of eq (23) for one sample and one target; adds d/ds to ``g``.
 
     Returns (cost, eta)."""
     de = np.empty(6)
     eta = collision_eta(s, tx, ty, th, vt, p_ll, p_cc, cp, de)
-    h, dh = barrier(eta, cp[C_P], cp[C_C], cp[C_D])
-    k = cp[C_W6] * weight
+    h, dh = barrier(eta, cp.barrier_p, cp.barrier_c, cp.barrier_d)
+    k = cp.w_col * weight
     if dh != 0.0:
         for i in range(6):
             g[i] += k * dh * de[i]
@@ -351,7 +348,7 @@ def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_
 
 
 @nb.njit(cache=True)
-def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostParams,
                  g: np.ndarray, hu: np.ndarray, want_hess: bool) -> float:
     """The effort (15) and the soft input bounds on the blocks: value, d/d(u_blocks) added to
     ``g`` (M, 2) and, with ``want_hess``, the exact (piecewise constant) Hessian over
@@ -364,18 +361,18 @@ def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
       a_i - a_{i-1} against j_max T_i (T_0 the control period, from the last command;
       T_i the block length after);
     * steering rate (ours): delta_i - delta_{i-1} against the actuator's rate T_i."""
-    w1, w2 = cp[C_W1], cp[C_W2]
+    w1, w2 = cp.w_force, cp.w_steer
     total = 0.0
-    change = cp[C_STEER_CHANGE] > 0.5
+    change = cp.steer_change
     m = u_blocks.shape[0]
-    k_acc = 2.0 / cp[C_MASS]  # a = k F
-    w_acc, a_lo, a_hi = cp[C_WACC], cp[C_AMIN], cp[C_AMAX]
-    w_j, j_max = cp[C_WJERK], cp[C_JMAX]
-    w_sr, s_rate = cp[C_WSRATE], cp[C_SRATE]
+    k_acc = 2.0 / cp.mass  # a = k F
+    w_acc, a_lo, a_hi = cp.w_lon_accel, cp.lon_accel_min, cp.lon_accel_max
+    w_j, j_max = cp.w_lon_jerk, cp.lon_jerk_max
+    w_sr, s_rate = cp.w_steer_rate, cp.steer_rate
     prev_d, prev_f = prev_delta, prev_force
     for i in range(m):
         f_n, dlt = u_blocks[i, 0], u_blocks[i, 1]
-        t_i = cp[C_TPERIOD] if i == 0 else cp[C_TBLOCK]
+        t_i = cp.control_period if i == 0 else cp.block_time
         f = f_n * 1e-3
         total += w1 * f * f
         g[i, 0] += 2.0 * w1 * f * 1e-3
@@ -433,7 +430,7 @@ def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
 
 
 @nb.njit(cache=True)
-def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostParams,
                 g: np.ndarray) -> float:
     """g_eff (15) and the soft input bounds (:func:`input_terms`); writes d/d(u_blocks)
     [per N, per rad] into ``g`` (M, 2)."""
@@ -441,7 +438,7 @@ def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
 
 
 @nb.njit(cache=True)
-def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: np.ndarray,
+def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostParams,
                    hu: np.ndarray) -> None:
     """The Hessian of :func:`effort_cost` over the block inputs, flattened as (F_0, delta_0,
     F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M): constant for the effort

@@ -13,14 +13,12 @@ its ``states`` work buffer. docs/mpc-solver.md describes the derivatives and the
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
 from merge_agents.mpc.cost import (
-    C_C,
-    C_D,
-    C_P,
-    C_W6,
     N_RESIDUALS,
     barrier,
     barrier_curvature,
@@ -37,6 +35,21 @@ from merge_agents.mpc.problem import MPCProblem
 from merge_env.dynamics import VL, euler_step
 
 
+class CostTerms(NamedTuple):
+    """J's terms at one z (J is the sum of the first four) and the safety margin of the plan;
+    compiled kernels build and return it (numba boxes it as this class)."""
+
+    effort: float  # g_eff (15) and the soft input bounds
+    following: float  # g_fol (16): lateral offset and curvature
+    performance: float  # g_per (18), the soft comfort (a_c) and speed-limit terms
+    collision: float  # g_col (23): the weighted barrier h(eta), all targets and samples
+    min_eta: float  # smallest eta over the samples and targets (inf with no target)
+
+
+# The summed terms, by name (the policy's ``LastSolve.cost_terms``).
+COST_TERM_NAMES = ("effort", "following", "performance", "collision")
+
+
 @nb.njit(cache=True)
 def decode_inputs(z: np.ndarray, u_low: np.ndarray, u_high: np.ndarray) -> np.ndarray:
     """(2M,) normalised -> (M, 2) physical [N, rad]."""
@@ -50,8 +63,8 @@ def decode_inputs(z: np.ndarray, u_low: np.ndarray, u_high: np.ndarray) -> np.nd
 
 @nb.njit(cache=True)
 def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
-              ) -> tuple[float, np.ndarray, np.ndarray]:
-    """J(z), dJ/dz (zeros unless ``want_grad``) and the terms [eff, fol, per, col, min_eta]."""
+              ) -> tuple[float, np.ndarray, CostTerms]:
+    """J(z), dJ/dz (zeros unless ``want_grad``) and its :class:`CostTerms`."""
     m = z.shape[0] // 2
     states, every, n_steps, dt = prob.states, prob.every, prob.n_steps, prob.dt
     cp = prob.cost_params
@@ -77,7 +90,7 @@ def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
             col += c
             min_eta = min(min_eta, e)
     total = eff + fol + per + col
-    terms = np.array([eff, fol, per, col, min_eta])
+    terms = CostTerms(eff, fol, per, col, min_eta)
     grad = np.zeros(2 * m)
     if not want_grad:
         return total, grad, terms
@@ -149,8 +162,8 @@ def _add_sandwich(hess: np.ndarray, sens: np.ndarray, k3: np.ndarray, weight: fl
 
 @nb.njit(cache=True)
 def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.ndarray,
-                 hess: np.ndarray) -> tuple[float, np.ndarray]:
-    """J(z) and its terms [eff, fol, per, col, min_eta]; with ``want_model``, also writes
+                 hess: np.ndarray) -> tuple[float, CostTerms]:
+    """J(z) and its :class:`CostTerms`; with ``want_model``, also writes
     dJ/dz into ``grad`` (2M,) and the Gauss-Newton model of d^2J/dz^2 into ``hess`` (2M, 2M)
     (without, J alone: the line search's trial points and the policy's evaluations).
 
@@ -204,7 +217,7 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
     tmp3 = np.empty((3, nz))
     fol, per, col = 0.0, 0.0, 0.0
     min_eta = np.inf
-    k6 = cp[C_W6]
+    k6 = cp.w_col
     # Element loops, not slice assignments: an array-to-slice copy compiles numba's shape-
     # mismatch error path (string formatting), ~3 s of the first-use set-up (measured).
     for k in range(6):
@@ -251,13 +264,13 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
             e = collision_eta(s, prob.t_means[j, n, 0], prob.t_means[j, n, 1],
                               prob.t_heading[j], prob.t_speed[j], prob.t_pll[j, n],
                               prob.t_pcc[j, n], cp, de)
-            h, dh = barrier(e, cp[C_P], cp[C_C], cp[C_D])
+            h, dh = barrier(e, cp.barrier_p, cp.barrier_c, cp.barrier_d)
             col += w * h
             min_eta = min(min_eta, e)
             if want_model and dh != 0.0:
                 for q in range(6):
                     gs[q] += w * dh * de[q]
-                d2h = barrier_curvature(e, cp[C_P], cp[C_C], cp[C_D])
+                d2h = barrier_curvature(e, cp.barrier_p, cp.barrier_c, cp.barrier_d)
                 if d2h > 0.0:
                     _add_outer(hess, sens, de, w * d2h, ncols, tmp)
         if want_model:
@@ -267,4 +280,4 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
                     acc += sens[k, c] * gs[k]
                 grad[c] += acc
     total = eff + fol + per + col
-    return total, np.array([eff, fol, per, col, min_eta])
+    return total, CostTerms(eff, fol, per, col, min_eta)

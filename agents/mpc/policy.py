@@ -19,66 +19,18 @@ import numpy as np
 
 from merge_agents.base import Policy
 from merge_agents.mpc.config import MPCConfig, load_mpc_config
-from merge_agents.mpc.cost import (
-    C_AE,
-    C_ALPHA,
-    C_AMAX,
-    C_AMIN,
-    C_APREV,
-    C_AT,
-    C_BSMOOTH,
-    C_C,
-    C_D,
-    C_DBC,
-    C_DIRECTIONAL,
-    C_EL,
-    C_EPS,
-    C_EXITBLEND,
-    C_JMAX,
-    C_KBLEND,
-    C_KC1,
-    C_KC2,
-    C_MASS,
-    C_P,
-    C_SRATE,
-    C_STEER_CHANGE,
-    C_SWITCH,
-    C_TBLOCK,
-    C_TL,
-    C_TPERIOD,
-    C_TR,
-    C_TW,
-    C_VC1,
-    C_VC2,
-    C_VLIM,
-    C_W1,
-    C_W2,
-    C_W3,
-    C_W4,
-    C_W5,
-    C_W6,
-    C_W7,
-    C_W8,
-    C_WACC,
-    C_WFLOOR,
-    C_WJERK,
-    C_WSRATE,
-    N_COST_PARAMS,
-)
-from merge_agents.mpc.objective import objective
+from merge_agents.mpc.objective import COST_TERM_NAMES, CostTerms, objective
+from merge_agents.mpc.params import CostParams
 from merge_agents.mpc.problem import MPCProblem
 from merge_agents.mpc.solver import SolveResult, evaluate, make_solver
 from merge_env import (
     ActionMap,  # the package's public action-mapping contract
     interrupt,
 )
-from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams
 from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.road_map import RoadMap
 from merge_env.traffic import predict_gaussian
-
-TERM_NAMES = ("effort", "following", "performance", "collision")
 
 
 @dataclass
@@ -139,7 +91,7 @@ class MPCPolicy(Policy):
         self._p = self.prediction_vehicle.as_array()
         self._action_map = ActionMap.from_vehicle(veh)
         self._u_low, self._u_high = self._action_map.low, self._action_map.high
-        self._cp = self._cost_params(cfg, rm, veh)
+        self.cost_params = CostParams.build(cfg, rm, veh)  # what the compiled cost reads
         k = cfg.n_samples
         n = np.arange(1, k + 1)
         half = k / 2.0
@@ -168,45 +120,6 @@ class MPCPolicy(Policy):
                 f"(vehicle cg_height 0), got cg_height={pred.cg_height!r}; use "
                 "prediction_tyre: linear")
         return pred
-
-    @staticmethod
-    def _cost_params(cfg: MPCConfig, rm: RoadMap, veh: VehicleParams | None = None
-                     ) -> np.ndarray:
-        veh = veh or VehicleParams()
-        cp = np.zeros(N_COST_PARAMS)
-        cp[C_WACC], cp[C_AMIN], cp[C_AMAX] = cfg.w_lon_accel, cfg.lon_accel_min, cfg.lon_accel_max
-        cp[C_WJERK], cp[C_JMAX] = cfg.w_lon_jerk, cfg.lon_jerk_max
-        # No term for an instantaneous steering actuator (the paper's car).
-        cp[C_WSRATE], cp[C_SRATE] = cfg.w_steer_rate, veh.steer_rate or 0.0
-        cp[C_MASS] = veh.mass
-        cp[C_TBLOCK], cp[C_TPERIOD] = cfg.block_length * cfg.dt, cfg.control_period
-        cp[C_W1], cp[C_W2], cp[C_W3] = cfg.w_force, cfg.w_steer, cfg.w_dist
-        cp[C_W4], cp[C_W5], cp[C_W6] = cfg.w_curv, cfg.w_speed, cfg.w_col
-        cp[C_W7] = cfg.w_comfort
-        cp[C_W8] = cfg.w_overspeed
-        cp[C_APREV] = cfg.approach_decel
-        # v_cap at the turn's entry C1, eq (17) with k_c = k(t = 0).
-        cp[C_VC1] = geo.entry_v_cap(rm.comfort_accel, rm.speed_limit)
-        # Its mirror at C2 (k_c = k(t = pi/2)), where road gamma's ramp starts.
-        cp[C_VC2] = geo.v_cap(geo.arc_curvature(geo.HALF_PI), geo.REGION_TURN,
-                              rm.comfort_accel, rm.speed_limit)
-        cp[C_EXITBLEND] = cfg.exit_cap_blend
-        cp[C_KBLEND] = cfg.curvature_blend
-        cp[C_KC1], cp[C_KC2] = geo.arc_curvature(0.0), geo.arc_curvature(geo.HALF_PI)
-        cp[C_EPS] = cfg.curvature_speed_eps
-        cp[C_P], cp[C_C], cp[C_D] = cfg.barrier_p, cfg.barrier_c, cfg.barrier_d
-        a_e = veh.max_decel if cfg.ego_max_decel is None else cfg.ego_max_decel
-        cp[C_TR], cp[C_AE], cp[C_AT] = cfg.reaction_time, a_e, cfg.target_max_decel
-        cp[C_DBC] = cfg.lateral_braking_space
-        cp[C_DIRECTIONAL] = 1.0 if cfg.braking_space == "directional" else 0.0
-        cp[C_SWITCH] = cfg.braking_switch_width
-        cp[C_BSMOOTH] = cfg.braking_corner_width
-        cp[C_TL], cp[C_TW], cp[C_EL] = (cfg.target_half_length, cfg.target_half_width,
-                                         cfg.ego_half_length)
-        cp[C_ALPHA], cp[C_VLIM] = rm.comfort_accel, rm.speed_limit
-        cp[C_STEER_CHANGE] = 1.0 if cfg.steer_cost == "change" else 0.0
-        cp[C_WFLOOR] = cfg.col_weight_floor
-        return cp
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) every kernel once, outside the control loop."""
@@ -248,11 +161,11 @@ class MPCPolicy(Policy):
             u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
             block_len=cfg.block_length, every=cfg.sample_every, t_means=means,
             t_heading=heading, t_speed=speed, t_pll=pll, t_pcc=pcc, col_w=self._col_w,
-            cost_params=self._cp, prev_delta=float(prev_delta),
+            cost_params=self.cost_params, prev_delta=float(prev_delta),
             prev_force=float(prev_force), states=self._states)
 
     def _objective(self, z: np.ndarray, args: MPCProblem, want_grad: bool
-                   ) -> tuple[float, np.ndarray, np.ndarray]:
+                   ) -> tuple[float, np.ndarray, CostTerms]:
         """J, dJ/dz (adjoint) and the terms (tests and tools)."""
         return objective(np.ascontiguousarray(z, dtype=np.float64), args, want_grad)
 
@@ -361,17 +274,17 @@ class MPCPolicy(Policy):
         return action
 
     def _record(self, status: str, iterations: int, elapsed: float, cost: float,
-                terms: np.ndarray, z: np.ndarray, fallback: bool, reason: str | None,
+                terms: CostTerms, z: np.ndarray, fallback: bool, reason: str | None,
                 result: SolveResult | None = None, problem: MPCProblem | None = None,
                 z0: np.ndarray | None = None) -> None:
         every = self.config.sample_every
         self.last_solve = LastSolve(
             status=status, iterations=int(iterations), solve_time_s=float(elapsed),
             cost=float(cost),
-            cost_terms={n: float(v) for n, v in zip(TERM_NAMES, terms[:4], strict=True)},
+            cost_terms={n: float(getattr(terms, n)) for n in COST_TERM_NAMES},
             predicted_trajectory=self._states[::every].copy(),
             plan=self._to_physical(z), fallback=fallback, fallback_reason=reason,
-            predicted_min_eta=float(terms[4]), solver=self.config.solver,
+            predicted_min_eta=float(terms.min_eta), solver=self.config.solver,
             converged=bool(result is not None and result.converged),
             evaluations=int(result.evaluations) if result is not None else 0,
             projected_gradient=(float(result.projected_gradient) if result is not None

@@ -20,7 +20,7 @@ import numpy as np
 
 from merge_agents.mpc.config import SOLVER_NAMES, BfgsSettings, MPCConfig, NewtonSettings
 from merge_agents.mpc.newton import CONVERGED, newton_solve, projected_gradient
-from merge_agents.mpc.objective import objective, objective_gn
+from merge_agents.mpc.objective import CostTerms, objective, objective_gn
 from merge_agents.mpc.problem import MPCProblem
 
 
@@ -138,9 +138,10 @@ def projected_bfgs(z0: np.ndarray, max_iter: int, gtol: float, ftol: float,
     return z, f, g, it, nfev, status
 
 
-def evaluate(z: np.ndarray, prob: MPCProblem) -> tuple[float, np.ndarray]:
-    """J(z) and its terms [eff, fol, per, col, min_eta]; fills ``prob.states``. (Through the
-    Newton kernel without its model: the default solver's only compiled entry point.)"""
+def evaluate(z: np.ndarray, prob: MPCProblem) -> tuple[float, CostTerms]:
+    """J(z) and its :class:`merge_agents.mpc.objective.CostTerms`; fills ``prob.states``.
+    (Through the Newton kernel without its model: the default solver's only compiled entry
+    point.)"""
     f, terms = objective_gn(np.ascontiguousarray(z, dtype=np.float64), prob, False,
                             np.empty(0), np.empty((0, 0)))
     return f, terms
