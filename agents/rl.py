@@ -4,6 +4,12 @@ A shipped model is ``NAME.zip`` (the SB3 archive) with ``NAME.normalize.json`` b
 running mean and variance of the observation the model was trained on (VecNormalize), applied
 here exactly as VecNormalize does, ``clip((obs - mean) / sqrt(var + eps), -clip, clip)``.
 A training run's ``RUN/best/model.zip`` with ``RUN/best/normalize.json`` loads the same way.
+
+RightTurn-v1's observation gained three fields after the target slots (issue 20: the applied
+actuator state and a friction estimate). A model trained on the earlier layout (the shipped
+``ppo``/``sac`` v1 agents, 62 entries) is fed that layout, the new fields dropped
+(:func:`merge_env.observation.legacy_observation`); any other size mismatch is a ValueError
+naming the change. Retraining on the new layout is the next issue's.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from merge_agents.base import Policy
+from merge_env.observation import legacy_observation
 
 ALGOS = ("ppo", "sac", "td3")
 RL_MODULES = ("torch", "stable_baselines3")  # what the [rl] extra provides for these agents
@@ -70,6 +77,7 @@ class RLPolicy(Policy):
         self.clip_obs = float(stats["clip_obs"])
         self.epsilon = float(stats["epsilon"])
         n_obs = model.observation_space.shape[0]
+        self.n_obs = n_obs  # the layout it was trained on (legacy_observation adapts newer ones)
         if self.mean.shape != (n_obs,) or self.var.shape != (n_obs,):
             raise ValueError(f"normalisation statistics have shape {self.mean.shape}, the model "
                              f"expects observations of shape ({n_obs},)")
@@ -95,6 +103,13 @@ class RLPolicy(Policy):
         obs = np.asarray(observation)
         for row in np.atleast_2d(obs):  # the base class's checks, before torch sees a NaN
             self.check_observation(row)
+        # A v1 agent trained before v1's observation gained the actuator and friction fields
+        # sees the layout it was trained on (the new fields dropped); other mismatches raise
+        # a ValueError naming the observation change.
+        try:
+            obs = legacy_observation(obs, self.n_obs)
+        except ValueError as exc:
+            raise ValueError(f"{self.name}: {exc}") from None
         action, _ = self.model.predict(self.normalize(obs), state=None,
                                        episode_start=episode_start,
                                        deterministic=deterministic)

@@ -32,7 +32,14 @@ from merge_agents.base import Policy
 from merge_env import geometry as geo
 from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams
-from merge_env.observation import EGO_INDEX, N_TARGET, ROUTE_INDEX, TARGET_INDEX, TARGETS_START
+from merge_env.observation import (
+    EGO_INDEX,
+    N_TARGET,
+    ROUTE_INDEX,
+    TARGET_INDEX,
+    TARGETS_START,
+    ObservationLayout,
+)
 from merge_env.road_map import RoadMap
 
 # Observation indices, from the layout's owner (merge_env.observation).
@@ -142,7 +149,7 @@ class RulePolicy(Policy):
 
     def _targets(self, obs: np.ndarray) -> list[tuple[float, float, float]]:
         out = []
-        n_slots = (obs.size - _T0) // N_TARGET
+        n_slots = ObservationLayout.from_size(obs.size).n_slots  # v1's tail follows the slots
         for k in range(n_slots):
             b = _T0 + N_TARGET * k
             if obs[b + _T_PRESENT] > 0.5:

@@ -199,23 +199,36 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """What the ego senses of the targets (docs/dynamics.md, "Options"). All off by default.
+    """What the ego senses of the targets and of the road (docs/dynamics.md, "Options"). All
+    off by default.
 
     Noise and dropouts act on the observation only, never on the simulator state; they are
-    drawn from the env's seeded generator."""
+    drawn from the env's seeded generator. ``mu_noise`` and ``mu_bias`` shape v1's friction
+    estimate ``mu_hat = mu (1 + mu_bias) + mu_noise n`` (n ~ N(0, 1) every step); v0's
+    observation has no mu_hat, so they are RightTurn-v1 options."""
 
     position_noise: float = 0.0  # [m] std of white Gaussian noise on each sensed x, y
     velocity_noise: float = 0.0  # [m/s] std of white Gaussian noise on each sensed vx, vy
     dropout: float = 0.0  # probability that a target in range is missed in a step
+    mu_noise: float = 0.0  # [-] std of white Gaussian noise on mu_hat (v1)
+    mu_bias: float = 0.0  # [-] relative bias of mu_hat: 0.2 reports mu 20 % high (v1)
 
     def __post_init__(self) -> None:
         _finite("position_noise", self.position_noise, 0.0, 10.0)
         _finite("velocity_noise", self.velocity_noise, 0.0, 10.0)
         _finite("dropout", self.dropout, 0.0, 1.0)
+        _finite("mu_noise", self.mu_noise, 0.0, 1.0)
+        _finite("mu_bias", self.mu_bias, -0.9, 1.0)
 
     @property
     def active(self) -> bool:
+        """True if the sensed targets differ from the simulator's (noise or dropouts)."""
         return self.position_noise > 0 or self.velocity_noise > 0 or self.dropout > 0
+
+    @property
+    def friction_active(self) -> bool:
+        """True if mu_hat differs from the episode's mu."""
+        return self.mu_noise > 0 or self.mu_bias != 0
 
 
 @dataclass(frozen=True)
@@ -405,8 +418,8 @@ def load_env_config(spec: str | Path | EnvConfig | dict | None, version: int = 0
         return EnvConfig() if version == 0 else EnvConfig(vehicle=base)
     if isinstance(spec, EnvConfig):
         if version != 0 and spec.vehicle == VehicleParams():
-            return dataclasses.replace(spec, vehicle=base)
-        return spec
+            spec = dataclasses.replace(spec, vehicle=base)
+        return _check_version_options(spec, version)
     if not isinstance(spec, dict):
         with open(spec, encoding="utf-8") as fh:
             spec = yaml.safe_load(fh) or {}
@@ -415,4 +428,15 @@ def load_env_config(spec: str | Path | EnvConfig | dict | None, version: int = 0
     vehicle = spec.get("vehicle")
     if isinstance(vehicle, dict) or "vehicle" not in spec:
         spec = {**spec, "vehicle": _merge(dataclasses.asdict(base), vehicle or {})}
-    return from_dict(EnvConfig, spec, "env_config")
+    return _check_version_options(from_dict(EnvConfig, spec, "env_config"), version)
+
+
+def _check_version_options(cfg: EnvConfig, version: int) -> EnvConfig:
+    """Options that only one version's observation carries: the friction estimate is v1's."""
+    if version == 0:
+        for name in ("mu_noise", "mu_bias"):
+            value = getattr(cfg.sensors, name)
+            _require(value == 0, f"env_config.sensors.{name}",
+                     "0 on RightTurn-v0 (only v1's observation has the friction estimate "
+                     "mu_hat)", value)
+    return cfg

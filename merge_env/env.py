@@ -37,9 +37,12 @@ from merge_env.dynamics import (
     vehicle_report,
 )
 from merge_env.observation import (
+    FORCE_FIELD_BOUND,
+    ObservationLayout,
     build_observation,
-    observation_bounds,
     observation_table,
+    observation_tail,
+    sense_friction,
     sense_targets,
 )
 from merge_env.reward import reward_terms, speed_target
@@ -72,9 +75,10 @@ class RightTurnEnv(gym.Env):
 
     * ``merge_env/RightTurn-v0``: the paper's model exactly (linear tyres without a friction
       limit, instantaneous actuators, the paper's input bounds). For reproduction.
-    * ``merge_env/RightTurn-v1``: the benchmark. The same geometry, traffic, observation and
-      metrics, with Fiala brush tyres (the paper's cornering stiffness at zero slip, friction
-      μ = 1, static axle loads, friction ellipse), braking on both axles (65 % front),
+    * ``merge_env/RightTurn-v1``: the benchmark. The same geometry, traffic and metrics, and
+      v0's observation plus the applied actuator state and a friction estimate, with Fiala
+      brush tyres (the paper's cornering stiffness at zero slip, friction μ = 1, static axle
+      loads, friction ellipse), braking on both axles (65 % front),
       driving on the front axle, and actuator limits: |δ_f| ≤ 0.6 rad, |δ̇_f| ≤ 0.6 rad/s and
       |Ḟ_l| ≤ 55.5 kN/s, applied every 0.005 s substep (docs/dynamics.md).
 
@@ -99,16 +103,25 @@ class RightTurnEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(float32)`` of size ``6 + 8 + 8 · n_target_slots`` (62 with the default 6 slots):
+    ``Box(float32)`` of size ``6 + 8 + 8 · n_target_slots`` on v0 (62 with the default 6
+    slots) and ``6 + 8 + 8 · n_target_slots + 3`` on v1 (65): v1 appends the applied actuator
+    state and a road-friction estimate after the target slots, v0 keeps the paper's
+    observation. Every index before the slots' end means the same in both. v1, with 6 slots
+    (v0 is the same without the last three rows):
 
     {observation_table}
 
     Target slots hold the targets inside the sensing radius (35 m), nearest first; empty slots
     are all zeros. Target velocity is the tracker's estimate of the target's mean velocity W′
-    (lane-aligned), heading the lane tangent. ``merge_env.decode_observation`` names the fields.
+    (lane-aligned), heading the lane tangent. ``actuator.force`` and ``actuator.steer`` (v1)
+    are the applied F_l and δ_f after the actuators' rate limits, as ``info["input"]`` reports
+    them (the command is not the state); ``friction.mu_hat`` is the episode's μ as the ego
+    estimates it. ``merge_env.decode_observation`` names the fields
+    (``merge_env.observation.ObservationLayout`` indexes them).
     Options (``EnvConfig.sensors``, default off): Gaussian noise on the sensed target position
     and velocity (the heading is then that of the noisy velocity) and random detection
-    dropouts; they change what the ego senses, never the simulator state.
+    dropouts; they change what the ego senses, never the simulator state. On v1,
+    ``mu_noise`` (std, per step) and ``mu_bias`` (relative) make μ̂ = μ (1 + bias) + noise.
 
     ## Rewards
 
@@ -159,7 +172,14 @@ class RightTurnEnv(gym.Env):
     * v0: initial release, the paper's model.
     * v1: saturating Fiala tyres with a friction ellipse and μ, braking on both axles,
       road-wheel steering ±0.6 rad at ≤ 0.6 rad/s, force rate limit; options for sensor noise,
-      dropouts and per-episode μ. Same observation layout, metrics and info keys.
+      dropouts and per-episode μ. Same metrics and info keys as v0.
+    * v1, observation change (issue 20): the observation gains ``actuator.force``,
+      ``actuator.steer`` (the applied actuator state) and ``friction.mu_hat`` (with the
+      ``sensors.mu_noise`` / ``mu_bias`` options, off by default) after the target slots, so
+      v1 observations grow by 3 entries (62 → 65 with 6 slots); the earlier entries are
+      unchanged. ``merge_env.observation.legacy_observation`` drops the new fields for a
+      consumer of the earlier layout (the v1 RL agents trained before the change). v0's
+      observation is unchanged.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -189,9 +209,21 @@ class RightTurnEnv(gym.Env):
         self.action_map = ActionMap.from_vehicle(veh)
         self._applied = np.zeros(2)  # actuator state: the applied [F_l, delta_f]
         self._option_rng = np.random.default_rng(0)  # replaced at every reset
+        self._mu_rng = np.random.default_rng(0)  # mu_hat's noise; replaced at every reset
         self._method = integrator_code(cfg.integrator)
         self._n_sub = cfg.substeps_per_step
-        self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
+        self.observation_layout = ObservationLayout(cfg.n_target_slots, version)
+        if self.observation_layout.tail_fields():  # v1 observes the applied force
+            for name in ("force_min", "force_max"):
+                value = getattr(veh, name)
+                if abs(value) > FORCE_FIELD_BOUND:
+                    raise ValueError(
+                        f"env_config.vehicle.{name} must be within ±{FORCE_FIELD_BOUND:g} N on "
+                        f"RightTurn-v{version} (the observation's actuator.force field), got "
+                        f"{value!r}")
+        self._obs_low, self._obs_high = self.observation_layout.bounds()
+        self._has_tail = bool(self.observation_layout.tail_fields())
+        self._no_tail = np.zeros(0)
         self._s_goal = geo.ARC_LENGTH + (cfg.x_goal - geo.C2[0])
         # v_cap at the turn's entry C1 (eq. 17 at k_c = k(t = 0)): the reward's preview target.
         self._v_cap_entry = float(geo.entry_v_cap(cfg.comfort_accel, cfg.speed_limit))
@@ -268,6 +300,8 @@ class RightTurnEnv(gym.Env):
         self._targets = self._initial_targets()
         if self.config.sensors.active or self.config.mu_range is not None:
             self._option_rng = self._spawn_option_rng()
+        if self.config.sensors.mu_noise > 0:
+            self._mu_rng = self._spawn_option_rng()  # the next child: a stream of its own
         self._params = self._base_params.copy()
         self._params[P_MU] = self._episode_mu()
         self._applied = np.zeros(2)
@@ -346,10 +380,11 @@ class RightTurnEnv(gym.Env):
     # ------------------------------------------------------------------ internals
 
     def _spawn_option_rng(self) -> np.random.Generator:
-        """The options' generator (sensor noise, dropouts, drawn mu): a child of the seed of
-        ``self.np_random``, so it is fixed by ``reset(seed=...)`` but does not consume the
-        traffic's stream. Switching an option on therefore leaves the traffic of a seed as it
-        is (paired comparisons with and without noise)."""
+        """The options' generator (sensor noise, dropouts, drawn mu; a second one for mu_hat's
+        noise): a child of the seed of ``self.np_random``, so it is fixed by
+        ``reset(seed=...)`` but does not consume the traffic's stream. Switching an option on
+        therefore leaves the traffic of a seed as it is (paired comparisons with and without
+        noise), and mu_hat's noise leaves the target noise of a seed as it is."""
         seed_seq = getattr(self.np_random.bit_generator, "seed_seq", None)
         if seed_seq is None:  # a generator set by hand: fall back to one draw from it
             return np.random.default_rng(int(self.np_random.integers(2**63)))
@@ -369,9 +404,13 @@ class RightTurnEnv(gym.Env):
         targets = self._targets
         if cfg.sensors.active and targets.shape[0]:
             targets = sense_targets(targets, cfg.sensors, self._option_rng)
+        tail = self._no_tail
+        if self._has_tail:  # v1: the applied actuator state and the friction estimate
+            mu_hat = sense_friction(float(self._params[P_MU]), cfg.sensors, self._mu_rng)
+            tail = observation_tail(self.version, self._applied, mu_hat)
         return build_observation(self._ego, targets, cfg.n_target_slots,
                                  cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
-                                 route)
+                                 route, tail)
 
     def _metrics(self) -> dict[str, Any]:
         ego, cfg = self._ego, self.config
@@ -453,7 +492,7 @@ class RightTurnEnv(gym.Env):
 if RightTurnEnv.__doc__:
     RightTurnEnv.__doc__ = (
         RightTurnEnv.__doc__
-        .replace("{observation_table}", observation_table(6).replace("\n", "\n    "))
+        .replace("{observation_table}", observation_table(6, 1).replace("\n", "\n    "))
         .replace("{action_table_v0}",
                  ActionMap.from_vehicle(default_vehicle(0)).table().replace("\n", "\n    "))
         .replace("{action_table_v1}",

@@ -1,15 +1,21 @@
 """The flat observation: its layout, bounds, compiled builder and a decoder to named fields.
 
-One ``float32`` vector of ``6 + 8 + 8 * n_slots`` entries (see :data:`EGO_FIELDS`,
-:data:`ROUTE_FIELDS`, :data:`TARGET_FIELDS` and RightTurnEnv's docstring). It carries everything
-the MPC needs: the ego's full state, and for every sensed target its position, velocity and
-heading. Values are clipped into the documented bounds.
+One ``float32`` vector (see RightTurnEnv's docstring): the ego's state (:data:`EGO_FIELDS`),
+its route features (:data:`ROUTE_FIELDS`) and ``n_slots`` target slots (:data:`TARGET_FIELDS`),
+``6 + 8 + 8 * n_slots`` entries. It carries everything the MPC needs: the ego's full state, and
+for every sensed target its position, velocity and heading. RightTurn-v1 appends the groups of
+:data:`TAIL_GROUPS` (the applied actuator state and a road-friction estimate, SPEC §9: with
+rate limits the command is not the state, and on v1 friction limits the car), 3 entries more;
+v0 keeps the paper's layout. Everything before the tail is the same in both versions, so an
+index into the ego, route or target fields means the same on v0 and v1. Values are clipped
+into the documented bounds. :class:`ObservationLayout` is the layout of one version and slot
+count.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numba as nb
@@ -51,7 +57,27 @@ TARGET_FIELDS = (
     ("vy", "m/s", -50.0, 50.0),
     ("heading", "rad", -math.pi, math.pi),
 )
+# RightTurn-v1's tail, after the target slots. The actuator state is what the env's
+# ``info["input"]`` reports (merge_env.dynamics.integrate_actuated: the command moved within
+# the rate limits); its bounds hold any valid car (VehicleParams: steer_max < pi/2; the env
+# checks the force bounds against FORCE_FIELD_BOUND).
+FORCE_FIELD_BOUND = 50000.0  # [N] |F_l| the "actuator.force" field covers (v1's car: 11 kN)
+ACTUATOR_FIELDS = (
+    ("force", "N", -FORCE_FIELD_BOUND, FORCE_FIELD_BOUND),  # applied F_l per tyre-equivalent
+    ("steer", "rad", -0.5 * math.pi, 0.5 * math.pi),  # applied road-wheel angle delta_f
+)
+# mu_hat: the episode's friction coefficient as the ego estimates it (exact unless
+# SensorConfig's mu_noise / mu_bias are set); the config allows mu in [0.05, 2].
+FRICTION_FIELDS = (("mu_hat", "-", 0.0, 3.0),)
+# Field groups after the target slots, per env version: (prefix, fields).
+TAIL_GROUPS: dict[int, tuple[tuple[str, tuple], ...]] = {
+    0: (),
+    1: (("actuator", ACTUATOR_FIELDS), ("friction", FRICTION_FIELDS)),
+}
 N_EGO, N_ROUTE, N_TARGET = len(EGO_FIELDS), len(ROUTE_FIELDS), len(TARGET_FIELDS)
+N_TAIL = {v: sum(len(f) for _, f in groups) for v, groups in TAIL_GROUPS.items()}
+# ObservationLayout.from_size tells the versions apart by the tail's length modulo a slot.
+assert len({n % N_TARGET for n in N_TAIL.values()}) == len(N_TAIL)
 # Named indices, the one owner of the layout: EGO_INDEX["v_l"] and ROUTE_INDEX["dist_to_c1"]
 # index the observation; TARGET_INDEX["x"] is the offset inside a target slot, and slot k
 # starts at TARGETS_START + N_TARGET * k.
@@ -62,43 +88,149 @@ TARGETS_START = N_EGO + N_ROUTE
 CURVATURE_LOOKAHEAD = 5.0  # [m] along the route, for "curvature_ahead"
 
 
-def field_name(index: int) -> str:
-    """``ego.v_l``, ``route.dist_to_c1`` or ``target[k].x`` for an observation index."""
+@dataclass(frozen=True)
+class ObservationLayout:
+    """The observation of RightTurn-v``version`` with ``n_slots`` target slots."""
+
+    n_slots: int = 6
+    version: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_slots, bool) or not isinstance(self.n_slots, int) \
+                or self.n_slots < 0:
+            raise ValueError(f"n_slots must be an integer >= 0, got {self.n_slots!r}")
+        if self.version not in TAIL_GROUPS:
+            raise ValueError(f"version must be one of {sorted(TAIL_GROUPS)}, "
+                             f"got {self.version!r}")
+
+    @classmethod
+    def from_size(cls, size: int) -> ObservationLayout:
+        """The layout of an observation of ``size`` entries (the versions' tails differ in
+        length modulo a target slot, so the size decides)."""
+        n_slots, rem = divmod(size - TARGETS_START, N_TARGET)
+        for version, n_tail in N_TAIL.items():
+            if n_slots >= 0 and rem == n_tail % N_TARGET and size >= TARGETS_START + n_tail:
+                return cls((size - TARGETS_START - n_tail) // N_TARGET, version)
+        sizes = ", ".join(f"v{v}: {TARGETS_START + n} + {N_TARGET} k" for v, n in N_TAIL.items())
+        raise ValueError(f"observation of size {size} matches no layout ({sizes})")
+
+    @property
+    def tail_start(self) -> int:
+        """Index of the first field after the target slots."""
+        return TARGETS_START + N_TARGET * self.n_slots
+
+    @property
+    def size(self) -> int:
+        return self.tail_start + N_TAIL[self.version]
+
+    @property
+    def base_size(self) -> int:
+        """Entries before the tail: v0's layout, and v1's before it gained the tail."""
+        return self.tail_start
+
+    def tail_fields(self) -> list[tuple[str, str, float, float]]:
+        """The tail's fields as (``group.name``, unit, low, high), in order."""
+        return [(f"{prefix}.{f[0]}", *f[1:]) for prefix, fields in TAIL_GROUPS[self.version]
+                for f in fields]
+
+    def index(self, name: str) -> int:
+        """Index of a tail field, e.g. ``layout.index("friction.mu_hat")``."""
+        names = [f[0] for f in self.tail_fields()]
+        if name not in names:
+            raise ValueError(f"the v{self.version} observation has no field {name!r} after the "
+                             f"target slots (it has {names})")
+        return self.tail_start + names.index(name)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        fields = EGO_FIELDS + ROUTE_FIELDS + TARGET_FIELDS * self.n_slots + tuple(
+            self.tail_fields())
+        low = np.array([f[2] for f in fields], dtype=np.float32)
+        high = np.array([f[3] for f in fields], dtype=np.float32)
+        return low, high
+
+    def field_name(self, index: int) -> str:
+        """``ego.v_l``, ``route.dist_to_c1``, ``target[k].x`` or ``actuator.steer``."""
+        if not 0 <= index < self.size:
+            raise ValueError(f"index must be in [0, {self.size}), got {index}")
+        if index < N_EGO:
+            return f"ego.{EGO_FIELDS[index][0]}"
+        if index < TARGETS_START:
+            return f"route.{ROUTE_FIELDS[index - N_EGO][0]}"
+        if index >= self.tail_start:
+            return self.tail_fields()[index - self.tail_start][0]
+        k, j = divmod(index - TARGETS_START, N_TARGET)
+        return f"target[{k}].{TARGET_FIELDS[j][0]}"
+
+
+def field_name(index: int, layout: ObservationLayout | None = None) -> str:
+    """``ego.v_l``, ``route.dist_to_c1``, ``target[k].x`` (or, with a v1 ``layout``, a tail
+    field such as ``friction.mu_hat``) for an observation index. Without a layout, indices past
+    the route name target slots (v0's layout with as many slots as needed)."""
     if not 0 <= index:
         raise ValueError(f"index must be >= 0, got {index}")
-    if index < N_EGO:
-        return f"ego.{EGO_FIELDS[index][0]}"
-    if index < TARGETS_START:
-        return f"route.{ROUTE_FIELDS[index - N_EGO][0]}"
-    k, j = divmod(index - TARGETS_START, N_TARGET)
-    return f"target[{k}].{TARGET_FIELDS[j][0]}"
+    if layout is None:
+        layout = ObservationLayout(max(0, index - TARGETS_START) // N_TARGET + 1, 0)
+    return layout.field_name(index)
 
 
 def non_finite_fields(obs: np.ndarray) -> list[str]:
     """Names of the observation's NaN/inf entries (empty if it is all finite)."""
-    bad = np.flatnonzero(~np.isfinite(np.asarray(obs, dtype=np.float64).reshape(-1)))
-    return [field_name(int(i)) for i in bad]
+    flat = np.asarray(obs, dtype=np.float64).reshape(-1)
+    bad = np.flatnonzero(~np.isfinite(flat))
+    if bad.size == 0:
+        return []
+    try:
+        layout: ObservationLayout | None = ObservationLayout.from_size(flat.size)
+    except ValueError:
+        layout = None  # not an env's observation: name the entries by v0's layout
+    return [field_name(int(i), layout) for i in bad]
 
 
-def observation_size(n_slots: int) -> int:
-    return N_EGO + N_ROUTE + N_TARGET * n_slots
+def observation_size(n_slots: int, version: int = 0) -> int:
+    return ObservationLayout(n_slots, version).size
 
 
-def observation_bounds(n_slots: int) -> tuple[np.ndarray, np.ndarray]:
-    fields = EGO_FIELDS + ROUTE_FIELDS + TARGET_FIELDS * n_slots
-    low = np.array([f[2] for f in fields], dtype=np.float32)
-    high = np.array([f[3] for f in fields], dtype=np.float32)
-    return low, high
+def observation_bounds(n_slots: int, version: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    return ObservationLayout(n_slots, version).bounds()
+
+
+def legacy_observation(obs: np.ndarray, n_obs: int) -> np.ndarray:
+    """``obs`` (one observation or a batch, the last axis the fields) as a consumer built for
+    ``n_obs`` entries reads it: unchanged if the sizes match; a v1 observation without its tail
+    (the actuator and friction fields) if ``n_obs`` is the layout before v1 gained them, as
+    the v1 RL agents trained before issue 20 expect. Anything else is a ValueError naming the
+    change."""
+    obs = np.asarray(obs)
+    size = obs.shape[-1]
+    if size == n_obs:
+        return obs
+    layout = ObservationLayout.from_size(size)
+    if layout.version >= 1 and n_obs == layout.base_size:
+        return obs[..., :n_obs]
+    v1_tail = ", ".join(f[0] for f in ObservationLayout(0, 1).tail_fields())
+    raise ValueError(
+        f"observation of {size} entries (RightTurn-v{layout.version}, {layout.n_slots} target "
+        f"slots) does not fit a consumer of {n_obs} entries: RightTurn-v1's observation gained "
+        f"{N_TAIL[1]} fields after the target slots ({v1_tail}; "
+        f"v1 is {TARGETS_START + N_TAIL[1]} + {N_TARGET} k entries, v0 {TARGETS_START} + "
+        f"{N_TARGET} k); only a consumer of the layout before them ({layout.base_size}) is "
+        "adapted")
 
 
 @nb.njit(cache=True)
 def build_observation(
     ego: np.ndarray, targets: np.ndarray, n_slots: int, sensing_radius: float, s_goal: float,
     low: np.ndarray, high: np.ndarray, route: tuple[float, float, float, float, float, int],
+    tail: np.ndarray,
 ) -> np.ndarray:
     """The observation vector; ``route`` is ``geometry.route_features`` of the ego position,
-    which the env has already computed for its metrics (not recomputed on the hot path)."""
-    out = np.zeros(N_EGO + N_ROUTE + N_TARGET * n_slots, dtype=np.float32)
+    which the env has already computed for its metrics (not recomputed on the hot path);
+    ``tail`` the values of the version's tail fields, in :meth:`ObservationLayout.tail_fields`
+    order (empty on v0)."""
+    tail_start = N_EGO + N_ROUTE + N_TARGET * n_slots
+    out = np.zeros(tail_start + tail.shape[0], dtype=np.float32)
+    for i in range(tail.shape[0]):
+        out[tail_start + i] = tail[i]
     ex, ey = ego[3], ego[4]
     theta = wrap_angle(ego[5])
     out[0], out[1], out[2], out[3], out[4], out[5] = ego[0], ego[1], ego[2], ex, ey, theta
@@ -163,6 +295,27 @@ def sense_targets(targets: np.ndarray, sensors: SensorConfig, rng: np.random.Gen
     return out
 
 
+def sense_friction(mu: float, sensors: SensorConfig, rng: np.random.Generator | None
+                   ) -> float:
+    """The road-friction estimate mu_hat the ego reports (v1's ``friction.mu_hat``):
+    ``mu (1 + mu_bias) + mu_noise n``, n ~ N(0, 1) drawn from ``rng`` every observation (white
+    noise around a constant relative bias). Exactly ``mu`` with both options off (the
+    default); ``rng`` is only drawn from (and may be None) when ``mu_noise`` > 0."""
+    mu_hat = mu * (1.0 + sensors.mu_bias)
+    if sensors.mu_noise > 0.0:
+        mu_hat += sensors.mu_noise * float(rng.standard_normal())
+    return mu_hat
+
+
+def observation_tail(version: int, applied: np.ndarray, mu_hat: float) -> np.ndarray:
+    """The values of RightTurn-v``version``'s tail fields in layout order (empty on v0):
+    ``applied`` the actuator state [F_l, delta_f], ``mu_hat`` the friction estimate."""
+    values = {"actuator.force": applied[0], "actuator.steer": applied[1],
+              "friction.mu_hat": mu_hat}
+    return np.array([values[f[0]] for f in ObservationLayout(0, version).tail_fields()],
+                    dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class DecodedObservation:
     """Named view of one observation vector."""
@@ -170,34 +323,65 @@ class DecodedObservation:
     ego: dict[str, float]
     route: dict[str, float]
     targets: list[dict[str, float]]  # only the present slots, nearest first
+    # v1's tail (empty on v0): {"force", "steer"} applied actuator state, {"mu_hat"}.
+    actuator: dict[str, float] = field(default_factory=dict)
+    friction: dict[str, float] = field(default_factory=dict)
+    version: int = 0  # the layout's env version
 
     @property
     def ego_state(self) -> np.ndarray:
         """[v_l, v_c, omega, x, y, theta] as the dynamics functions take it."""
         return np.array([self.ego[f[0]] for f in EGO_FIELDS], dtype=np.float64)
 
+    @property
+    def applied_input(self) -> np.ndarray | None:
+        """[F_l, delta_f] applied (the env's ``info["input"]``) if observed (v1), else None."""
+        if not self.actuator:
+            return None
+        return np.array([self.actuator["force"], self.actuator["steer"]], dtype=np.float64)
 
-def decode_observation(obs: np.ndarray, n_slots: int | None = None) -> DecodedObservation:
-    """Turn an observation vector back into named fields."""
+    @property
+    def mu_hat(self) -> float | None:
+        """The road-friction estimate if observed (v1), else None."""
+        return self.friction.get("mu_hat")
+
+
+def decode_observation(obs: np.ndarray, n_slots: int | None = None,
+                       version: int | None = None) -> DecodedObservation:
+    """Turn an observation vector back into named fields. The layout follows from the size;
+    ``n_slots`` and ``version``, if given, must match it."""
     obs = np.asarray(obs, dtype=np.float64).reshape(-1)
-    if n_slots is None:
-        n_slots, rem = divmod(obs.size - N_EGO - N_ROUTE, N_TARGET)
-        if rem or n_slots < 0:
-            raise ValueError(f"observation of size {obs.size} does not match any slot count")
-    elif obs.size != observation_size(n_slots):
-        raise ValueError(
-            f"observation size {obs.size} != {observation_size(n_slots)} for {n_slots} slots")
+    try:
+        layout = ObservationLayout.from_size(obs.size)
+    except ValueError:
+        layout = None
+    if layout is None or (n_slots is not None and layout.n_slots != n_slots) or (
+            version is not None and layout.version != version):
+        want = [f"{observation_size(n_slots, v)} (v{v})" for v in TAIL_GROUPS
+                if version in (None, v)] if n_slots is not None else []
+        raise ValueError(f"observation size {obs.size} does not match "
+                         + (f"{n_slots} slots: expected {' or '.join(want)}" if want
+                            else "any layout"))
     ego = {f[0]: float(obs[i]) for i, f in enumerate(EGO_FIELDS)}
     route = {f[0]: float(obs[N_EGO + i]) for i, f in enumerate(ROUTE_FIELDS)}
     targets = []
-    for k in range(n_slots):
+    for k in range(layout.n_slots):
         base = N_EGO + N_ROUTE + N_TARGET * k
         if obs[base] > 0.5:
             targets.append({f[0]: float(obs[base + i]) for i, f in enumerate(TARGET_FIELDS)})
-    return DecodedObservation(ego=ego, route=route, targets=targets)
+    tail: dict[str, dict[str, float]] = {}
+    i = layout.tail_start
+    for prefix, fields in TAIL_GROUPS[layout.version]:
+        tail[prefix] = {}
+        for f in fields:
+            tail[prefix][f[0]] = float(obs[i])
+            i += 1
+    return DecodedObservation(ego=ego, route=route, targets=targets,
+                              actuator=tail.get("actuator", {}),
+                              friction=tail.get("friction", {}), version=layout.version)
 
 
-def observation_table(n_slots: int) -> str:
+def observation_table(n_slots: int, version: int = 0) -> str:
     """Markdown table of the layout (used by the docs and the README)."""
     rows = ["| index | name | unit | range |", "|---|---|---|---|"]
     i = 0
@@ -209,5 +393,10 @@ def observation_table(n_slots: int) -> str:
         rows.append(
             f"| {i}+8k | target[k].{name} | {unit} | [{lo:g}, {hi:g}] |")
         i += 1
-    rows.append(f"(k = 0 … {n_slots - 1}, nearest first)")
+    layout = ObservationLayout(n_slots, version)
+    for j, (name, unit, lo, hi) in enumerate(layout.tail_fields()):
+        rows.append(f"| {layout.tail_start + j} | {name} | {unit} | [{lo:g}, {hi:g}] |")
+    rows.append(f"(k = 0 … {n_slots - 1}, nearest first"
+                + (f"; the v{version} fields after the slots start at 14 + 8 · n_target_slots)"
+                   if layout.tail_fields() else ")"))
     return "\n".join(rows)

@@ -15,14 +15,23 @@ from gymnasium.vector import AsyncVectorEnv, SyncVectorEnv
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import merge_env
+from merge_env import geometry as geo
 from merge_env.actions import ActionMap
-from merge_env.config import EnvConfig, load_env_config
+from merge_env.config import EnvConfig, SensorConfig, load_env_config
 from merge_env.dynamics import VehicleParams, accelerations, v1_vehicle
+from merge_env.observation import (
+    ObservationLayout,
+    build_observation,
+    legacy_observation,
+    non_finite_fields,
+    observation_bounds,
+)
 from merge_env.registration import ENV_IDS, RIGHT_TURN_V0, RIGHT_TURN_V1
 from merge_env.traffic import N_TARGET_COLS, T_HEADING, T_VMEAN, T_X, T_Y
 
 ALL_OPTIONS = {
-    "sensors": {"position_noise": 0.5, "velocity_noise": 0.3, "dropout": 0.2},
+    "sensors": {"position_noise": 0.5, "velocity_noise": 0.3, "dropout": 0.2, "mu_noise": 0.05,
+                "mu_bias": -0.1},
     "mu_range": [0.4, 1.0],
     "vehicle": {"cg_height": 0.55},
 }
@@ -62,7 +71,10 @@ def test_both_ids_are_registered_and_v1_is_the_honest_car():
     v1 = gym.make(RIGHT_TURN_V1).unwrapped
     assert v0.config == EnvConfig() and v0.config.vehicle == VehicleParams()
     assert v1.config.vehicle == V1 and v1.version == 1
-    assert v1.observation_space == v0.observation_space
+    # v1's observation is v0's plus the actuator state and mu_hat after the slots (issue 20).
+    assert v0.observation_space.shape == (62,) and v1.observation_space.shape == (65,)
+    np.testing.assert_array_equal(v1.observation_space.low[:62], v0.observation_space.low)
+    np.testing.assert_array_equal(v1.observation_space.high[:62], v0.observation_space.high)
     assert v1.action_space == v0.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
     doc = merge_env.RightTurnEnv.__doc__
     assert "{action_table" not in doc and MAP1.table().splitlines()[2] in doc
@@ -84,11 +96,29 @@ def test_v1_config_mappings_override_fields_of_the_v1_car():
     ({"vehicle": {"steer_rate": -1.0}}, "env_config.vehicle.steer_rate"),
     ({"vehicle": {"mu": 5.0}}, "env_config.vehicle.mu"),
     ({"vehicle": {"brake_balance": 1.2}}, "env_config.vehicle.brake_balance"),
+    ({"sensors": {"mu_noise": -0.1}}, "env_config.sensors.mu_noise"),
+    ({"sensors": {"mu_noise": 2.0}}, "env_config.sensors.mu_noise"),
+    ({"sensors": {"mu_bias": -1.0}}, "env_config.sensors.mu_bias"),
+    ({"sensors": {"mu_bias": "high"}}, "env_config.sensors.mu_bias"),
 ])
 def test_bad_v1_options_name_their_field(change, field):
     with pytest.raises(ValueError) as exc:
         load_env_config(change, version=1)
     assert field in str(exc.value)
+
+
+@pytest.mark.parametrize("name", ["mu_noise", "mu_bias"])
+def test_v0_rejects_the_friction_estimate_options(name):
+    """v0 keeps the paper's observation: it has no mu_hat to make noisy."""
+    with pytest.raises(ValueError, match=f"env_config.sensors.{name} must be 0 on RightTurn-v0"):
+        gym.make(RIGHT_TURN_V0, env_config={"sensors": {name: 0.1}})
+    with pytest.raises(ValueError, match=f"env_config.sensors.{name}"):
+        load_env_config(EnvConfig(sensors=SensorConfig(**{name: 0.1})), version=0)
+
+
+def test_v1_rejects_a_force_bound_its_observation_cannot_hold():
+    with pytest.raises(ValueError, match=r"env_config.vehicle.force_min must be within ±50000 N"):
+        gym.make(RIGHT_TURN_V1, env_config={"vehicle": {"force_min": -60000.0}})
 
 
 def test_bad_scenario_mu_names_its_field():
@@ -183,8 +213,9 @@ def test_options_change_what_is_sensed_not_the_simulator():
                                       noisy.unwrapped.target_states)
         np.testing.assert_array_equal(plain.unwrapped.ego_state, noisy.unwrapped.ego_state)
         np.testing.assert_array_equal(o1[:14], o2[:14])  # the ego's own state is not noisy
-        present[0] += int(o1[14::8].sum())
-        present[1] += int(o2[14::8].sum())
+        np.testing.assert_array_equal(o1[62:64], o2[62:64])  # nor its actuators
+        present[0] += int(o1[14:62:8].sum())
+        present[1] += int(o2[14:62:8].sum())
         if o1[14] and o2[14]:
             diffs.append(o2[17:19] - o1[17:19])
     assert present[1] < present[0]  # dropouts
@@ -323,3 +354,135 @@ def test_evaluation_records_its_env_id_and_gives_policies_the_worlds_car(env_id)
     runner = EpisodeRunner("rule", "paper-1-empty", env_id=env_id)
     assert runner.policy.vehicle == runner.env.unwrapped.config.vehicle
     runner.close()
+
+
+# --------------------------------------------------------------------------- observation (issue 20)
+
+LAYOUT1 = ObservationLayout(6, 1)
+I_FORCE, I_STEER, I_MU = (LAYOUT1.index(n) for n in
+                          ("actuator.force", "actuator.steer", "friction.mu_hat"))
+
+
+def test_v1_observation_carries_the_applied_actuator_state_not_the_command():
+    env = gym.make(RIGHT_TURN_V1, scenario="paper-1")
+    obs, info = env.reset(seed=0)
+    assert (I_FORCE, I_STEER, I_MU) == (62, 63, 64)
+    assert obs[I_FORCE] == obs[I_STEER] == 0.0 and info["input"].tolist() == [0.0, 0.0]
+    command = np.array([-1.0, 1.0], dtype=np.float32)  # full brake, full lock: rate-limited
+    lagging = 0
+    for _ in range(12):
+        obs, _, _, _, info = env.step(command)
+        np.testing.assert_allclose(obs[[I_FORCE, I_STEER]], info["input"], rtol=1e-6)
+        dec = merge_env.decode_observation(obs)
+        np.testing.assert_allclose(dec.applied_input, info["input"], rtol=1e-6)
+        lagging += int(abs(info["input"][1]) < V1.steer_max - 1e-9)
+    # 0.6 rad at 0.6 rad/s takes 1 s: the observed steer is the lagging state for 9 steps.
+    assert lagging == 9 and obs[I_STEER] == pytest.approx(V1.steer_max)
+    assert obs[I_FORCE] == pytest.approx(V1.force_min)
+
+
+@pytest.mark.parametrize(("scenario", "config", "mu"), [
+    ("paper-1", None, 1.0), ("random-wet", None, 0.5), ("random", {"mu_range": [0.3, 0.9]}, None),
+])
+def test_mu_hat_is_the_episodes_mu_with_the_options_off(scenario, config, mu):
+    env = gym.make(RIGHT_TURN_V1, scenario=scenario, env_config=config)
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        assert obs[I_MU] == np.float32(info["mu"])
+        if mu is not None:
+            assert info["mu"] == mu
+        obs, _, _, _, info = env.step(np.zeros(2))
+        assert merge_env.decode_observation(obs).mu_hat == float(np.float32(info["mu"]))
+
+
+def test_mu_hat_bias_and_noise_follow_the_options_from_the_seed():
+    plain = gym.make(RIGHT_TURN_V1, scenario="random-wet")
+    biased = gym.make(RIGHT_TURN_V1, scenario="random-wet",
+                      env_config={"sensors": {"mu_bias": 0.2}})
+    noisy = gym.make(RIGHT_TURN_V1, scenario="random-wet",
+                     env_config={"sensors": {"mu_noise": 0.05, "mu_bias": 0.2}})
+    runs = {}
+    for name, env in (("plain", plain), ("biased", biased), ("noisy", noisy)):
+        obs, _ = env.reset(seed=4)
+        seq, states = [obs], []
+        for _ in range(150):
+            obs, _, term, trunc, _ = env.step(_keeper(obs, np.zeros(2)))
+            seq.append(obs)
+            states.append(env.unwrapped.target_states)
+            assert not (term or trunc)
+        runs[name] = (np.array(seq), np.array(states))
+    assert np.all(runs["plain"][0][:, I_MU] == np.float32(0.5))
+    assert np.all(runs["biased"][0][:, I_MU] == np.float32(0.6))  # 0.5 reported 20 % high
+    mu_hat = runs["noisy"][0][:, I_MU].astype(np.float64)
+    assert mu_hat.mean() == pytest.approx(0.6, abs=0.02)
+    assert mu_hat.std() == pytest.approx(0.05, rel=0.2) and len(set(mu_hat)) == len(mu_hat)
+    # Only mu_hat changes: the simulator and every other field of the observation are the same.
+    for name in ("biased", "noisy"):
+        np.testing.assert_array_equal(runs[name][1], runs["plain"][1])
+        np.testing.assert_array_equal(runs[name][0][:, :I_MU], runs["plain"][0][:, :I_MU])
+    # The noise is fixed by the seed.
+    obs, _ = noisy.reset(seed=4)
+    replay = [obs[I_MU]]
+    for _ in range(150):
+        obs = noisy.step(_keeper(obs, np.zeros(2)))[0]
+        replay.append(obs[I_MU])
+    np.testing.assert_array_equal(replay, runs["noisy"][0][:, I_MU])
+    assert noisy.reset(seed=5)[0][I_MU] != replay[0]
+
+
+def test_mu_hat_noise_leaves_the_target_sensor_noise_of_a_seed_alone():
+    sensors = {"position_noise": 0.5, "dropout": 0.2}
+    base = gym.make(RIGHT_TURN_V1, scenario="random", env_config={"sensors": sensors})
+    more = gym.make(RIGHT_TURN_V1, scenario="random",
+                    env_config={"sensors": {**sensors, "mu_noise": 0.1}})
+    o1, _ = base.reset(seed=2)
+    o2, _ = more.reset(seed=2)
+    for _ in range(30):
+        np.testing.assert_array_equal(o1[:I_MU], o2[:I_MU])
+        o1, *_ = base.step(np.zeros(2))
+        o2, *_ = more.step(np.zeros(2))
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("scenario", ["paper-1", "random"])
+def test_observation_before_the_tail_is_the_papers_layout(env_id, scenario):
+    """v0's observation is the paper's layout (no tail); v1's first 62 entries are the same
+    builder's output for v1's state, so every earlier index keeps its meaning."""
+    env = gym.make(env_id, scenario=scenario)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=1)
+    low, high = observation_bounds(6, 0)
+    for _ in range(25):
+        obs, *_ = env.step(np.array([0.2, 0.1]))
+        route = geo.route_features(u.ego_state[3], u.ego_state[4])
+        paper = build_observation(u.ego_state, u.target_states, 6, 35.0, u._s_goal, low, high,
+                                  route, np.zeros(0))
+        np.testing.assert_array_equal(obs[:62], paper)
+    assert obs.size == (62 if u.version == 0 else 65)
+    dec = merge_env.decode_observation(obs)
+    assert dec.version == u.version
+    assert (dec.applied_input is None and dec.mu_hat is None) == (u.version == 0)
+
+
+def test_layout_names_sizes_and_the_legacy_adapter():
+    v0, v1 = ObservationLayout(6, 0), ObservationLayout(6, 1)
+    assert (v0.size, v1.size, v1.tail_start) == (62, 65, 62)
+    assert ObservationLayout.from_size(62) == v0 and ObservationLayout.from_size(65) == v1
+    assert ObservationLayout.from_size(14 + 8 * 3 + 3) == ObservationLayout(3, 1)
+    with pytest.raises(ValueError, match="observation of size 63 matches no layout"):
+        ObservationLayout.from_size(63)
+    assert [v1.field_name(i) for i in (0, 61, 62, 63, 64)] == [
+        "ego.v_l", "target[5].heading", "actuator.force", "actuator.steer", "friction.mu_hat"]
+    obs = np.zeros(65, dtype=np.float32)
+    obs[[4, 64]] = np.nan
+    assert non_finite_fields(obs) == ["ego.y", "friction.mu_hat"]
+    with pytest.raises(ValueError, match=r"size 63 does not match 6 slots: expected 62 \(v0\) or 65 \(v1\)"):
+        merge_env.decode_observation(obs[:63], 6)
+    batch = np.arange(2 * 65, dtype=np.float32).reshape(2, 65)
+    np.testing.assert_array_equal(legacy_observation(batch, 62), batch[:, :62])
+    assert legacy_observation(batch, 65) is batch
+    with pytest.raises(ValueError, match="RightTurn-v1's observation gained 3 fields"):
+        legacy_observation(batch, 70)
+    with pytest.raises(ValueError, match="gained 3 fields"):
+        legacy_observation(np.zeros(62), 65)  # a v0 observation for a new v1 consumer
+    assert "friction.mu_hat" in merge_env.RightTurnEnv.__doc__

@@ -23,13 +23,19 @@ GOOD = {"env": "merge_env/RightTurn-v1", "scenario": "random", "episodes": 2, "s
 def test_shipped_conditions_file_is_valid() -> None:
     spec = load_conditions("default")
     names = [c.name for c in spec.conditions]
-    assert names == ["nominal", "wet", "sensor-noise", "dense", "aggressive-idm", "unseen-gaps"]
+    assert names == ["nominal", "wet", "sensor-noise", "dense", "aggressive-idm", "unseen-gaps",
+                     "nonreactive"]
     by = {c.name: c for c in spec.conditions}
     assert by["wet"].scenario.mu == 0.5
     assert by["sensor-noise"].env_config["sensors"]["position_noise"] > 0
     assert by["dense"].scenario.random_traffic.gap[1] < by["nominal"].scenario.random_traffic.gap[1]
     assert by["aggressive-idm"].scenario.traffic.idm.headway < 1.2
     assert by["unseen-gaps"].scenario.random_traffic.gap != (12.0, 70.0)
+    # nonreactive: the random stream with the paper's targets (nobody yields), nothing else.
+    nonreactive, nominal = by["nonreactive"].scenario, by["nominal"].scenario
+    assert nominal.traffic.behaviour == "idm" and nonreactive.traffic.behaviour == "paper"
+    assert nonreactive.name == "random+nonreactive" and by["nonreactive"].env_config is None
+    assert nonreactive.replace(name="random", traffic=nominal.traffic) == nominal
 
 
 @pytest.mark.parametrize(("change", "field"), [

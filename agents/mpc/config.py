@@ -84,6 +84,11 @@ class MPCConfig:
     w_steer_rate: float = 1.0e5  # on max(0, |delta change| - steer_rate T)^2 per block [rad^2],
     # steer_rate the vehicle's actuator limit (no term if the vehicle has none)
     approach_decel: float = 3.0  # [m/s^2] v_cap preview on road zeta (0 = the printed cliff)
+    # With a friction estimate mu_hat in the observation (v1): v_cap's lateral acceleration
+    # (alpha) and approach_decel are kept within this share of mu_hat g, leaving the rest of the
+    # friction circle for braking (0.5: sqrt(1 - 0.5^2) = 87 % of mu_hat g left); the dry
+    # road's mu_hat = 1 leaves alpha = 3 m/s^2 as it is (0.5 * 9.81 = 4.9).
+    friction_share: float = 0.5
     exit_cap_blend: float = 0.0  # [m] v_cap's rise at C2 as a smoothstep over this (0 = jump)
     curvature_blend: float = 0.0  # [m] C1 easement of the tracked k_c at C1, C2 (0 = printed step)
     curvature_speed_eps: float = 0.5  # [m/s] k_v = omega / sqrt(v^2 + eps^2) (regularised)
@@ -150,6 +155,7 @@ class MPCConfig:
             raise ValueError(
                 f"steer_cost must be one of ['absolute', 'change'], got {self.steer_cost!r}")
         _check("approach_decel", self.approach_decel, 0.0, 20.0)
+        _check("friction_share", self.friction_share, 0.0, 1.0, lo_open=True)
         _check("braking_corner_width", self.braking_corner_width, 0.0, 10.0)
         _check("exit_cap_blend", self.exit_cap_blend, 0.0, 20.0)
         _check("curvature_blend", self.curvature_blend, 0.0, 5.0)

@@ -73,7 +73,7 @@ from merge_env import (
     interrupt,
 )
 from merge_env import geometry as geo
-from merge_env.dynamics import VehicleParams
+from merge_env.dynamics import P_MU, G, VehicleParams
 from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.road_map import RoadMap
 from merge_env.traffic import predict_gaussian
@@ -140,6 +140,7 @@ class MPCPolicy(Policy):
         self._action_map = ActionMap.from_vehicle(veh)
         self._u_low, self._u_high = self._action_map.low, self._action_map.high
         self._cp = self._cost_params(cfg, rm, veh)
+        self._friction: tuple[float, np.ndarray, np.ndarray] | None = None  # mu_hat, p, cp
         k = cfg.n_samples
         n = np.arange(1, k + 1)
         half = k / 2.0
@@ -219,9 +220,34 @@ class MPCPolicy(Policy):
 
     # ------------------------------------------------------------------ problem data
 
+    def _friction_params(self, mu_hat: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """The prediction's vehicle and cost parameters on a road of friction ``mu_hat`` (v1's
+        observation): the tyre model's mu; the braking space's a_e (the vehicle's 2 |F_min| / m,
+        at most mu_hat g; an explicit ``ego_max_decel`` is kept); v_cap's alpha and the
+        approach preview at most ``friction_share`` mu_hat g. Without an estimate (v0, or a
+        non-finite one) the constructor's, for the vehicle's own mu."""
+        if mu_hat is None or not math.isfinite(mu_hat):
+            return self._p, self._cp
+        mu = min(max(float(mu_hat), 0.05), 2.0)  # VehicleParams' range of mu
+        if self._friction is None or self._friction[0] != mu:
+            cfg, rm = self.config, self.road_map
+            p, cp = self._p.copy(), self._cp.copy()  # new arrays: earlier problems keep theirs
+            p[P_MU] = mu
+            if cfg.ego_max_decel is None:
+                cp[C_AE] = dataclasses.replace(self.vehicle, mu=mu).max_decel
+            a_lat = min(rm.comfort_accel, cfg.friction_share * mu * G)
+            cp[C_ALPHA] = a_lat
+            cp[C_VC1] = geo.entry_v_cap(a_lat, rm.speed_limit)
+            cp[C_VC2] = geo.v_cap(geo.arc_curvature(geo.HALF_PI), geo.REGION_TURN, a_lat,
+                                  rm.speed_limit)
+            cp[C_APREV] = min(cfg.approach_decel, cfg.friction_share * mu * G)
+            self._friction = (mu, p, cp)
+        return self._friction[1], self._friction[2]
+
     def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float,
-                 prev_force: float = 0.0) -> MPCProblem:
+                 prev_force: float = 0.0, mu_hat: float | None = None) -> MPCProblem:
         cfg = self.config
+        params, cost_params = self._friction_params(mu_hat)
         k = cfg.n_samples
         nt = len(targets)
         means = np.zeros((nt, k + 1, 2))
@@ -244,11 +270,11 @@ class MPCPolicy(Policy):
             pll[j] = c * c * cov[:, 0, 0] + 2 * c * s * cov[:, 0, 1] + s * s * cov[:, 1, 1]
             pcc[j] = s * s * cov[:, 0, 0] - 2 * c * s * cov[:, 0, 1] + c * c * cov[:, 1, 1]
         return MPCProblem(
-            x0=np.asarray(x0, dtype=np.float64), params=self._p, u_low=self._u_low,
+            x0=np.asarray(x0, dtype=np.float64), params=params, u_low=self._u_low,
             u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
             block_len=cfg.block_length, every=cfg.sample_every, t_means=means,
             t_heading=heading, t_speed=speed, t_pll=pll, t_pcc=pcc, col_w=self._col_w,
-            cost_params=self._cp, prev_delta=float(prev_delta),
+            cost_params=cost_params, prev_delta=float(prev_delta),
             prev_force=float(prev_force), states=self._states)
 
     def _objective(self, z: np.ndarray, args: MPCProblem, want_grad: bool
@@ -285,7 +311,10 @@ class MPCPolicy(Policy):
         cfg = self.config
         dec = decode_observation(obs, self.road_map.n_target_slots)
         x0 = dec.ego_state
-        args = self._problem(x0, dec.targets, slot.prev_delta, slot.prev_force)
+        applied = dec.applied_input  # v1: what the rate-limited actuators hold, not the command
+        if applied is not None and np.all(np.isfinite(applied)):
+            slot.prev_force, slot.prev_delta = float(applied[0]), float(applied[1])
+        args = self._problem(x0, dec.targets, slot.prev_delta, slot.prev_force, dec.mu_hat)
         bad = non_finite_fields(obs)
         if bad:
             action = self._fallback(slot, args, f"non-finite observation: {', '.join(bad)}", 0.0)

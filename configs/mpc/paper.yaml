@@ -44,6 +44,9 @@ approach_decel: 3.0  # [m/s^2] v_cap on road zeta = min(v_limit, sqrt(v_cap(C1)^
                      # the turn's entry cap seen ahead at a comfortable deceleration (our
                      # addition; 0 restores the printed cliff from 15 to 4 m/s at C1, which makes
                      # the ego speed up and then brake at 12.6 m/s^2 just before the turn)
+friction_share: 0.5  # with v1's friction estimate mu_hat: alpha and approach_decel are at most
+                     # this share of mu_hat g (the rest of the friction circle stays for
+                     # braking: sqrt(1 - 0.5^2) = 87 %); mu_hat = 1 leaves alpha = 3 m/s^2
 exit_cap_blend: 0.0  # [m] > 0: v_cap's jump at C2 (turn's exit cap 5.9 m/s -> the limit) as a
                      # smoothstep over this many metres of road gamma (our option). Off: the
                      # printed jump. Measured (docs/mpc-solver.md "Continuity"): 0.5 m lowers

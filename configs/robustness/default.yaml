@@ -28,3 +28,7 @@ conditions:
     description: "gaps U(18, 30) m, all near the acceptance boundary (training: U(12, 70) m)"
     scenario_overrides:
       random_traffic: {gap: [18.0, 30.0]}
+  - name: nonreactive
+    description: "the paper's targets: constant mean speed, nobody yields (behaviour paper, not idm)"
+    scenario_overrides:
+      traffic: {behaviour: paper}
