@@ -4,8 +4,8 @@ One ``float32`` vector (see RightTurnEnv's docstring): the ego's state (:data:`E
 its route features (:data:`ROUTE_FIELDS`) and ``n_slots`` target slots (:data:`TARGET_FIELDS`),
 ``6 + 8 + 8 * n_slots`` entries. It carries everything the MPC needs: the ego's full state, and
 for every sensed target its position, velocity and heading. RightTurn-v1 appends the groups of
-:data:`TAIL_GROUPS` (the applied actuator state and a road-friction estimate, SPEC §9: with
-rate limits the command is not the state, and on v1 friction limits the car), 3 entries more;
+:data:`TAIL_GROUPS` (the applied actuator state and a road-friction estimate, docs/model.md §8:
+with rate limits the command is not the state, and on v1 friction limits the car), 3 more;
 v0 keeps the paper's layout. Everything before the tail is the same in both versions, so an
 index into the ego, route or target fields means the same on v0 and v1. Values are clipped
 into the documented bounds. :class:`ObservationLayout` is the layout of one version and slot

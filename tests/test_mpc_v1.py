@@ -135,3 +135,61 @@ def test_random_traffic_100_seeds_on_v1(policy: MPCPolicy) -> None:
     env.close()
     assert sum(r["collision"] for r in records) == 0
     assert sum(r["success"] for r in records) >= 95
+
+
+# --------------------------------------------------------------------------- v1's observation
+
+def _v1_observation(scenario: str, sensors: dict | None = None) -> np.ndarray:
+    env = gym.make(RIGHT_TURN_V1, scenario=scenario,
+                   env_config={"sensors": sensors} if sensors else None)
+    obs, _ = env.reset(seed=0)
+    env.close()
+    return obs
+
+
+def test_prediction_uses_mu_hat_for_tyres_braking_space_and_v_cap(policy: MPCPolicy) -> None:
+    """On the wet road (mu = 0.5, observed as mu_hat) the prediction's tyres have mu 0.5, the
+    braking space brakes at mu_hat g, and v_cap's alpha and approach preview are at most
+    friction_share mu_hat g (0.5 * 0.5 * 9.81 = 2.45 m/s^2 < 3)."""
+    from merge_agents.mpc.cost import C_AE, C_ALPHA, C_APREV, C_VC1, C_VC2
+    from merge_env.dynamics import P_MU, G
+
+    policy.act(_v1_observation("random-wet"), None)
+    prob = policy.last_solve.problem
+    share = policy.config.friction_share * 0.5 * G
+    assert prob.params[P_MU] == 0.5 and policy._p[P_MU] == 1.0  # the car's own is untouched
+    assert prob.cost_params[C_AE] == pytest.approx(0.5 * G)
+    assert prob.cost_params[C_ALPHA] == pytest.approx(share) and share < 3.0
+    assert prob.cost_params[C_APREV] == pytest.approx(share)
+    assert prob.cost_params[C_VC1] == pytest.approx(geo.entry_v_cap(share, 15.0))
+    assert prob.cost_params[C_VC2] == pytest.approx(geo.v_cap(
+        geo.arc_curvature(geo.HALF_PI), geo.REGION_TURN, share, 15.0))
+    assert prob.cost_params[C_VC1] < policy._cp[C_VC1]
+    # A biased estimate is what the MPC believes: mu_hat = 0.5 * 1.2.
+    policy.act(_v1_observation("random-wet", {"mu_bias": 0.2}), None)
+    assert policy.last_solve.problem.params[P_MU] == pytest.approx(0.6)
+    # On the dry road mu_hat = 1 is the car's own mu: the constructor's parameters, unchanged.
+    policy.act(_v1_observation("paper-1"), None)
+    np.testing.assert_array_equal(policy.last_solve.problem.params, policy._p)
+    np.testing.assert_array_equal(policy.last_solve.problem.cost_params, policy._cp)
+
+
+def test_rate_terms_start_from_the_applied_actuator_state(policy: MPCPolicy) -> None:
+    """With v1's observation the effort and rate terms start from the actuators' applied state
+    (what they hold after the rate limits), not from the policy's remembered command."""
+    from merge_agents.mpc.policy import _Slot
+    from merge_env.observation import ObservationLayout
+
+    layout = ObservationLayout(6, 1)
+    obs = _v1_observation("paper-1")
+    obs[layout.index("actuator.force")] = -3000.0
+    obs[layout.index("actuator.steer")] = 0.2
+    slot = _Slot(prev_delta=-0.4, prev_force=5000.0)  # the last command, not yet reached
+    policy.act(obs, slot)
+    prob = policy.last_solve.problem
+    assert (prob.prev_force, prob.prev_delta) == (-3000.0, pytest.approx(0.2))
+    # v0's observation has no actuator state: the remembered command stays the reference.
+    slot = _Slot(prev_delta=-0.4, prev_force=5000.0)
+    policy.act(obs[:layout.base_size], slot)
+    prob = policy.last_solve.problem
+    assert (prob.prev_force, prob.prev_delta) == (5000.0, -0.4)

@@ -36,3 +36,31 @@ def test_shipped_model_loads_and_drives(algo: str) -> None:
     record, _ = run_episode(env, policy, seed=0)
     assert record["steps"] > 0 and record["input_bound_violations"] >= 0
     env.close()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_shipped_v1_model_runs_on_v1s_new_observation(algo: str) -> None:
+    """The shipped v1 agents were trained on the 62-entry v1 observation, before it gained
+    the actuator state and mu_hat (issue 20): they are fed that layout (the new fields
+    dropped), so they act exactly as on the old observation; a size that is not an older
+    layout of the observation is a ValueError naming the change."""
+    path = MODELS / f"{algo}.zip"
+    if not path.exists():
+        pytest.skip(f"{path} not shipped")
+    policy = load_rl_policy(str(path))
+    assert policy.n_obs == 62
+    env = gym.make("merge_env/RightTurn-v1", scenario="random")
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (65,)
+    for _ in range(5):
+        action, _ = policy.predict(obs)
+        old, _ = policy.model.predict(policy.normalize(obs[:62]), deterministic=True)
+        np.testing.assert_array_equal(action, old)
+        obs, *_ = env.step(action)
+    batch, _ = policy.predict(np.stack([obs, obs]))
+    assert batch.shape == (2, 2)
+    with pytest.raises(ValueError, match=f"{algo}: .*RightTurn-v1's observation gained 3"):
+        policy.predict(np.zeros(14 + 8 * 7 + 3, dtype=np.float32))  # 7 slots: no adapter
+    record, _ = run_episode(env, policy, seed=3)
+    assert record["steps"] > 0
+    env.close()

@@ -164,7 +164,7 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
     venv = VecNormalize.load(str(run / "final" / "vecnormalize.pkl"), make_vec_env(cfg, 0))
     venv.training = False
     direct = RLPolicy(model, normalize_stats(venv))
-    env = gym.make("merge_env/RightTurn-v0", scenario="random")
+    env = gym.make(cfg.env.id, scenario="random")  # the observation layout it was trained on
     obs, _ = env.reset(seed=11)
     batch = []
     for _ in range(30):
