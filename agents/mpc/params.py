@@ -12,11 +12,12 @@ Every field is read by a kernel (tests/test_mpc_model.py holds that).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 from merge_agents.mpc.config import MPCConfig
 from merge_env import geometry as geo
-from merge_env.dynamics import VehicleParams
+from merge_env.dynamics import G, VehicleParams
 from merge_env.road_map import RoadMap
 
 
@@ -75,13 +76,24 @@ class CostParams(NamedTuple):
 
     @classmethod
     def build(cls, config: MPCConfig, road_map: RoadMap,
-              vehicle: VehicleParams | None = None) -> CostParams:
+              vehicle: VehicleParams | None = None, mu_hat: float | None = None
+              ) -> CostParams:
         """The parameters of ``config`` on ``road_map`` for ``vehicle`` (default: the env's
         default car). Every value is cast to float (or bool), so that numba compiles the
-        kernels for one type whatever the YAML held."""
+        kernels for one type whatever the YAML held.
+
+        ``mu_hat`` (v1's friction estimate) makes the friction-dependent fields follow the
+        road: the braking space's a_e is the car's 2 |F_min| / m at most mu_hat g (an explicit
+        ``ego_max_decel`` is kept), and v_cap's alpha and the approach preview are at most
+        ``friction_share`` mu_hat g. None: the vehicle's own mu, the road's alpha."""
         cfg, rm = config, road_map
         veh = vehicle or VehicleParams()
         f = float
+        alpha, approach = rm.comfort_accel, cfg.approach_decel
+        if mu_hat is not None:
+            veh = dataclasses.replace(veh, mu=mu_hat)
+            alpha = min(alpha, cfg.friction_share * mu_hat * G)
+            approach = min(approach, cfg.friction_share * mu_hat * G)
         return cls(
             w_force=f(cfg.w_force), w_steer=f(cfg.w_steer),
             steer_change=cfg.steer_cost == "change",
@@ -94,11 +106,11 @@ class CostParams(NamedTuple):
             w_dist=f(cfg.w_dist), w_curv=f(cfg.w_curv), w_speed=f(cfg.w_speed),
             w_comfort=f(cfg.w_comfort), w_overspeed=f(cfg.w_overspeed),
             curvature_speed_eps=f(cfg.curvature_speed_eps),
-            comfort_accel=f(rm.comfort_accel), speed_limit=f(rm.speed_limit),
-            approach_decel=f(cfg.approach_decel),
-            entry_v_cap=f(geo.entry_v_cap(rm.comfort_accel, rm.speed_limit)),
+            comfort_accel=f(alpha), speed_limit=f(rm.speed_limit),
+            approach_decel=f(approach),
+            entry_v_cap=f(geo.entry_v_cap(alpha, rm.speed_limit)),
             exit_v_cap=f(geo.v_cap(geo.arc_curvature(geo.HALF_PI), geo.REGION_TURN,
-                                   rm.comfort_accel, rm.speed_limit)),
+                                   alpha, rm.speed_limit)),
             exit_cap_blend=f(cfg.exit_cap_blend), curvature_blend=f(cfg.curvature_blend),
             entry_curvature=f(geo.arc_curvature(0.0)),
             exit_curvature=f(geo.arc_curvature(geo.HALF_PI)),

@@ -27,7 +27,7 @@ from merge_env import (
     ActionMap,  # the package's public action-mapping contract
     interrupt,
 )
-from merge_env.dynamics import VehicleParams
+from merge_env.dynamics import P_MU, VehicleParams
 from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.road_map import RoadMap
 from merge_env.traffic import predict_gaussian
@@ -92,6 +92,7 @@ class MPCPolicy(Policy):
         self._action_map = ActionMap.from_vehicle(veh)
         self._u_low, self._u_high = self._action_map.low, self._action_map.high
         self.cost_params = CostParams.build(cfg, rm, veh)  # what the compiled cost reads
+        self._friction: tuple[float, np.ndarray, CostParams] | None = None  # mu_hat, p, cp
         k = cfg.n_samples
         n = np.arange(1, k + 1)
         half = k / 2.0
@@ -132,9 +133,25 @@ class MPCPolicy(Policy):
 
     # ------------------------------------------------------------------ problem data
 
+    def _friction_params(self, mu_hat: float | None) -> tuple[np.ndarray, CostParams]:
+        """The prediction's vehicle and cost parameters on a road of friction ``mu_hat`` (v1's
+        observation): the tyre model's mu, and the cost's friction-dependent fields
+        (:meth:`CostParams.build` with ``mu_hat``). Without an estimate (v0, or a non-finite
+        one) the constructor's, for the vehicle's own mu."""
+        if mu_hat is None or not math.isfinite(mu_hat):
+            return self._p, self.cost_params
+        mu = min(max(float(mu_hat), 0.05), 2.0)  # VehicleParams' range of mu
+        if self._friction is None or self._friction[0] != mu:
+            p = self._p.copy()  # a new array: earlier problems keep theirs
+            p[P_MU] = mu
+            cp = CostParams.build(self.config, self.road_map, self.vehicle, mu_hat=mu)
+            self._friction = (mu, p, cp)
+        return self._friction[1], self._friction[2]
+
     def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float,
-                 prev_force: float = 0.0) -> MPCProblem:
+                 prev_force: float = 0.0, mu_hat: float | None = None) -> MPCProblem:
         cfg = self.config
+        params, cost_params = self._friction_params(mu_hat)
         k = cfg.n_samples
         nt = len(targets)
         means = np.zeros((nt, k + 1, 2))
@@ -157,11 +174,11 @@ class MPCPolicy(Policy):
             pll[j] = c * c * cov[:, 0, 0] + 2 * c * s * cov[:, 0, 1] + s * s * cov[:, 1, 1]
             pcc[j] = s * s * cov[:, 0, 0] - 2 * c * s * cov[:, 0, 1] + c * c * cov[:, 1, 1]
         return MPCProblem(
-            x0=np.asarray(x0, dtype=np.float64), params=self._p, u_low=self._u_low,
+            x0=np.asarray(x0, dtype=np.float64), params=params, u_low=self._u_low,
             u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
             block_len=cfg.block_length, every=cfg.sample_every, t_means=means,
             t_heading=heading, t_speed=speed, t_pll=pll, t_pcc=pcc, col_w=self._col_w,
-            cost_params=self.cost_params, prev_delta=float(prev_delta),
+            cost_params=cost_params, prev_delta=float(prev_delta),
             prev_force=float(prev_force), states=self._states)
 
     def _objective(self, z: np.ndarray, args: MPCProblem, want_grad: bool
@@ -198,7 +215,10 @@ class MPCPolicy(Policy):
         cfg = self.config
         dec = decode_observation(obs, self.road_map.n_target_slots)
         x0 = dec.ego_state
-        args = self._problem(x0, dec.targets, slot.prev_delta, slot.prev_force)
+        applied = dec.applied_input  # v1: what the rate-limited actuators hold, not the command
+        if applied is not None and np.all(np.isfinite(applied)):
+            slot.prev_force, slot.prev_delta = float(applied[0]), float(applied[1])
+        args = self._problem(x0, dec.targets, slot.prev_delta, slot.prev_force, dec.mu_hat)
         bad = non_finite_fields(obs)
         if bad:
             action = self._fallback(slot, args, f"non-finite observation: {', '.join(bad)}", 0.0)
