@@ -18,7 +18,9 @@ import yaml
 
 from merge_env.dynamics import VehicleParams, v1_vehicle
 from merge_env.resources import config_dir
+from merge_env.scoring import COLLISION_SCORING
 from merge_env.validation import finite as _finite
+from merge_env.validation import one_of as _one_of
 from merge_env.validation import range_pair as _range_pair
 from merge_env.validation import require as _require
 
@@ -243,6 +245,9 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
     mu_range: tuple[float, float] | None = None  # draw mu ~ U(range) per episode (option)
+    # How the score counts a collision: "any" contact scores 0 (the benchmark's default), or
+    # only one nuPlan holds the ego "at_fault" for (merge_env/scoring.py, docs/metrics.md).
+    collision_scoring: str = "any"
 
     def __post_init__(self) -> None:
         _finite("dt", self.dt, 0.0, 1.0, lo_open=True)
@@ -265,6 +270,7 @@ class EnvConfig:
         _finite("ttc_horizon", self.ttc_horizon, 0.0, 100.0, lo_open=True)
         if self.mu_range is not None:
             _range_pair("mu_range", self.mu_range, 0.05, 2.0)
+        _one_of("collision_scoring", self.collision_scoring, COLLISION_SCORING)
 
     @property
     def substeps_per_step(self) -> int:

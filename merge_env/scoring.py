@@ -20,6 +20,7 @@ import numpy as np
 from merge_env import geometry as geo
 from merge_env import surrogate_safety as ss
 from merge_env.traffic import N_TARGET_COLS
+from merge_env.validation import finite, one_of
 
 # --- nuPlan closed_loop_*_weighted_average.yaml: weights of the weighted average -------------
 WEIGHTS = {"ttc_within_bound": 5.0, "speed_limit_compliance": 4.0, "progress": 5.0,
@@ -42,12 +43,34 @@ COMFORT_BOUNDS = {
     "max_abs_yaw_rate": 0.95,  # [rad/s]
     "max_abs_yaw_accel": 1.93,  # [rad/s^2]
 }
-# nuPlan's jerk: Savitzky-Golay derivative, window 15 samples, quadratic (state_extractors.py).
+# nuPlan's filters (nuplan/planning/metrics/utils/state_extractors.py), applied to simulated
+# runs as to logged ones. extract_ego_acceleration: every acceleration smoothed by
+# savgol_filter(a, window_length=min(8, n), polyorder=2) (scipy's default mode 'interp'; an even
+# window evaluates the interior fit half a sample late, docs/metrics.md), rounded to 8 decimals.
+ACCEL_WINDOW = 8
+ACCEL_POLY = 2
+# extract_ego_jerk: the first derivative (approximate_derivatives) of the *smoothed*
+# acceleration, window min(15, n), quadratic.
 JERK_WINDOW = 15
 JERK_POLY = 2
+# extract_ego_yaw_rate: derivatives of the phase-unwrapped heading with approximate_derivatives'
+# default window 5 (its own window_length=15 argument is not passed on): polyorder 2, deriv 1
+# for ego_yaw_rate; polyorder 3, deriv 2 for ego_yaw_acceleration.
+YAW_WINDOW = 5
+YAW_RATE_POLY = 2
+YAW_ACCEL_POLY = 3
+ROUND_DECIMALS = 8  # the extractors' np.round(..., decimals=8)
+
+# no_ego_at_fault_collisions: how a collision counts (ScoringParams.collision_scoring). "any":
+# every contact multiplies the score by 0 (the benchmark's default, stricter than nuPlan);
+# "at_fault": only a contact nuPlan classifies as at fault (surrogate_safety.collision_type).
+COLLISION_SCORING = ("any", "at_fault")
 
 SCORE_TERMS = MULTIPLIERS + tuple(WEIGHTS)
 COMFORT_TERMS = tuple(COMFORT_BOUNDS)
+# The same extremes before nuPlan's filters (the env's accelerations, the state's omega, the
+# info's yaw acceleration): the record's comfort_raw, for comparison with the filtered terms.
+RAW_COMFORT_TERMS = tuple(f"raw_{k}" for k in COMFORT_TERMS)
 
 
 @dataclass(frozen=True)
@@ -65,7 +88,13 @@ class ScoringParams:
     reaction_time: float = 0.7  # [s] RSS response time rho
     ttc_horizon: float = 10.0  # [s] min_ttc_s's horizon (the env's info["ttc"])
     shoulder: float = 0.5  # [m] the env's offroad_margin: paved beyond the lane edge
-    time_limit: float = 20.0  # [s] the scenario's duration, over which progress is compared
+    time_limit: float = 20.0  # [s] the scenario's duration, over which progress and speed count
+    ego_rear_axle: float = 1.738  # [m] CoG to rear axle (nuPlan's ego reference point)
+    collision_scoring: str = "any"  # one of COLLISION_SCORING (EnvConfig.collision_scoring)
+
+    def __post_init__(self) -> None:
+        one_of("collision_scoring", self.collision_scoring, COLLISION_SCORING)
+        finite("time_limit", self.time_limit, 0.0, 1e4, lo_open=True)
 
     @classmethod
     def from_env_config(cls, config: Any, scenario: Any) -> ScoringParams:
@@ -76,7 +105,8 @@ class ScoringParams:
                    ego_half_length=veh.half_length, ego_half_width=veh.half_width,
                    target_half_length=tr.half_length, target_half_width=tr.half_width,
                    reaction_time=config.reaction_time, ttc_horizon=config.ttc_horizon,
-                   shoulder=config.offroad_margin, time_limit=scenario.time_limit)
+                   shoulder=config.offroad_margin, time_limit=scenario.time_limit,
+                   ego_rear_axle=veh.b, collision_scoring=config.collision_scoring)
 
 
 @dataclass
@@ -130,67 +160,114 @@ class Trajectory:
 
 
 @functools.lru_cache(maxsize=64)
-def _savgol_operators(window: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The linear maps of ``scipy.signal.savgol_filter(y, window, 2, deriv=1, delta=dt)`` (mode
-    'interp'): the interior convolution kernel, and for the first and last window // 2 samples
-    the derivative of the quadratic least-squares fit to the first / last ``window`` samples.
-    Cached, so a call costs a convolution instead of savgol_filter's fresh least-squares fits
-    (tests/test_scoring.py checks the two agree)."""
+def _savgol_operators(window: int, poly: int, deriv: int, dt: float
+                      ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+    """The linear map of ``scipy.signal.savgol_filter(y, window, poly, deriv=deriv, delta=dt)``
+    (mode 'interp', what nuPlan calls): the interior correlation kernel and the index offset
+    of its first tap, and for the first and last ``window // 2`` samples the rows that
+    evaluate the ``deriv``-th derivative of the least-squares polynomial fitted to the first /
+    last ``window`` samples. Cached, so a call costs a correlation instead of savgol_filter's
+    fresh least-squares fits (tests/test_scoring_nuplan.py checks the two agree, even windows
+    included)."""
     # Imported here: scipy.signal costs ~0.6 s to import, and every `import merge_env` (the
     # env, the MPC's set-up) would pay it before the first episode's metrics need it.
     from scipy.signal import savgol_coeffs
 
-    kernel = savgol_coeffs(window, JERK_POLY, deriv=1, delta=dt)
-    x = np.arange(window) * dt
-    fit = np.linalg.pinv(np.vander(x, JERK_POLY + 1))  # coefficients [x^2, x, 1] from samples
+    # scipy convolves with these coefficients (scipy.ndimage.convolve1d, whose even-length
+    # kernels are centred one tap to the left): as a correlation, the taps run from
+    # window // 2 - 1 (even) or window // 2 (odd) samples before the output sample.
+    kernel = savgol_coeffs(window, poly, deriv=deriv, delta=dt)[::-1].copy()
+    first = window // 2 - (1 if window % 2 == 0 else 0)
+    x = np.arange(window, dtype=float)
+    fit = np.linalg.pinv(np.vander(x, poly + 1, increasing=True))  # coefficients c_0..c_poly
     half = window // 2
 
-    def slope_rows(xs: np.ndarray) -> np.ndarray:
-        return np.stack([2.0 * xs, np.ones_like(xs), np.zeros_like(xs)], axis=1) @ fit
+    def derivative_rows(xs: np.ndarray) -> np.ndarray:
+        rows = np.zeros((xs.size, poly + 1))
+        for k in range(deriv, poly + 1):
+            rows[:, k] = math.perm(k, deriv) * xs ** (k - deriv)
+        return rows @ fit / dt ** deriv
 
-    return kernel, slope_rows(x[:half]), slope_rows(x[window - half:])
+    return kernel, first, derivative_rows(x[:half]), derivative_rows(x[window - half:])
 
 
-def _savgol_derivative(y: np.ndarray, dt: float) -> np.ndarray:
-    """First derivative by nuPlan's Savitzky-Golay filter (window 15, quadratic; mode
-    'interp'), the window shrunk to the longest odd length the series allows; a finite
-    difference below 3 samples."""
+def savgol(y: np.ndarray, window: int, poly: int, deriv: int, dt: float) -> np.ndarray:
+    """nuPlan's Savitzky-Golay filter (state_extractors.py): ``savgol_filter(y,
+    window_length=min(window, n), polyorder=poly, deriv=deriv, delta=dt)``, mode 'interp'.
+    Where nuPlan would raise (n <= poly), the series is returned as it is (deriv 0) or
+    differenced (np.gradient; zeros below 2 samples)."""
+    y = np.asarray(y, dtype=float)
     n = y.size
-    if n < 2:
-        return np.zeros(n)
-    window = min(JERK_WINDOW, n if n % 2 else n - 1)
-    if window <= JERK_POLY:
-        return np.gradient(y, dt)
-    kernel, head, tail = _savgol_operators(window, float(dt))
+    window = min(window, n)
+    if window <= poly:
+        out = y.copy()
+        for _ in range(deriv):
+            out = np.gradient(out, dt) if n >= 2 else np.zeros(n)
+        return out
+    kernel, first, head, tail = _savgol_operators(window, poly, deriv, float(dt))
     half = window // 2
     out = np.empty(n)
-    out[half:n - half] = np.convolve(y, kernel, mode="valid")
+    inner = np.correlate(y, kernel, mode="valid")  # inner[k] = kernel . y[k:k + window]
+    out[half:n - half] = inner[half - first:half - first + n - 2 * half]
     out[:half] = head @ y[:window]
     out[n - half:] = tail @ y[n - window:]
     return out
 
 
-def comfort_terms(traj: Trajectory, dt: float) -> dict[str, float]:
-    """The extremes that nuPlan's ego_is_comfortable bounds, over the samples after reset.
+def phase_unwrap(heading: np.ndarray) -> np.ndarray:
+    """Headings equal mod 2 pi to ``heading`` with successive steps of at most pi (nuPlan's
+    state_extractors.phase_unwrap: subtract 2 pi times the running sum of the rounded steps)."""
+    heading = np.asarray(heading, dtype=float)
+    turns = np.zeros_like(heading)
+    turns[1:] = np.cumsum(np.round(np.diff(heading) / (2.0 * math.pi)))
+    return heading - 2.0 * math.pi * turns
 
-    Accelerations and the yaw acceleration are the env's (from state and tyre forces, not
-    differentiated positions), the yaw rate is the state's omega. Jerk is the Savitzky-Golay
-    derivative of the longitudinal acceleration and of the acceleration magnitude (nuPlan's
-    lon_jerk and jerk)."""
-    a_lon, a_lat = traj.accel_lon[1:], traj.accel_lat[1:]
-    if a_lon.size == 0:
-        return dict.fromkeys(COMFORT_TERMS, 0.0)
-    lon_jerk = _savgol_derivative(a_lon, dt)
-    jerk = _savgol_derivative(np.hypot(a_lon, a_lat), dt)
+
+def _extremes(a_lon: np.ndarray, a_lat: np.ndarray, lon_jerk: np.ndarray, jerk: np.ndarray,
+              yaw_rate: np.ndarray, yaw_accel: np.ndarray) -> dict[str, float]:
     return {
         "max_abs_lat_accel": float(np.max(np.abs(a_lat))),
         "min_lon_accel": float(np.min(a_lon)),
         "max_lon_accel": float(np.max(a_lon)),
         "max_abs_lon_jerk": float(np.max(np.abs(lon_jerk))),
         "max_abs_jerk": float(np.max(np.abs(jerk))),
-        "max_abs_yaw_rate": float(np.max(np.abs(traj.ego[1:, 2]))),
-        "max_abs_yaw_accel": float(np.max(np.abs(traj.yaw_accel[1:]))),
+        "max_abs_yaw_rate": float(np.max(np.abs(yaw_rate))),
+        "max_abs_yaw_accel": float(np.max(np.abs(yaw_accel))),
     }
+
+
+def comfort_terms(traj: Trajectory, dt: float) -> tuple[dict[str, float], dict[str, float]]:
+    """``(terms, raw)``: the extremes that nuPlan's ego_is_comfortable bounds, through nuPlan's
+    filters, and the same extremes without them (keys ``raw_*``).
+
+    Filtered, as state_extractors.py: a_lon, a_lat and |a| = sqrt(a_lon^2 + a_lat^2) smoothed
+    (window 8, quadratic); lon_jerk and jerk the window-15 quadratic derivative of the
+    smoothed a_lon and |a|; yaw rate and yaw acceleration the window-5 derivatives (quadratic,
+    first; cubic, second) of the unwrapped heading. Accelerations are the env's (state and
+    tyre forces) over the samples after reset (sample 0 is taken before any input is
+    applied); the heading is a state, so its series starts at reset like nuPlan's history.
+    Raw: the accelerations unsmoothed, the jerks the window-15 derivative of them, the yaw
+    rate the state's omega, the yaw acceleration the info's omega-dot."""
+    a_lon, a_lat = traj.accel_lon[1:], traj.accel_lat[1:]
+    if a_lon.size == 0:
+        return dict.fromkeys(COMFORT_TERMS, 0.0), dict.fromkeys(RAW_COMFORT_TERMS, 0.0)
+
+    def smooth(a: np.ndarray) -> np.ndarray:
+        return np.round(savgol(a, ACCEL_WINDOW, ACCEL_POLY, 0, dt), ROUND_DECIMALS)
+
+    def derivative(a: np.ndarray) -> np.ndarray:
+        return np.round(savgol(a, JERK_WINDOW, JERK_POLY, 1, dt), ROUND_DECIMALS)
+
+    heading = phase_unwrap(traj.ego[:, 5])
+    s_lon, s_lat, s_mag = smooth(a_lon), smooth(a_lat), smooth(np.hypot(a_lon, a_lat))
+    terms = _extremes(
+        s_lon, s_lat, derivative(s_lon), derivative(s_mag),
+        np.round(savgol(heading, YAW_WINDOW, YAW_RATE_POLY, 1, dt), ROUND_DECIMALS),
+        np.round(savgol(heading, YAW_WINDOW, YAW_ACCEL_POLY, 2, dt), ROUND_DECIMALS))
+    raw = _extremes(a_lon, a_lat, savgol(a_lon, JERK_WINDOW, JERK_POLY, 1, dt),
+                    savgol(np.hypot(a_lon, a_lat), JERK_WINDOW, JERK_POLY, 1, dt),
+                    traj.ego[1:, 2], traj.yaw_accel[1:])
+    return terms, {f"raw_{k}": v for k, v in raw.items()}
 
 
 def is_comfortable(terms: dict[str, float]) -> bool:
@@ -203,16 +280,21 @@ def is_comfortable(terms: dict[str, float]) -> bool:
 # --------------------------------------------------------------------------- speed, progress
 
 
-def speed_terms(time: np.ndarray, speed: np.ndarray, limit: float, dt: float
-                ) -> tuple[float, float, float]:
+def speed_terms(time: np.ndarray, speed: np.ndarray, limit: float, dt: float,
+                duration: float | None = None) -> tuple[float, float, float]:
     """``(speeding_s, max_overspeed_mps, speed_limit_compliance)``.
 
     speeding_s: time above limit + 2.23 m/s; max_overspeed: the largest v - limit (>= 0);
     compliance (nuPlan speed_limit_compliance): max(0, 1 - sum(max(v - limit, 0)) dt /
-    (2.23 m/s * duration)), 1 for a run that never exceeds the limit."""
+    (2.23 m/s * duration)), 1 for a run that never exceeds the limit. ``duration`` is the
+    scenario's (nuPlan divides by the scenario's fixed length; the score passes the
+    time_limit, over which progress is compared too), at least the record's own length; the
+    time after an early end adds no overspeed (a success is credited with driving on at the
+    limit, :func:`ego_progress`). None: the record's own length."""
     over = np.maximum(speed - limit, 0.0)
     speeding = float(np.count_nonzero(speed > limit + OVERSPEED_NORM_MPS) * dt)
-    duration = float(time[-1] - time[0])
+    recorded = float(time[-1] - time[0])
+    duration = recorded if duration is None else max(float(duration), recorded)
     if duration <= 0.0 or not np.any(over > 0.0):
         compliance = 1.0
     else:
@@ -311,12 +393,61 @@ def max_outside_depth(ego: np.ndarray, half_l: float, half_w: float, shoulder: f
 # --------------------------------------------------------------------------- the score
 
 
-def score_terms(traj: Trajectory, p: ScoringParams, comfortable: bool,
-                compliance: float) -> tuple[dict[str, float], dict[str, float]]:
-    """nuPlan's sub-scores (each in [0, 1]) and the raw figures behind them."""
-    ttc = ss.ttc_series(traj.ego, traj.targets, p.ego_half_length, p.ego_half_width,
-                        p.target_half_length, p.target_half_width, TTC_HORIZON_S, True,
-                        traj.region.astype(np.int64))
+def collision_contacts(traj: Trajectory, p: ScoringParams) -> list[tuple[int, int, bool]]:
+    """``(target, collision type, at fault)`` for the contacts at the collision sample (the
+    last: the episode ends at contact), by nuPlan's classification
+    (:func:`surrogate_safety.classify_contacts`); empty without a collision."""
+    if not traj.collision:
+        return []
+    return ss.classify_contacts(traj.ego[-1], traj.targets[-1], p.ego_half_length,
+                                p.ego_half_width, p.ego_rear_axle, p.target_half_length,
+                                p.target_half_width)
+
+
+def collision_multiplier(traj: Trajectory, p: ScoringParams,
+                         contacts: list[tuple[int, int, bool]]) -> float:
+    """no_collision: 0 on any contact (``any``), or only on one nuPlan holds the ego at fault
+    for (``at_fault``: its vehicle and VRU thresholds are 0 collisions, so one at-fault contact
+    with a vehicle scores 0; the 0.5 of one contact with a static object, threshold 1, has no
+    counterpart here: this world has no static objects). A reported collision whose contact
+    is not found in the record counts as at fault."""
+    if not traj.collision:
+        return 1.0
+    if p.collision_scoring == "any" or not contacts:
+        return 0.0
+    return 0.0 if any(fault for _, _, fault in contacts) else 1.0
+
+
+def _score_ttc(traj: Trajectory, p: ScoringParams,
+               contacts: list[tuple[int, int, bool]]) -> np.ndarray:
+    """time_to_collision_within_bound's series: with ``at_fault`` scoring, the targets of a
+    contact that is not the ego's fault leave the check from the collision sample on, as nuPlan
+    drops collided tracks (an at-fault contact scores 0 through no_collision anyway)."""
+    targets = traj.targets
+    if p.collision_scoring == "at_fault" and contacts and not any(f for _, _, f in contacts):
+        keep = np.ones(targets.shape[1], dtype=bool)
+        keep[[j for j, _, _ in contacts]] = False
+        regions = traj.region.astype(np.int64)
+        head = ss.ttc_series(traj.ego[:-1], targets[:-1], p.ego_half_length, p.ego_half_width,
+                             p.target_half_length, p.target_half_width, TTC_HORIZON_S, True,
+                             regions[:-1])
+        last = ss.ttc_series(traj.ego[-1:], targets[-1:, keep], p.ego_half_length,
+                             p.ego_half_width, p.target_half_length, p.target_half_width,
+                             TTC_HORIZON_S, True, regions[-1:])
+        return np.concatenate([head, last])
+    return ss.ttc_series(traj.ego, targets, p.ego_half_length, p.ego_half_width,
+                         p.target_half_length, p.target_half_width, TTC_HORIZON_S, True,
+                         traj.region.astype(np.int64))
+
+
+def score_terms(traj: Trajectory, p: ScoringParams, comfortable: bool, compliance: float,
+                contacts: list[tuple[int, int, bool]] | None = None
+                ) -> tuple[dict[str, float], dict[str, float]]:
+    """nuPlan's sub-scores (each in [0, 1]) and the raw figures behind them. ``contacts``:
+    :func:`collision_contacts` (computed here if not given)."""
+    if contacts is None:
+        contacts = collision_contacts(traj, p)
+    ttc = _score_ttc(traj, p, contacts)
     ttc_min = float(ttc.min())
     depth = max_outside_depth(traj.ego, p.ego_half_length, p.ego_half_width, p.shoulder)
     progress = ego_progress(traj, p)
@@ -324,7 +455,7 @@ def score_terms(traj: Trajectory, p: ScoringParams, comfortable: bool,
                                    p)
     ratio = min(1.0, max(0.0, progress / max(reference, PROGRESS_MIN_M)))
     terms = {
-        "no_collision": 0.0 if traj.collision else 1.0,
+        "no_collision": collision_multiplier(traj, p, contacts),
         "drivable_area_compliance": 1.0 if depth <= DRIVABLE_TOLERANCE_M else 0.0,
         "making_progress": 1.0 if ratio >= MIN_PROGRESS_RATIO else 0.0,
         "ttc_within_bound": 1.0 if ttc_min > TTC_BOUND_S else 0.0,
@@ -346,10 +477,12 @@ def combine(terms: dict[str, float]) -> float:
 
 def episode_metrics(traj: Trajectory, p: ScoringParams) -> dict[str, Any]:
     """Every per-episode figure of docs/metrics.md, JSON-ready (``None`` for undefined)."""
-    comfort = comfort_terms(traj, p.dt)
+    comfort, comfort_raw = comfort_terms(traj, p.dt)
     comfortable = is_comfortable(comfort)
-    speeding, overspeed, compliance = speed_terms(traj.time, traj.speed, p.speed_limit, p.dt)
-    terms, raw = score_terms(traj, p, comfortable, compliance)
+    speeding, overspeed, compliance = speed_terms(traj.time, traj.speed, p.speed_limit, p.dt,
+                                                  p.time_limit)
+    contacts = collision_contacts(traj, p)
+    terms, raw = score_terms(traj, p, comfortable, compliance, contacts)
     ttc = traj.ttc if traj.ttc is not None else ss.ttc_series(
         traj.ego, traj.targets, p.ego_half_length, p.ego_half_width, p.target_half_length,
         p.target_half_width, p.ttc_horizon, False, traj.region.astype(np.int64))
@@ -364,6 +497,10 @@ def episode_metrics(traj: Trajectory, p: ScoringParams) -> dict[str, Any]:
         "score_terms": terms,
         "comfortable": comfortable,
         "comfort_terms": comfort,
+        "comfort_raw": comfort_raw,
+        "collision_types": [ss.COLLISION_TYPE_NAMES[k] for _, k, _ in contacts],
+        "at_fault_collision": (any(f for _, _, f in contacts) or not contacts)
+        if traj.collision else None,
         "speeding_s": speeding,
         "max_overspeed_mps": overspeed,
         "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,

@@ -228,3 +228,153 @@ def post_encroachment_time(time: np.ndarray, ego: np.ndarray, targets: np.ndarra
             pet = 0.0
         best = min(best, pet)
     return float(best) if math.isfinite(best) else None
+
+
+# --------------------------------------------------------------------------- collision fault
+
+# nuPlan's collision classes (nuplan/planning/metrics/utils/collision_utils.py, CollisionType),
+# decided in this order by no_ego_at_fault_collisions._get_collision_type.
+STOPPED_EGO, STOPPED_TRACK, ACTIVE_FRONT, ACTIVE_REAR, ACTIVE_LATERAL = range(5)
+COLLISION_TYPE_NAMES = ("stopped_ego", "stopped_track", "active_front", "active_rear",
+                        "active_lateral")
+COLLISION_STOPPED_MPS = 5e-2  # [m/s] _get_collision_type / is_track_stopped: "stopped" below
+# The lanes of the ego's route, nuPlan's lane / lane-connector objects: road zeta's lane up to
+# the intersection entrance C1, the turn's connector (the band around the arc) and road gamma's
+# lane; each leads into the next (outgoing edge), nothing else is connected.
+LANE_ZETA, LANE_TURN, LANE_GAMMA = 1, 2, 4
+
+
+@nb.njit(cache=True)
+def ego_corners(e: np.ndarray, half_l: float, half_w: float) -> np.ndarray:
+    """Footprint corners (4, 2) in nuPlan's order: front left, rear left, rear right, front
+    right (OrientedBox.all_corners)."""
+    c, s = math.cos(e[5]), math.sin(e[5])
+    signs = ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))
+    out = np.empty((4, 2))
+    for k in range(4):
+        sl, sw = signs[k]
+        out[k, 0] = e[3] + sl * half_l * c - sw * half_w * s
+        out[k, 1] = e[4] + sl * half_l * s + sw * half_w * c
+    return out
+
+
+@nb.njit(cache=True)
+def lanes_at(x: float, y: float) -> int:
+    """Bit set of the route's lanes (LANE_*) that contain the point: within half a lane width
+    (1.5 m, no shoulder: nuPlan's lane polygons) of road zeta's centre line up to C1, of the
+    turn's arc, or of road gamma's centre line."""
+    half = 0.5 * geo.LANE_WIDTH
+    lanes = 0
+    if abs(x - geo.C1[0]) <= half and y <= geo.C1[1]:
+        lanes |= LANE_ZETA
+    if abs(y - geo.GAMMA_Y) <= half:
+        lanes |= LANE_GAMMA
+    px, py = geo.arc_point(geo.arc_closest_t(x, y))
+    if math.hypot(x - px, y - py) <= half:
+        lanes |= LANE_TURN
+    return lanes
+
+
+@nb.njit(cache=True)
+def _with_outgoing(lanes: int) -> int:
+    return lanes | ((lanes << 1) & 7)  # zeta -> turn -> gamma
+
+
+@nb.njit(cache=True)
+def _with_incoming(lanes: int) -> int:
+    return lanes | (lanes >> 1)
+
+
+@nb.njit(cache=True)
+def in_common_or_connected_lanes(corners: np.ndarray) -> bool:
+    """nuPlan's "ego in common or connected route objects" (route_extractor.py,
+    extract_common_or_connecting_route_objs) on this map: every corner is in a lane, and either
+    one lane holds all four, or the rear corners share a lane or one's lane leads into the
+    other's and each front corner's lane is, or is led into by, a lane of the opposite rear
+    corner's (lane, or the lane it leads into). False: the ego straddles lanes or has a corner
+    outside every lane (nuPlan's "multiple lanes or non-drivable area")."""
+    fl, rl = lanes_at(corners[0, 0], corners[0, 1]), lanes_at(corners[1, 0], corners[1, 1])
+    rr, fr = lanes_at(corners[2, 0], corners[2, 1]), lanes_at(corners[3, 0], corners[3, 1])
+    if fl == 0 or rl == 0 or rr == 0 or fr == 0:
+        return False
+    if fl & rl & rr & fr:
+        return True
+    rr_out, rl_out = _with_outgoing(rr), _with_outgoing(rl)
+    if not ((rl & rr_out) | (rr & rl_out)):
+        return False
+    return bool((_with_incoming(fl) & rr_out) & (_with_incoming(fr) & rl_out))
+
+
+@nb.njit(cache=True)
+def _segment_hits_box(ax: float, ay: float, bx: float, by: float, cx: float, cy: float,
+                      heading: float, half_l: float, half_w: float) -> bool:
+    """Whether segment a-b meets the closed rectangle (centre, heading, half sizes):
+    Liang-Barsky clipping in the rectangle's frame."""
+    c, s = math.cos(heading), math.sin(heading)
+    u0, v0 = c * (ax - cx) + s * (ay - cy), -s * (ax - cx) + c * (ay - cy)
+    u1, v1 = c * (bx - cx) + s * (by - cy), -s * (bx - cx) + c * (by - cy)
+    lo, hi = 0.0, 1.0
+    for axis in range(2):
+        p0, d, lim = (u0, u1 - u0, half_l) if axis == 0 else (v0, v1 - v0, half_w)
+        if abs(d) < 1e-12:
+            if abs(p0) > lim:
+                return False
+            continue
+        t0, t1 = (-lim - p0) / d, (lim - p0) / d
+        if t0 > t1:
+            t0, t1 = t1, t0
+        lo, hi = max(lo, t0), min(hi, t1)
+        if lo > hi:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def collision_type(e: np.ndarray, target: np.ndarray, ego_l: float, ego_w: float,
+                   rear_axle: float, t_l: float, t_w: float) -> int:
+    """nuPlan's class of a contact between the ego (state row) and a target (T_* row), in
+    _get_collision_type's order: the ego stopped (speed <= 0.05 m/s); the target stopped (its
+    mean speed, the measure every other one uses, <= 0.05 m/s); the target's centre behind the
+    ego's rear axle (more than 150 deg from its heading, is_agent_behind): rear; the ego's front
+    edge (front-left to front-right corner) meets the target's footprint: front; else lateral.
+    """
+    if math.hypot(e[0], e[1]) <= COLLISION_STOPPED_MPS:
+        return STOPPED_EGO
+    if target[T_VMEAN] <= COLLISION_STOPPED_MPS:
+        return STOPPED_TRACK
+    c, s = math.cos(e[5]), math.sin(e[5])
+    dx, dy = target[T_X] - (e[3] - rear_axle * c), target[T_Y] - (e[4] - rear_axle * s)
+    dist = math.hypot(dx, dy)
+    if dist > 1e-9 and (c * dx + s * dy) / dist < math.cos(math.radians(BEHIND_DEG)):
+        return ACTIVE_REAR
+    k = ego_corners(e, ego_l, ego_w)
+    if _segment_hits_box(k[0, 0], k[0, 1], k[3, 0], k[3, 1], target[T_X], target[T_Y],
+                         target[T_HEADING], t_l, t_w):
+        return ACTIVE_FRONT
+    return ACTIVE_LATERAL
+
+
+@nb.njit(cache=True)
+def is_at_fault(kind: int, ego_in_lanes: bool) -> bool:
+    """no_ego_at_fault_collisions.classify_at_fault_collisions: front and stopped-target
+    contacts are the ego's fault, a lateral one only while it straddles lanes or is outside
+    them; being rear-ended and being hit while stopped are not."""
+    if kind == ACTIVE_FRONT or kind == STOPPED_TRACK:
+        return True
+    return kind == ACTIVE_LATERAL and not ego_in_lanes
+
+
+def classify_contacts(ego: np.ndarray, targets: np.ndarray, ego_l: float, ego_w: float,
+                      rear_axle: float, t_l: float, t_w: float) -> list[tuple[int, int, bool]]:
+    """``(target index, collision type, at fault)`` for every target whose footprint overlaps
+    the ego's at this sample (state row ``ego``, targets (n, 7)): what the env reports as
+    ``collision`` (safety.rectangles_overlap), classified by nuPlan's rules."""
+    in_lanes = in_common_or_connected_lanes(ego_corners(ego, ego_l, ego_w))
+    out = []
+    for j in range(targets.shape[0]):
+        t = targets[j]
+        if safety.rectangles_overlap(ego[3], ego[4], ego[5], ego_l, ego_w, t[T_X], t[T_Y],
+                                     t[T_HEADING], t_l, t_w):
+            kind = collision_type(ego, t, ego_l, ego_w, rear_axle, t_l, t_w)
+            out.append((j, int(kind), bool(is_at_fault(kind, in_lanes))))
+    return out

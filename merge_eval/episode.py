@@ -24,6 +24,8 @@ EPISODE_FIELDS = (
     "score", "score_terms", "comfortable", "comfort_terms", "speeding_s", "max_overspeed_mps",
     "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation",
     "progress_m", "reference_progress_m",
+    # Comfort extremes before nuPlan's filters; nuPlan's class of the collision's contacts.
+    "comfort_raw", "collision_types", "at_fault_collision",
 )
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.

@@ -192,22 +192,28 @@ def test_jerky_run_is_uncomfortable_and_a_smooth_one_is_not():
     n = 40
     t = np.arange(n) * DT
     ego = _lane_ego(20.0 + 5.0 * t, 5.0)
-    # Acceleration ramps by 5 m/s^3 (a Savitzky-Golay quadratic fit is exact on it). The
-    # filter spans 1.4 s, so a jerk it reports is one sustained over about that long.
-    jerky = sc.comfort_terms(_traj(ego, a_lon=1.0 + 5.0 * t), DT)
+    # Acceleration ramps by 5 m/s^3. On the raw series (comfort_raw) the window-15 quadratic
+    # derivative is exact; nuPlan's window-8 smoothing first shifts the interior half a sample
+    # (scipy's even window), which the jerk filter sees as a step near the ends, so the
+    # filtered jerk is above the ramp's (values by hand in tests/test_scoring_nuplan.py).
+    jerky, jerky_raw = sc.comfort_terms(_traj(ego, a_lon=1.0 + 5.0 * t), DT)
     smooth_a = 0.3 * t - 0.5
-    smooth = sc.comfort_terms(_traj(ego, a_lon=smooth_a), DT)
-    assert smooth["max_abs_lon_jerk"] == pytest.approx(0.3)
+    smooth, smooth_raw = sc.comfort_terms(_traj(ego, a_lon=smooth_a), DT)
+    assert smooth_raw["raw_max_abs_lon_jerk"] == pytest.approx(0.3)
+    assert 0.3 < smooth["max_abs_lon_jerk"] < 0.35
+    # The edges of the smoothing are exact on a ramp: the minimum is the first sample's.
     assert smooth["min_lon_accel"] == pytest.approx(smooth_a[1:].min())
     assert sc.is_comfortable(smooth)
-    assert jerky["max_abs_lon_jerk"] == pytest.approx(5.0)
-    assert jerky["max_abs_jerk"] == pytest.approx(5.0)
+    assert jerky_raw["raw_max_abs_lon_jerk"] == pytest.approx(5.0)
+    assert jerky_raw["raw_max_abs_jerk"] == pytest.approx(5.0)
+    assert jerky["max_abs_lon_jerk"] > 5.0 and jerky["max_abs_jerk"] > 5.0
     assert not sc.is_comfortable(jerky)
     assert not sc.is_comfortable(dict(smooth, max_abs_lon_jerk=jerky["max_abs_lon_jerk"]))
-    ramp = sc.comfort_terms(_traj(ego[:9], a_lon=1.0 + 5.0 * t[:9]), DT)
+    # Nine samples (eight after reset): one window, a single exact quadratic fit.
+    ramp, _ = sc.comfort_terms(_traj(ego[:9], a_lon=1.0 + 5.0 * t[:9]), DT)
     assert ramp["max_abs_lon_jerk"] == pytest.approx(5.0)
     assert ramp["max_abs_jerk"] == pytest.approx(5.0)  # |a| = a_lon here
-    lat = sc.comfort_terms(_traj(ego[:9], a_lat=1.0 + 2.0 * t[:9]), DT)
+    lat, _ = sc.comfort_terms(_traj(ego[:9], a_lat=1.0 + 2.0 * t[:9]), DT)
     assert lat["max_abs_jerk"] == pytest.approx(2.0) and lat["max_abs_lon_jerk"] == 0.0
     # Each bound on its own.
     for key, bad in (("max_abs_lat_accel", 5.0), ("max_lon_accel", 2.5),
@@ -219,9 +225,12 @@ def test_jerky_run_is_uncomfortable_and_a_smooth_one_is_not():
 @pytest.mark.parametrize("n", [3, 4, 9, 15, 16, 31, 200])
 def test_cached_savitzky_golay_matches_scipy(n):
     y = np.random.default_rng(n).standard_normal(n)
-    window = min(15, n if n % 2 else n - 1)
-    expected = savgol_filter(y, window, 2, deriv=1, delta=DT)
-    np.testing.assert_allclose(sc._savgol_derivative(y, DT), expected, atol=1e-9)
+    # nuPlan's four filters: window min(w, n), even windows included (scipy accepts them).
+    for window, poly, deriv in ((8, 2, 0), (15, 2, 1), (5, 2, 1), (5, 3, 2)):
+        if min(window, n) <= poly:
+            continue
+        expected = savgol_filter(y, min(window, n), poly, deriv=deriv, delta=DT)
+        np.testing.assert_allclose(sc.savgol(y, window, poly, deriv, DT), expected, atol=1e-9)
 
 
 # --------------------------------------------------------------------------- progress, area
