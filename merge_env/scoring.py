@@ -116,7 +116,8 @@ class Trajectory:
     ``ego`` (N, 6) and ``targets`` (N, n, 7) are simulator states; ``route_s``, ``speed`` and
     ``region`` the env's info; ``accel_lon``, ``accel_lat``, ``yaw_accel`` (N,) and
     ``tyre_utilisation`` (N, 2) the info's vehicle metrics (sample 0, taken before any input is
-    applied, is left out of comfort). ``collision``, ``offroad`` and ``success`` are the final
+    applied, is left out of comfort; ``yaw_accel`` only feeds the raw peak, the scored one
+    comes from the heading). ``collision``, ``offroad`` and ``success`` are the final
     flags.
     ``ttc``, if given, is the env's ``info["ttc"]``, which :func:`surrogate_safety.ttc_series`
     reproduces (tests/test_scoring.py); passing it saves recomputing it."""
