@@ -345,6 +345,14 @@ def reference_progress(s0: float, v0: float, duration: float, p: ScoringParams) 
     return float(np.interp(duration, t, s) - s0)
 
 
+def progress_ratio(progress: float, reference: float) -> float:
+    """ego_progress_along_expert_route's score: 0 if the ego went back more than 2 m, else
+    min(1, max(progress, 2 m) / max(reference, 2 m))."""
+    if progress < -PROGRESS_MIN_M:
+        return 0.0
+    return min(1.0, max(progress, PROGRESS_MIN_M) / max(reference, PROGRESS_MIN_M))
+
+
 def ego_progress(traj: Trajectory, p: ScoringParams) -> float:
     """Route distance [m] the ego covers over the scenario's duration: the episode's, plus,
     if it ended in success before the time limit, the rest of the duration at the speed limit
@@ -454,7 +462,7 @@ def score_terms(traj: Trajectory, p: ScoringParams, comfortable: bool, complianc
     progress = ego_progress(traj, p)
     reference = reference_progress(float(traj.route_s[0]), float(traj.speed[0]), p.time_limit,
                                    p)
-    ratio = min(1.0, max(0.0, progress / max(reference, PROGRESS_MIN_M)))
+    ratio = progress_ratio(progress, reference)
     terms = {
         "no_collision": collision_multiplier(traj, p, contacts),
         "drivable_area_compliance": 1.0 if depth <= DRIVABLE_TOLERANCE_M else 0.0,

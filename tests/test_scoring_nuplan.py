@@ -68,6 +68,15 @@ def test_speed_compliance_of_an_early_success_counts_over_the_time_limit():
         _traj(ego).route_s[-1] - _traj(ego).route_s[0] + 15.0 * (25.0 - 4.0))
 
 
+def test_progress_ratio_floors_both_sides_at_2_m():
+    # ego_progress_along_expert_route: min(1, max(ego, 2) / max(expert, 2)); 0 below -2 m.
+    assert sc.progress_ratio(122.0, 244.0) == 0.5
+    assert sc.progress_ratio(0.5, 100.0) == 0.02  # floored at 2 m: 2 / 100
+    assert sc.progress_ratio(-1.0, 100.0) == 0.02 and sc.progress_ratio(-2.5, 100.0) == 0.0
+    assert sc.progress_ratio(1.0, 1.0) == 1.0  # a reference under 2 m: both floored
+    assert sc.progress_ratio(300.0, 244.0) == 1.0
+
+
 # --------------------------------------------------------------------------- comfort
 
 
