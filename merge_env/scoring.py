@@ -168,7 +168,7 @@ def _savgol_operators(window: int, poly: int, deriv: int, dt: float
     of its first tap, and for the first and last ``window // 2`` samples the rows that
     evaluate the ``deriv``-th derivative of the least-squares polynomial fitted to the first /
     last ``window`` samples. Cached, so a call costs a correlation instead of savgol_filter's
-    fresh least-squares fits (tests/test_scoring_nuplan.py checks the two agree, even windows
+    fresh least-squares fits (tests/test_scoring.py checks the two agree, even windows
     included)."""
     # Imported here: scipy.signal costs ~0.6 s to import, and every `import merge_env` (the
     # env, the MPC's set-up) would pay it before the first episode's metrics need it.
