@@ -224,6 +224,7 @@ class RightTurnEnv(gym.Env):
         self._obs_low, self._obs_high = self.observation_layout.bounds()
         self._has_tail = bool(self.observation_layout.tail_fields())
         self._no_tail = np.zeros(0)
+        self._tail = np.zeros(len(self.observation_layout.tail_fields()))  # its buffer
         self._s_goal = geo.ARC_LENGTH + (cfg.x_goal - geo.C2[0])
         # v_cap at the turn's entry C1 (eq. 17 at k_c = k(t = 0)): the reward's preview target.
         self._v_cap_entry = float(geo.entry_v_cap(cfg.comfort_accel, cfg.speed_limit))
@@ -407,7 +408,7 @@ class RightTurnEnv(gym.Env):
         tail = self._no_tail
         if self._has_tail:  # v1: the applied actuator state and the friction estimate
             mu_hat = sense_friction(float(self._params[P_MU]), cfg.sensors, self._mu_rng)
-            tail = observation_tail(self.version, self._applied, mu_hat)
+            tail = observation_tail(self.version, self._applied, mu_hat, self._tail)
         return build_observation(self._ego, targets, cfg.n_target_slots,
                                  cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
                                  route, tail)

@@ -162,6 +162,11 @@ class ObservationLayout:
         return f"target[{k}].{TARGET_FIELDS[j][0]}"
 
 
+# Offsets of the tail's fields inside the tail, per version (the env's per-step path).
+_TAIL_OFFSETS = {v: {f[0]: i for i, f in enumerate(ObservationLayout(0, v).tail_fields())}
+                 for v in TAIL_GROUPS}
+
+
 def field_name(index: int, layout: ObservationLayout | None = None) -> str:
     """``ego.v_l``, ``route.dist_to_c1``, ``target[k].x`` (or, with a v1 ``layout``, a tail
     field such as ``friction.mu_hat``) for an observation index. Without a layout, indices past
@@ -307,13 +312,19 @@ def sense_friction(mu: float, sensors: SensorConfig, rng: np.random.Generator | 
     return mu_hat
 
 
-def observation_tail(version: int, applied: np.ndarray, mu_hat: float) -> np.ndarray:
+def observation_tail(version: int, applied: np.ndarray, mu_hat: float,
+                     out: np.ndarray | None = None) -> np.ndarray:
     """The values of RightTurn-v``version``'s tail fields in layout order (empty on v0):
-    ``applied`` the actuator state [F_l, delta_f], ``mu_hat`` the friction estimate."""
-    values = {"actuator.force": applied[0], "actuator.steer": applied[1],
-              "friction.mu_hat": mu_hat}
-    return np.array([values[f[0]] for f in ObservationLayout(0, version).tail_fields()],
-                    dtype=np.float64)
+    ``applied`` the actuator state [F_l, delta_f], ``mu_hat`` the friction estimate. Written
+    into ``out`` if given (the env's per-step buffer)."""
+    at = _TAIL_OFFSETS[version]
+    if out is None:
+        out = np.empty(len(at))
+    for name, value in (("actuator.force", applied[0]), ("actuator.steer", applied[1]),
+                        ("friction.mu_hat", mu_hat)):
+        if name in at:
+            out[at[name]] = value
+    return out
 
 
 @dataclass(frozen=True)
