@@ -476,7 +476,8 @@ def test_layout_names_sizes_and_the_legacy_adapter():
     obs = np.zeros(65, dtype=np.float32)
     obs[[4, 64]] = np.nan
     assert non_finite_fields(obs) == ["ego.y", "friction.mu_hat"]
-    with pytest.raises(ValueError, match=r"size 63 does not match 6 slots: expected 62 \(v0\) or 65 \(v1\)"):
+    with pytest.raises(ValueError,
+                       match=r"size 63 does not match 6 slots: expected 62 \(v0\) or 65 \(v1\)"):
         merge_env.decode_observation(obs[:63], 6)
     batch = np.arange(2 * 65, dtype=np.float32).reshape(2, 65)
     np.testing.assert_array_equal(legacy_observation(batch, 62), batch[:, :62])
