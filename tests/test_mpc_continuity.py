@@ -31,7 +31,7 @@ def policy(request: pytest.FixtureRequest) -> MPCPolicy:
                                                exit_cap_blend=request.param))
 
 
-def _residuals(s: np.ndarray, cp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _residuals(s: np.ndarray, cp: np.void) -> tuple[np.ndarray, np.ndarray]:
     r, dr = np.empty(N_RESIDUALS), np.empty((N_RESIDUALS, 6))
     tracking_residuals(np.asarray(s, dtype=float), cp, r, dr)
     return r, dr
@@ -46,7 +46,7 @@ NEAR_C2 = [[6.0, 0.1, -0.3, x, 6.9, 0.1] for x in (8.2, 8.7, 8.95, 9.05, 9.4, 10
 @pytest.mark.parametrize("s", NEAR_C1 + NEAR_C2)
 def test_tracking_residuals_match_finite_differences_in_the_blends(policy: MPCPolicy,
                                                                    s: list[float]) -> None:
-    cp = policy.cost_params
+    cp = policy.cost_params.record()[0]
     _, dr = _residuals(s, cp)
     for q in range(6):
         e = np.zeros(6)
@@ -59,7 +59,7 @@ def test_tracking_residuals_match_finite_differences_in_the_blends(policy: MPCPo
 def test_residuals_are_continuous_across_c1_and_c2(policy: MPCPolicy) -> None:
     """The printed k_c steps by 0.18 1/m at C1: sqrt(w4) times that is a jump of 1.8 in r_1.
     With the easement, a 2 mm step across either boundary moves every residual by < 0.01."""
-    cp = policy.cost_params
+    cp = policy.cost_params.record()[0]
     for lo, hi in (([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], [5.0, 0.1, -0.5, 0.2, 0.001, 1.5]),
                    ([6.0, 0.1, -0.3, 8.999, 6.9, 0.1], [6.0, 0.1, -0.3, 9.001, 6.9, 0.1])):
         assert geo.region_of(lo[3], lo[4]) != geo.region_of(hi[3], hi[4])
@@ -73,8 +73,8 @@ def test_residuals_are_continuous_across_c1_and_c2(policy: MPCPolicy) -> None:
 def test_zero_blend_is_the_printed_step() -> None:
     printed = MPCPolicy(None, load_mpc_config())  # the default: the printed k_c
     assert printed.config.curvature_blend == 0.0
-    before, _ = _residuals([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], printed.cost_params)
-    after, _ = _residuals([5.0, 0.1, -0.5, 0.2, 0.001, 1.5], printed.cost_params)
+    before, _ = _residuals([5.0, 0.1, -0.5, 0.2, -0.001, 1.5], printed.cost_params.record()[0])
+    after, _ = _residuals([5.0, 0.1, -0.5, 0.2, 0.001, 1.5], printed.cost_params.record()[0])
     jump = math.sqrt(printed.config.w_curv) * abs(geo.arc_curvature(0.0))
     assert abs(after[1] - before[1]) == pytest.approx(jump, rel=0.02)
 

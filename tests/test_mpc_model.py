@@ -149,7 +149,7 @@ def test_barrier_shape() -> None:
     assert all(barrier(e, p, c, d)[1] < 0 for e in (0.2, 0.5, 1.0, 3.0))
 
 
-def _cost_params(directional: bool, width: float = 1.0) -> CostParams:
+def _cost_params(directional: bool, width: float = 1.0) -> np.void:
     # The paper's d_sl and a_e,max, so that the hand-computed lengths below hold.
     cfg = dataclasses.replace(load_mpc_config(),
                               braking_space="directional" if directional else "symmetric",
@@ -157,7 +157,7 @@ def _cost_params(directional: bool, width: float = 1.0) -> CostParams:
                               ego_max_decel=12.6)
     cp = CostParams.build(cfg, RoadMap())
     assert cp.directional is directional and cp.braking_switch_width == width
-    return cp
+    return cp.record()[0]  # the compiled form the kernels read
 
 
 @pytest.mark.parametrize("directional", [True, False])
@@ -230,6 +230,10 @@ def test_cost_params_are_built_from_the_config_the_road_and_the_car() -> None:
     # One compiled type whatever the YAML held: floats, and the two flags as bools.
     assert all(type(v) is (bool if n in ("steer_change", "directional") else float)
                for n, v in cp._asdict().items())
+    # The compiled form holds the same values under the same names, and cannot be changed.
+    rec = cp.record()
+    assert rec.dtype.names == CostParams._fields and not rec.flags.writeable
+    assert all(rec[0][n] == v for n, v in cp._asdict().items())
 
 
 def test_every_cost_parameter_is_read_by_a_kernel() -> None:

@@ -76,7 +76,7 @@ def _sampled(prob, z: np.ndarray) -> np.ndarray:
 
 def _eta(prob, s: np.ndarray, n: int, j: int) -> float:
     return collision_eta(s, prob.t_means[j, n, 0], prob.t_means[j, n, 1], prob.t_heading[j],
-                         prob.t_speed[j], prob.t_pll[j, n], prob.t_pcc[j, n], prob.cost_params,
+                         prob.t_speed[j], prob.t_pll[j, n], prob.t_pcc[j, n], prob.cost_params[0],
                          np.empty(6))
 
 
@@ -87,7 +87,8 @@ def test_gauss_newton_model_is_built_from_exact_pieces(policy: MPCPolicy,
     rollout: effort Hessian + 2 J_r^T J_r (residuals) + 2 r_1 S^T K S (curvature residual)
     + w h''(eta) J_eta^T J_eta (barrier), J_* = d(*)/dz by central differences."""
     prob = policy._problem(np.array(x0), TARGETS, 0.05)
-    cp = prob.cost_params
+    cp = prob.cost_params[0]  # the record the kernels read
+    named = policy.cost_params
     z = _z()
     g, h = np.empty(16), np.empty((16, 16))
     objective_gn(z, prob, True, g, h)
@@ -118,10 +119,10 @@ def test_gauss_newton_model_is_built_from_exact_pieces(policy: MPCPolicy,
         ref += 2.0 * r[1] * sens[:3].T @ k3 @ sens[:3]
         for j in range(len(TARGETS)):
             eta = _eta(prob, base[n], n, j)
-            d2h = barrier_curvature(eta, cp.barrier_p, cp.barrier_c, cp.barrier_d)
+            d2h = barrier_curvature(eta, named.barrier_p, named.barrier_c, named.barrier_d)
             je = np.array([(_eta(prob, plus[c][n], n, j) - _eta(prob, minus[c][n], n, j))
                            / (2 * eps) for c in range(16)])
-            ref += cp.w_col * prob.col_w[n - 1] * max(d2h, 0.0) * np.outer(je, je)
+            ref += named.w_col * prob.col_w[n - 1] * max(d2h, 0.0) * np.outer(je, je)
     np.testing.assert_allclose(h, h.T, rtol=0, atol=1e-9 * np.max(np.abs(h)))
     assert np.max(np.abs(h - ref)) <= 1e-5 * np.max(np.abs(ref))
 
@@ -137,7 +138,7 @@ def test_barrier_curvature_is_the_derivative_of_its_slope() -> None:
 
 
 def test_curvature_residual_hessian_matches_finite_differences(policy: MPCPolicy) -> None:
-    cp = policy.cost_params
+    cp = policy.cost_params.record()[0]
     rng = np.random.default_rng(4)
     for _ in range(20):
         s = np.array([rng.uniform(0.0, 15.0), rng.uniform(-1, 1), rng.uniform(-1, 1),
@@ -164,10 +165,12 @@ def test_effort_hessian_matches_finite_differences(policy: MPCPolicy, steer_chan
     jerk and steering-rate bounds (active on several blocks here: +-6 kN is +-5.4 m/s^2, the
     force and steer change by 1.6 kN and 0.1 rad per block, against 2.40 m/s^3 x 0.2 s and
     0.3 rad/s x 0.2 s), against central differences of the exact gradient."""
-    cp = policy.cost_params._replace(steer_change=steer_change)
+    named = policy.cost_params._replace(steer_change=steer_change)
     if input_terms:
-        cp = cp._replace(w_lon_accel=10.0, lon_accel_min=-3.5, lon_accel_max=2.0,
-                         w_lon_jerk=5.0, lon_jerk_max=2.4, w_steer_rate=100.0, steer_rate=0.3)
+        named = named._replace(w_lon_accel=10.0, lon_accel_min=-3.5, lon_accel_max=2.0,
+                               w_lon_jerk=5.0, lon_jerk_max=2.4, w_steer_rate=100.0,
+                               steer_rate=0.3)
+    cp = named.record()[0]
     u = np.column_stack([np.linspace(-5000, 6000, 8), np.linspace(-0.4, 0.3, 8)])
     u[3] = [-6000.0, 0.2]  # a jump: both rate terms active on blocks 3 and 4
     prev_delta, prev_force = 0.05, -4000.0
@@ -244,14 +247,14 @@ def test_newton_converges_to_the_tolerance(policy: MPCPolicy, x0: list[float]) -
 def test_overspeed_residual_matches_finite_differences(policy: MPCPolicy) -> None:
     """r_4 = sqrt(w_overspeed) max(0, |v| - v_limit) and d r_4 / d s, over and under 15 m/s
     on road gamma (the soft speed limit the Gauss-Newton model carries as a residual)."""
-    cp = policy.cost_params
+    cp = policy.cost_params.record()[0]
     r, dr = np.empty(N_RESIDUALS), np.empty((N_RESIDUALS, 6))
     rp, dp = np.empty(N_RESIDUALS), np.empty((N_RESIDUALS, 6))
     for v in (12.0, 15.5, 17.0):
         s = np.array([v, 0.3, 0.01, 20.0, 7.1, 0.0])
         tracking_residuals(s, cp, r, dr)
         over = max(0.0, math.hypot(v, 0.3) - 15.0)
-        assert r[4] == pytest.approx(math.sqrt(cp.w_overspeed) * over)
+        assert r[4] == pytest.approx(math.sqrt(policy.cost_params.w_overspeed) * over)
         for q in range(6):
             e = np.zeros(6)
             e[q] = 1e-6

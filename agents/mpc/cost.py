@@ -3,7 +3,8 @@
 Each function returns its value and writes d/d(state) (or d/d(inputs)) so the solver's adjoint
 sweep can chain them through the Euler steps. Geometry comes from merge_env.geometry (the same
 functions the env's metrics use), the safe region from merge_env.safety. Their parameters
-``cp`` are one :class:`merge_agents.mpc.params.CostParams`, read by field.
+``cp`` are the compiled form of one :class:`merge_agents.mpc.params.CostParams` (a numpy
+record, ``CostParams.record()[0]``), read by field name.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import math
 import numba as nb
 import numpy as np
 
-from merge_agents.mpc.params import CostParams
+from merge_agents.mpc.params import CostRecord
 from merge_env import geometry as geo
 from merge_env import safety
 
@@ -82,7 +83,7 @@ def _arc_kc_gradient(t: float, dtx: float, dty: float) -> tuple[float, float]:
 
 @nb.njit(cache=True)
 def reference_curvature(region: int, kc: float, dkx: float, dky: float, s_route: float,
-                        t: float, dtx: float, dty: float, cp: CostParams
+                        t: float, dtx: float, dty: float, cp: CostRecord
                         ) -> tuple[float, float, float]:
     """The curvature the follow term (16) tracks, k_ref, and d k_ref / d(x, y), given the
     printed k_c and its gradient (and, in the turn, the closest point t* and its gradient).
@@ -121,7 +122,7 @@ N_RESIDUALS = 5  # least-squares residuals per sample: offset, curvature, speed,
 
 
 @nb.njit(cache=True)
-def tracking_residuals(s: np.ndarray, cp: CostParams, r: np.ndarray, dr: np.ndarray) -> None:
+def tracking_residuals(s: np.ndarray, cp: CostRecord, r: np.ndarray, dr: np.ndarray) -> None:
     """g_fol (16) and g_per (18) of one sampled state as least squares: the cost is
     sum_k r_k^2 with r = sqrt(w) * (D, k_v - k_c, |v| - v_cap, max(0, a_c - alpha),
     max(0, |v| - v_limit)).
@@ -206,7 +207,7 @@ def tracking_residuals(s: np.ndarray, cp: CostParams, r: np.ndarray, dr: np.ndar
 
 
 @nb.njit(cache=True)
-def curvature_residual_hessian(s: np.ndarray, cp: CostParams, k: np.ndarray) -> None:
+def curvature_residual_hessian(s: np.ndarray, cp: CostRecord, k: np.ndarray) -> None:
     """d^2 r_1 / d(v_l, v_c, omega)^2 of the curvature residual r_1 = sqrt(w4) (k_v - k_c),
     k_v = omega / sqrt(v_l^2 + v_c^2 + eps^2), into ``k`` (3, 3). The Newton model keeps
     r_1 times this (k_v couples yaw rate and speed: on the benchmark's problems it is the
@@ -227,7 +228,7 @@ def curvature_residual_hessian(s: np.ndarray, cp: CostParams, k: np.ndarray) -> 
 
 
 @nb.njit(cache=True)
-def tracking_cost(s: np.ndarray, cp: CostParams, g: np.ndarray) -> tuple[float, float]:
+def tracking_cost(s: np.ndarray, cp: CostRecord, g: np.ndarray) -> tuple[float, float]:
     """g_fol (16) and g_per (18) of one sampled state; adds d/ds to ``g``.
 
     Returns (fol, per)."""
@@ -270,7 +271,7 @@ def _braking_space_and_slope(v_f: float, v_l: float, t_r: float, a_f: float, a_l
 
 @nb.njit(cache=True)
 def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: float,
-                    vt: float, p_ll: float, p_cc: float, cp: CostParams
+                    vt: float, p_ll: float, p_cc: float, cp: CostRecord
                     ) -> tuple[float, float, float, float]:
     """The controller's eta of the ego at (x, y) with speed ``v_ego`` [m/s] (v_l, clamped at 0)
     to one predicted target, and d eta / d(v_l, x, y). The one place the MPC's safe region is
@@ -321,7 +322,7 @@ def safe_region_eta(v_ego: float, x: float, y: float, tx: float, ty: float, th: 
 
 @nb.njit(cache=True)
 def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
-                  p_cc: float, cp: CostParams, de: np.ndarray) -> float:
+                  p_cc: float, cp: CostRecord, de: np.ndarray) -> float:
     """eta of one sample and one target (:func:`safe_region_eta`, the controller's region in
     the configured braking-space reading); writes d eta / d s into ``de`` (6,)."""
     eta, de_v, de_x, de_y = safe_region_eta(s[0], s[3], s[4], tx, ty, th, vt, p_ll, p_cc, cp)
@@ -332,7 +333,7 @@ def collision_eta(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_l
 
 @nb.njit(cache=True)
 def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_ll: float,
-                   p_cc: float, weight: float, cp: CostParams, g: np.ndarray
+                   p_cc: float, weight: float, cp: CostRecord, g: np.ndarray
                    ) -> tuple[float, float]:
     """w6 w_n h(eta) of eq (23) for one sample and one target; adds d/ds to ``g``.
 
@@ -348,7 +349,7 @@ def collision_cost(s: np.ndarray, tx: float, ty: float, th: float, vt: float, p_
 
 
 @nb.njit(cache=True)
-def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostParams,
+def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostRecord,
                  g: np.ndarray, hu: np.ndarray, want_hess: bool) -> float:
     """The effort (15) and the soft input bounds on the blocks: value, d/d(u_blocks) added to
     ``g`` (M, 2) and, with ``want_hess``, the exact (piecewise constant) Hessian over
@@ -430,7 +431,7 @@ def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
 
 
 @nb.njit(cache=True)
-def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostParams,
+def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostRecord,
                 g: np.ndarray) -> float:
     """g_eff (15) and the soft input bounds (:func:`input_terms`); writes d/d(u_blocks)
     [per N, per rad] into ``g`` (M, 2)."""
@@ -438,7 +439,7 @@ def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
 
 
 @nb.njit(cache=True)
-def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostParams,
+def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: CostRecord,
                    hu: np.ndarray) -> None:
     """The Hessian of :func:`effort_cost` over the block inputs, flattened as (F_0, delta_0,
     F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M): constant for the effort

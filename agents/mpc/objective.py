@@ -67,7 +67,7 @@ def objective(z: np.ndarray, prob: MPCProblem, want_grad: bool
     """J(z), dJ/dz (zeros unless ``want_grad``) and its :class:`CostTerms`."""
     m = z.shape[0] // 2
     states, every, n_steps, dt = prob.states, prob.every, prob.n_steps, prob.dt
-    cp = prob.cost_params
+    cp = prob.cost_params[0]
     u = decode_inputs(z, prob.u_low, prob.u_high)
     rollout(prob.x0, u, prob.params, dt, n_steps, prob.block_len, states)
     gu = np.zeros((m, 2))
@@ -189,7 +189,7 @@ def objective_gn(z: np.ndarray, prob: MPCProblem, want_model: bool, grad: np.nda
     m = z.shape[0] // 2
     nz = 2 * m
     states, every, n_steps, dt = prob.states, prob.every, prob.n_steps, prob.dt
-    cp, params, block_len = prob.cost_params, prob.params, prob.block_len
+    cp, params, block_len = prob.cost_params[0], prob.params, prob.block_len
     u = decode_inputs(z, prob.u_low, prob.u_high)
     scale = np.empty(2)
     for j in range(2):

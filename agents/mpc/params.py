@@ -1,18 +1,25 @@
-"""The cost's parameters as one named record the compiled kernels read by field.
+"""The cost's parameters as one named record, and the form the compiled kernels read.
 
-:class:`CostParams` is a ``typing.NamedTuple`` of floats and two flags: numba types it field by
-field (as it does :class:`merge_agents.mpc.problem.MPCProblem`), so the kernels in
-agents/mpc/cost.py read ``cp.w_dist``, ``cp.barrier_p`` ... with no index table, at the cost of
-a plain struct load. :meth:`CostParams.build` is the one place it is made: from the
-:class:`merge_agents.mpc.config.MPCConfig` (weights, bounds, safe-region settings), the road
-(:class:`merge_env.road_map.RoadMap` with merge_env.geometry: comfort acceleration, speed
-limit, the turn's curvatures and speed caps) and the car (mass, steering rate, braking).
-Every field is read by a kernel (tests/test_mpc_model.py holds that).
+:class:`CostParams` is a ``typing.NamedTuple`` of floats and two flags, every field with its
+unit: the one definition of what the cost (14) depends on besides the problem's data, built
+in one place, :meth:`CostParams.build`, from the :class:`merge_agents.mpc.config.MPCConfig`
+(weights, bounds, safe-region settings), the road (:class:`merge_env.road_map.RoadMap` with
+merge_env.geometry: comfort acceleration, speed limit, the turn's curvatures and speed caps)
+and the car (mass, steering rate, braking).
+
+The kernels (agents/mpc/cost.py, objective.py) read it by field name, ``cp.w_dist``, from its
+compiled form :meth:`CostParams.record`: a numpy structured record with the same fields
+(:data:`RECORD_DTYPE`), which numba types field by field and passes by reference. (Passed as
+the NamedTuple itself, numba copies all 42 fields into every non-inlined kernel call: +5 % CPU
+time per objective evaluation, measured; docs/mpc-params.md.) Every field is read by a kernel
+(tests/test_mpc_model.py holds that).
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
+
+import numpy as np
 
 from merge_agents.mpc.config import MPCConfig
 from merge_env import geometry as geo
@@ -116,3 +123,19 @@ class CostParams(NamedTuple):
             braking_switch_width=f(cfg.braking_switch_width),
             braking_corner_width=f(cfg.braking_corner_width),
         )
+
+    def record(self) -> np.ndarray:
+        """The compiled form: a read-only (1,) structured array of :data:`RECORD_DTYPE`;
+        the kernels take its element, ``record()[0]`` (a :data:`CostRecord`)."""
+        rec = np.empty(1, dtype=RECORD_DTYPE)
+        for name, value in zip(self._fields, self, strict=True):
+            rec[name] = value
+        rec.flags.writeable = False
+        return rec
+
+
+FLAGS = ("steer_change", "directional")  # the bool fields; the others are float64
+# Aligned, so that no float64 straddles the padding after a flag.
+RECORD_DTYPE = np.dtype([(f, np.bool_ if f in FLAGS else np.float64)
+                         for f in CostParams._fields], align=True)
+CostRecord = np.void  # one element of CostParams.record(): what every cost kernel's ``cp`` is

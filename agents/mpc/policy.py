@@ -91,7 +91,9 @@ class MPCPolicy(Policy):
         self._p = self.prediction_vehicle.as_array()
         self._action_map = ActionMap.from_vehicle(veh)
         self._u_low, self._u_high = self._action_map.low, self._action_map.high
-        self.cost_params = CostParams.build(cfg, rm, veh)  # what the compiled cost reads
+        # What the cost reads besides the problem's data, and its compiled form (one record).
+        self.cost_params = CostParams.build(cfg, rm, veh)
+        self._cost_record = self.cost_params.record()
         k = cfg.n_samples
         n = np.arange(1, k + 1)
         half = k / 2.0
@@ -161,7 +163,7 @@ class MPCPolicy(Policy):
             u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
             block_len=cfg.block_length, every=cfg.sample_every, t_means=means,
             t_heading=heading, t_speed=speed, t_pll=pll, t_pcc=pcc, col_w=self._col_w,
-            cost_params=self.cost_params, prev_delta=float(prev_delta),
+            cost_params=self._cost_record, prev_delta=float(prev_delta),
             prev_force=float(prev_force), states=self._states)
 
     def _objective(self, z: np.ndarray, args: MPCProblem, want_grad: bool

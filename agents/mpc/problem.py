@@ -11,8 +11,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from merge_agents.mpc.params import CostParams
-
 
 class MPCProblem(NamedTuple):
     """One receding-horizon problem: min_z J(z), eq (14), over z in [-1, 1]^(2M)."""
@@ -31,12 +29,11 @@ class MPCProblem(NamedTuple):
     t_pll: np.ndarray  # (n_targets, K+1) position variance along the target's axis [m^2]
     t_pcc: np.ndarray  # (n_targets, K+1) position variance across it [m^2]
     col_w: np.ndarray  # (K,) w_n of eq (23)
-    cost_params: CostParams  # the cost's weights and bounds, by name (immutable)
+    cost_params: np.ndarray  # (1,) read-only record: merge_agents.mpc.params.CostParams.record()
     prev_delta: float  # [rad] steering applied over the last period
     prev_force: float  # [N] force command of the last period
     states: np.ndarray  # (N+1, 6) work buffer: every evaluation writes its trajectory here
 
     def copy(self) -> MPCProblem:
-        """A detached copy (arrays copied; the work buffer too), e.g. to replay the solve.
-        (``cost_params`` is a tuple of scalars: shared, as it cannot change.)"""
+        """A detached copy (arrays copied; the work buffer too), e.g. to replay the solve."""
         return MPCProblem(*(v.copy() if isinstance(v, np.ndarray) else v for v in self))
