@@ -151,13 +151,14 @@ def test_prediction_uses_mu_hat_for_tyres_braking_space_and_v_cap(policy: MPCPol
     """On the wet road (mu = 0.5, observed as mu_hat) the prediction's tyres have mu 0.5, the
     braking space brakes at mu_hat g, and v_cap's alpha and approach preview are at most
     friction_share mu_hat g (0.5 * 0.5 * 9.81 = 2.45 m/s^2 < 3)."""
+    from merge_agents.mpc.params import CostParams
     from merge_env.dynamics import P_MU, G
 
     policy.act(_v1_observation("random-wet"), None)
     prob = policy.last_solve.problem
     share = policy.config.friction_share * 0.5 * G
     assert prob.params[P_MU] == 0.5 and policy._p[P_MU] == 1.0  # the car's own is untouched
-    cp = prob.cost_params
+    cp = CostParams(*prob.cost_params[0].tolist())  # the record the kernels read, named
     assert cp.ego_max_decel == pytest.approx(0.5 * G)
     assert cp.comfort_accel == pytest.approx(share) and share < 3.0
     assert cp.approach_decel == pytest.approx(share)
@@ -171,7 +172,7 @@ def test_prediction_uses_mu_hat_for_tyres_braking_space_and_v_cap(policy: MPCPol
     # On the dry road mu_hat = 1 is the car's own mu: the constructor's parameters, unchanged.
     policy.act(_v1_observation("paper-1"), None)
     np.testing.assert_array_equal(policy.last_solve.problem.params, policy._p)
-    assert policy.last_solve.problem.cost_params == policy.cost_params
+    assert policy.last_solve.problem.cost_params[0] == policy.cost_params.record()[0]
 
 
 def test_rate_terms_start_from_the_applied_actuator_state(policy: MPCPolicy) -> None:

@@ -91,8 +91,11 @@ class MPCPolicy(Policy):
         self._p = self.prediction_vehicle.as_array()
         self._action_map = ActionMap.from_vehicle(veh)
         self._u_low, self._u_high = self._action_map.low, self._action_map.high
-        self.cost_params = CostParams.build(cfg, rm, veh)  # what the compiled cost reads
-        self._friction: tuple[float, np.ndarray, CostParams] | None = None  # mu_hat, p, cp
+        # What the cost reads besides the problem's data, and its compiled form (one record).
+        self.cost_params = CostParams.build(cfg, rm, veh)
+        self._cost_record = self.cost_params.record()
+        # The last friction estimate's (mu_hat, vehicle params, cost record).
+        self._friction: tuple[float, np.ndarray, np.ndarray] | None = None
         k = cfg.n_samples
         n = np.arange(1, k + 1)
         half = k / 2.0
@@ -133,18 +136,19 @@ class MPCPolicy(Policy):
 
     # ------------------------------------------------------------------ problem data
 
-    def _friction_params(self, mu_hat: float | None) -> tuple[np.ndarray, CostParams]:
+    def _friction_params(self, mu_hat: float | None) -> tuple[np.ndarray, np.ndarray]:
         """The prediction's vehicle and cost parameters on a road of friction ``mu_hat`` (v1's
         observation): the tyre model's mu, and the cost's friction-dependent fields
         (:meth:`CostParams.build` with ``mu_hat``). Without an estimate (v0, or a non-finite
-        one) the constructor's, for the vehicle's own mu."""
+        one) the constructor's, for the vehicle's own mu. The cost parameters come back in
+        their compiled form (:meth:`CostParams.record`)."""
         if mu_hat is None or not math.isfinite(mu_hat):
-            return self._p, self.cost_params
+            return self._p, self._cost_record
         mu = min(max(float(mu_hat), 0.05), 2.0)  # VehicleParams' range of mu
         if self._friction is None or self._friction[0] != mu:
             p = self._p.copy()  # a new array: earlier problems keep theirs
             p[P_MU] = mu
-            cp = CostParams.build(self.config, self.road_map, self.vehicle, mu_hat=mu)
+            cp = CostParams.build(self.config, self.road_map, self.vehicle, mu_hat=mu).record()
             self._friction = (mu, p, cp)
         return self._friction[1], self._friction[2]
 
