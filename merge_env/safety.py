@@ -91,6 +91,25 @@ def rectangles_overlap(
 
 
 @nb.njit(cache=True)
+def rectangle_separation(
+    x1: float, y1: float, h1: float, l1: float, w1: float,
+    x2: float, y2: float, h2: float, l2: float, w2: float,
+) -> float:
+    """Largest gap [m] between the two rectangles' projections over the four separating axes
+    of :func:`rectangles_overlap`: > 0 exactly when they are disjoint, and then a lower bound
+    on their distance (the fail-safe verifier's clearance)."""
+    dx, dy = x2 - x1, y2 - y1
+    c1, s1, c2, s2 = math.cos(h1), math.sin(h1), math.cos(h2), math.sin(h2)
+    axes = ((c1, s1), (-s1, c1), (c2, s2), (-s2, c2))
+    best = -math.inf
+    for k in range(4):
+        ax, ay = axes[k]
+        half = _projected_half(ax, ay, c1, s1, l1, w1) + _projected_half(ax, ay, c2, s2, l2, w2)
+        best = max(best, abs(dx * ax + dy * ay) - half)
+    return best
+
+
+@nb.njit(cache=True)
 def _footprint_extents(rel_heading: float, ego_l: float, ego_w: float, t_l: float, t_w: float
                        ) -> tuple[float, float]:
     """Half extents, along the target's axes, of the set of target-centre positions at which

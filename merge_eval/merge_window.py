@@ -35,12 +35,12 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 
 from merge_env import geometry as geo
 from merge_env.config import Scenario, load_scenario
 from merge_env.scoring import COMFORT_BOUNDS
+from merge_env.speed_profile import profile_passes, speed_caps
 from merge_env.validation import finite, integer
 from merge_eval.io import json_text, write_json_atomic
 
@@ -61,31 +61,11 @@ class SpeedProfile:
         return float(np.interp(s, self.s, self.t)), float(np.interp(s, self.s, self.v))
 
 
-def speed_caps(kappa: np.ndarray, comfort_accel: float, speed_limit: float) -> np.ndarray:
-    """v_cap = min(v_limit, sqrt(alpha / |k|)) per sample (eq 17; the limit where k = 0)."""
-    k = np.abs(kappa)
-    with np.errstate(divide="ignore"):
-        return np.where(k > 0.0, np.minimum(speed_limit, np.sqrt(comfort_accel / k)),
-                        speed_limit)
-
-
-@nb.njit(cache=True)
-def _passes(cap: np.ndarray, h: np.ndarray, v0: float, accel_max: float, decel_max: float
-            ) -> np.ndarray:
-    v = np.empty(cap.size)
-    v[0] = min(v0, cap[0])
-    for i in range(1, cap.size):  # forward: no faster than a_lon <= accel_max allows
-        v[i] = min(cap[i], math.sqrt(v[i - 1] ** 2 + 2.0 * accel_max * h[i - 1]))
-    for i in range(cap.size - 2, -1, -1):  # backward: able to brake at decel_max for the rest
-        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * decel_max * h[i]))
-    return v
-
-
 def _fastest_profile(cap: np.ndarray, h: np.ndarray, v0: float, accel_max: float,
                      decel_max: float) -> tuple[np.ndarray, np.ndarray]:
     """Speed and arrival time per sample of the forward-backward profile under the caps, with
     sample spacing ``h`` [m]; ValueError (naming v0) if it cannot start at ``v0``."""
-    v = _passes(cap, h, v0, accel_max, decel_max)
+    v = profile_passes(cap, h, v0, accel_max, decel_max)
     if v[0] < v0 - 1e-9:
         raise ValueError(f"v0: braking at decel_max = {decel_max} m/s^2 from {v0} m/s cannot "
                          f"reach the turn's cap; v0 must be at most {v[0]:.3f} m/s")
