@@ -10,9 +10,9 @@ and the car (mass, steering rate, braking).
 The kernels (agents/mpc/cost.py, objective.py) read it by field name, ``cp.w_dist``, from its
 compiled form :meth:`CostParams.record`: a numpy structured record with the same fields
 (:data:`RECORD_DTYPE`), which numba types field by field and passes by reference. (Passed as
-the NamedTuple itself, numba copies all 42 fields into every non-inlined kernel call: +5 % CPU
-time per objective evaluation, measured; docs/mpc-params.md.) Every field is read by a kernel
-(tests/test_mpc_model.py holds that).
+the NamedTuple itself, numba copies all 42 fields into every non-inlined kernel call: 7-11 %
+more CPU time per objective evaluation, measured; docs/mpc-params.md.) Every field is read by
+a kernel (tests/test_mpc_model.py holds that).
 """
 
 from __future__ import annotations
