@@ -27,9 +27,20 @@ def is_model_path(spec: str) -> bool:
     )
 
 
-def _mpc_config_of(spec: str) -> str | None:
-    """The CONFIG of an ``mpc:CONFIG`` spec (None for plain ``mpc``)."""
-    return spec.split(":", 1)[1] if spec.startswith("mpc:") else None
+MPC_PREFIX = "mpc:"  # ``mpc:CONFIG``: this module is the one owner of that grammar
+
+
+def is_mpc_spec(spec: str) -> bool:
+    """True for ``mpc`` and ``mpc:CONFIG``."""
+    return spec == "mpc" or spec.startswith(MPC_PREFIX)
+
+
+def mpc_config_name(spec: str) -> str | None:
+    """The CONFIG of an ``mpc:CONFIG`` spec (None for plain ``mpc``); ValueError for a spec
+    that is not an MPC's."""
+    if not is_mpc_spec(spec):
+        raise ValueError(f"MPC overrides need an mpc policy, got {spec!r}")
+    return spec[len(MPC_PREFIX):] if spec.startswith(MPC_PREFIX) else None
 
 
 def check_policy_spec(spec: str) -> None:
@@ -41,10 +52,10 @@ def check_policy_spec(spec: str) -> None:
 
         require_rl_extra(f"the shipped model {spec!r}")
         return
-    if spec.startswith("mpc:"):
+    if spec.startswith(MPC_PREFIX):
         from merge_agents.mpc import load_mpc_config
 
-        load_mpc_config(_mpc_config_of(spec))  # raises ValueError naming a bad config
+        load_mpc_config(mpc_config_name(spec))  # raises ValueError naming a bad config
         return
     if is_model_path(spec):
         if not Path(spec).exists():
@@ -75,10 +86,10 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
         from merge_agents.base import RandomPolicy
 
         return RandomPolicy(road_map, seed=seed)
-    if spec == "mpc" or spec.startswith("mpc:"):
+    if is_mpc_spec(spec):
         from merge_agents.mpc import MPCPolicy
 
-        return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec), vehicle=vehicle)
+        return MPCPolicy(road_map=road_map, config=mpc_config_name(spec), vehicle=vehicle)
     from merge_agents.rl import load_rl_policy
 
     shipped = shipped_model(spec)
@@ -87,6 +98,6 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
 
 def policy_label(spec: str) -> str:
     """Short name for tables and legends (a model path becomes its file stem)."""
-    if spec in POLICY_NAMES or spec.startswith("mpc:") or shipped_model(spec) is not None:
+    if spec in POLICY_NAMES or is_mpc_spec(spec) or shipped_model(spec) is not None:
         return spec
     return Path(spec).stem

@@ -1,7 +1,7 @@
 """What a picture of the scene shows, as plain point arrays: the one owner of the scene's shapes.
 
 Both the env's renderer (pygame, :mod:`merge_env.rendering`) and the paper's figures
-(matplotlib, :mod:`merge_eval.plots`) draw these shapes; only colours and styles are theirs.
+(matplotlib, :mod:`merge_eval.media.plots`) draw these shapes; only colours and styles are theirs.
 Shown per target: its box, and if it is within the sensing radius, its predicted 3-sigma
 ellipses (eqs 19-21; every 4th 0.1 s sample, i.e. 0.4 s apart) and its safe region (Fig. 4).
 """

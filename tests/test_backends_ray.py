@@ -20,9 +20,9 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from merge_eval.backends import TaskSpec  # noqa: E402
-from merge_eval.backends.ray_backend import RayBackend  # noqa: E402
-from merge_eval.evaluation import evaluate  # noqa: E402
+from merge_eval.evaluation.backends import TaskSpec  # noqa: E402
+from merge_eval.evaluation.backends.ray_backend import RayBackend  # noqa: E402
+from merge_eval.evaluation.fanout import evaluate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -71,7 +71,7 @@ def test_a_killed_ray_worker_reruns_its_episodes(local_ray) -> None:
         records, _ = backend.run(TaskSpec("rule", "random", 10), seeds, 2, kill_one)
     assert killed
     assert [r["seed"] for r in records] == seeds  # never a shorter list
-    from merge_eval.episode import EPISODE_FIELDS
+    from merge_eval.evaluation.episode import EPISODE_FIELDS
 
     got = [{k: r[k] for k in EPISODE_FIELDS} for r in records]
     assert json.dumps(got) == _episodes(reference)

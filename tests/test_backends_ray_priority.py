@@ -9,7 +9,7 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from merge_eval.backends.ray_backend import RayBackend  # noqa: E402
+from merge_eval.evaluation.backends.ray_backend import RayBackend  # noqa: E402
 
 
 def test_workers_of_a_local_instance_run_at_normal_priority(monkeypatch) -> None:

@@ -35,7 +35,7 @@ def test_benchmark_backends_rejects_bad_repeats(capsys):
 def test_benchmark_backends_pairs_interleaved_runs(monkeypatch):
     """`--repeats N` runs N local/ray pairs in that order and reports the ratio of the mean
     walls, each run's figures, and whether all episode lists were identical."""
-    from merge_eval import bench_backends
+    from merge_eval.bench import backends as bench_backends
 
     order = []
 

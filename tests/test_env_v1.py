@@ -316,7 +316,8 @@ def test_cli_rejects_an_unknown_env_id(capsys):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_evaluation_records_its_env_id_and_gives_policies_the_worlds_car(env_id):
-    from merge_eval.evaluation import EpisodeRunner, evaluate
+    from merge_eval.evaluation.fanout import evaluate
+    from merge_eval.evaluation.runner import EpisodeRunner
 
     result = evaluate("rule", "paper-1-empty", episodes=1, env_id=env_id, progress=False)
     assert result["env_id"] == env_id

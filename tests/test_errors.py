@@ -53,7 +53,7 @@ def test_training_without_the_rl_extra_names_it(capsys, no_torch) -> None:
 
 
 def _forbid_evaluation(monkeypatch: pytest.MonkeyPatch) -> None:
-    import merge_eval.evaluation as evaluation
+    import merge_eval.evaluation.fanout as evaluation
 
     def fail(*args, **kwargs):
         raise AssertionError("the evaluation ran before the output path was checked")

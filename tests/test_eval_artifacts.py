@@ -8,8 +8,13 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from merge_eval.artifacts import episode_figures, episode_video, overlay_figure, traced_episode
-from merge_eval.video import write_video
+from merge_eval.media.artifacts import (
+    episode_figures,
+    episode_video,
+    overlay_figure,
+    traced_episode,
+)
+from merge_eval.media.video import write_video
 
 
 def _assert_real_image(img: np.ndarray, min_h: int = 200, min_w: int = 300,
@@ -56,7 +61,7 @@ def test_plan_overlay_reaches_the_renderer(tmp_path: Path) -> None:
 
     import merge_env  # noqa: F401
     from merge_agents.rule import RulePolicy
-    from merge_eval.episode import run_episode
+    from merge_eval.evaluation.episode import run_episode
 
     class Solve:
         def __init__(self, traj: np.ndarray) -> None:

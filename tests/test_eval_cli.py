@@ -62,7 +62,7 @@ def test_evaluate_writes_json_and_figures(tmp_path: Path, capsys) -> None:
 
 
 def test_interrupted_run_leaves_old_file_intact(tmp_path: Path, monkeypatch, capsys) -> None:
-    import merge_eval.evaluation as evaluation
+    import merge_eval.evaluation.runner as evaluation
 
     out = tmp_path / "res.json"
     out.write_text('{"old": true}\n')
@@ -135,7 +135,7 @@ def test_demo_writes_table_and_figures(tmp_path: Path, capsys) -> None:
 
 
 def test_demo_file_names_carry_no_colon() -> None:
-    from merge_eval.demo import file_label, world_tag
+    from merge_eval.studies.demo import file_label, world_tag
 
     assert file_label("mpc:paper-symmetric") == "mpc-paper-symmetric"
     assert file_label("models/ppo.zip") == "models-ppo.zip"
@@ -164,8 +164,8 @@ def test_video_frames_carry_time_labels_and_legend() -> None:
     import numpy as np
 
     from merge_env.traffic import N_TARGET_COLS, T_X, T_Y
-    from merge_eval.episode import Trace
-    from merge_eval.video import annotate_frames
+    from merge_eval.evaluation.episode import Trace
+    from merge_eval.media.video import annotate_frames
 
     tr = Trace()
     tr.time = [0.1, 0.2]

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from merge_eval.stats import mean_summary, rate_summary, wilson_interval
+from merge_eval.evaluation.stats import mean_summary, rate_summary, wilson_interval
 
 
 def test_wilson_matches_reference_values() -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from merge_eval.evaluation import evaluate
+from merge_eval.evaluation.fanout import evaluate
 
 
 def test_one_and_two_workers_give_byte_identical_episode_lists() -> None:
@@ -61,8 +61,8 @@ def test_interrupting_a_pool_stops_its_workers() -> None:
 
     import pytest
 
-    from merge_eval.backends import TaskSpec
-    from merge_eval.backends.local import LocalBackend
+    from merge_eval.evaluation.backends import TaskSpec
+    from merge_eval.evaluation.backends.local import LocalBackend
 
     def collect(record: dict) -> None:
         raise KeyboardInterrupt  # as if Ctrl-C arrived while the first result came in
@@ -81,8 +81,8 @@ def test_a_killed_local_worker_is_a_clear_error_not_a_shorter_list() -> None:
 
     import pytest
 
-    from merge_eval.backends import TaskSpec, WorkerLost
-    from merge_eval.backends.local import LocalBackend
+    from merge_eval.evaluation.backends import TaskSpec, WorkerLost
+    from merge_eval.evaluation.backends.local import LocalBackend
 
     killed: list[int] = []
 

@@ -1,5 +1,5 @@
-"""The earliest-merge bound of merge_eval.merge_window (docs/comfort.md): the profile keeps its
-bounds, and the paper-2 figures the docs quote."""
+"""The earliest-merge bound of merge_eval.studies.merge_window (docs/comfort.md): the profile
+keeps its bounds, and the paper-2 figures the docs quote."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import pytest
 from merge_env import geometry as geo
 from merge_env.config import load_scenario
 from merge_env.scoring import COMFORT_BOUNDS
-from merge_eval import merge_window as mw
+from merge_eval.cli import main
+from merge_eval.studies import merge_window as mw
 
 A_MAX = COMFORT_BOUNDS["max_lon_accel"]
 B_MAX = -COMFORT_BOUNDS["min_lon_accel"]
@@ -81,7 +82,7 @@ def test_merge_bound_rejects_a_target_index_out_of_range():
 
 def test_cli_prints_json_and_writes_it(tmp_path, capsys):
     out = tmp_path / "bound.json"
-    assert mw.main(["--scenario", "paper-2", "--json", str(out)]) == 0
+    assert main(["merge-window", "--scenario", "paper-2", "--json", str(out)]) == 0
     printed = json.loads(capsys.readouterr().out)
     written = json.loads(out.read_text())
     assert printed == written
@@ -90,7 +91,7 @@ def test_cli_prints_json_and_writes_it(tmp_path, capsys):
 
 
 def test_cli_bad_value_exits_2_naming_it(capsys):
-    assert mw.main(["--accel-max", "-1"]) == 2
+    assert main(["merge-window", "--accel-max", "-1"]) == 2
     assert "accel_max" in capsys.readouterr().err
 
 

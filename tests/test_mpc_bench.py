@@ -1,11 +1,11 @@
-"""merge_eval.bench_mpc: the benchmark's JSON contract (set-up subprocesses stubbed: they
+"""merge_eval.bench.mpc: the benchmark's JSON contract (set-up subprocesses stubbed: they
 compile from scratch and take a minute; `merge-env benchmark mpc` runs them for real)."""
 
 from __future__ import annotations
 
 import pytest
 
-from merge_eval import bench_mpc
+from merge_eval.bench import mpc as bench_mpc
 
 
 def test_benchmark_reports_the_issue_fields(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,9 +1,9 @@
 """Closed-loop behaviour of the paper's MPC through the shared evaluation path
-(merge_eval.episode.run_episode on gym.make("merge_env/RightTurn-v0", scenario=...)).
+(merge_eval.evaluation.episode.run_episode on gym.make("merge_env/RightTurn-v0", scenario=...)).
 
 The real-time budget is raised here: these tests check what the controller does, and a
 loaded CI machine must not turn a slow solve into a fallback. Timing is the benchmark's job
-(merge_eval.bench_mpc).
+(merge_eval.bench.mpc).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import merge_env  # noqa: F401  (registers merge_env/RightTurn-v0)
 from merge_agents.mpc import MPCPolicy, load_mpc_config
 from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams
-from merge_eval.episode import run_episode
-from merge_eval.paper_check import MERGE_XS, YIELD_XS, MergeMetrics, merge_metrics
+from merge_eval.evaluation.episode import run_episode
+from merge_eval.studies.paper_check import MERGE_XS, YIELD_XS, MergeMetrics, merge_metrics
 
 TIMING_FREE = {"time_budget": 2.0}
 
@@ -77,7 +77,7 @@ def _merge_metrics(tr) -> MergeMetrics:
 def test_paper2_merges_between_the_targets(paper2) -> None:
     """Fig. 8: yields to the first target, merges ahead of the second, with a margin: >= 2 m
     bumper to bumper to each target, and the second target never needs more than 6 m/s^2 to
-    avoid the ego (DRAC, merge_eval.paper_check.merge_metrics)."""
+    avoid the ego (DRAC, merge_eval.studies.paper_check.merge_metrics)."""
     rec, tr = paper2
     _paper_outcome(rec, ahead=1)
     mm = _merge_metrics(tr)
@@ -113,7 +113,8 @@ def test_gap_decision_one_point_each_side(policy: MPCPolicy, second_x: float, ah
 @pytest.mark.slow
 def test_gap_decision_is_monotone(policy: MPCPolicy) -> None:
     """Deliver 2 of issue 10: with the paper's speeds, yields to both for a second target at
-    45-60 m and merges between them from 78 m to 120 m (merge_eval.paper_check's positions)."""
+    45-60 m and merges between them from 78 m to 120 m (merge_eval.studies.paper_check's
+    positions)."""
     for x in YIELD_XS + MERGE_XS:
         rec = _sweep_case(policy, x)
         assert rec["success"] and not rec["collision"], x

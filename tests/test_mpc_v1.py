@@ -3,7 +3,7 @@ Fiala tyres, or the configured one), its actuator terms, and the paper scenarios
 closed loop through the shared evaluation path.
 
 As in tests/test_mpc_closed_loop.py the real-time budget is raised: a loaded machine must not
-turn a slow solve into a fallback (timing is merge_eval.bench_mpc's job).
+turn a slow solve into a fallback (timing is merge_eval.bench.mpc's job).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from merge_agents.mpc import MPCPolicy, load_mpc_config
 from merge_env import geometry as geo
 from merge_env.dynamics import P_TYRE, TYRE_FIALA, TYRE_LINEAR, euler_step, v1_vehicle
 from merge_env.registration import RIGHT_TURN_V1
-from merge_eval.episode import run_episode
-from merge_eval.paper_check import merge_metrics
+from merge_eval.evaluation.episode import run_episode
+from merge_eval.studies.paper_check import merge_metrics
 
 TIMING_FREE = {"time_budget": 2.0}
 

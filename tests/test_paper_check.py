@@ -1,4 +1,5 @@
-"""merge_eval.paper_check: the gap and DRAC of a hand-built trace, and the pass/fail rules."""
+"""merge_eval.studies.paper_check: the gap and DRAC of a hand-built trace, and the pass/fail
+rules."""
 
 from __future__ import annotations
 
@@ -8,15 +9,15 @@ import numpy as np
 import pytest
 
 from merge_env.traffic import N_TARGET_COLS, T_HEADING, T_VMEAN, T_X, T_Y
-from merge_eval.episode import Trace
-from merge_eval.paper_check import (
+from merge_eval.evaluation.episode import Trace
+from merge_eval.studies.paper_check import (
     HEADER,
     comfort_text,
     expected_ahead,
     failures,
     format_row,
-    main,
     merge_metrics,
+    run_paper_check,
 )
 
 
@@ -64,9 +65,15 @@ def test_failures_name_each_requirement() -> None:
     assert expected_ahead(_row(second_x=-70.0)) is None
 
 
-def test_bad_override_is_named() -> None:
+def test_bad_override_is_named(capsys) -> None:
     with pytest.raises(ValueError, match="barrier_q"):
-        main(["--quick", "--set", "barrier_q=1"])
+        run_paper_check(quick=True, sets=("barrier_q=1",))
+    # merge-env paper-check: one line naming it, exit 2, before any episode runs.
+    from merge_eval.cli import main
+
+    assert main(["paper-check", "--quick", "--set", "barrier_q=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("merge-env: error:") and "barrier_q" in err and err.count("\n") == 1
 
 
 def test_row_reports_score_and_comfort_without_checking_them() -> None:

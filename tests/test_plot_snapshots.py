@@ -1,4 +1,4 @@
-"""merge_eval.plots.snapshot_indices: the telling moments, and no two snapshots of nearly the
+"""merge_eval.media.plots.snapshot_indices: the telling moments, and no two snapshots of nearly the
 same scene (paper-2's figure had t = 1.1 s and 1.2 s side by side)."""
 
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from merge_env import geometry as geo
-from merge_eval.episode import Trace
-from merge_eval.plots import snapshot_indices
+from merge_eval.evaluation.episode import Trace
+from merge_eval.media.plots import snapshot_indices
 
 
 def _trace(n: int, min_eta_at: int, merge_at: int) -> Trace:

@@ -37,7 +37,7 @@ def test_help_says_what_every_subcommand_is_for() -> None:
     (sub,) = [a for a in parser._actions if a.dest == "command"]
     helps = {c.dest: c.help for c in sub._choices_actions}
     assert set(helps) == {"benchmark", "evaluate", "compare", "demo", "train", "sweep",
-                          "robustness"}
+                          "robustness", "paper-check", "merge-window"}
     for name, text in helps.items():
         assert text and text.endswith(".") and len(text.split()) >= 6, (name, text)
 
@@ -85,7 +85,7 @@ def test_scene_shapes_have_one_owner() -> None:
     from merge_env.registration import RIGHT_TURN_V0
     from merge_env.scene import scene_shapes
 
-    for path in ("merge_env/rendering.py", "merge_eval/plots.py"):
+    for path in ("merge_env/rendering.py", "merge_eval/media/plots.py"):
         text = (ROOT / path).read_text(encoding="utf-8")
         assert "scene_shapes" in text and "safe_axes" not in text, path
         assert "predict_gaussian" not in text, path
@@ -118,7 +118,9 @@ def test_code_cites_docs_model_not_a_missing_spec() -> None:
 
 
 def test_command_modules_do_not_import_the_cli_and_nobody_writes_env_overlay() -> None:
-    for path in (ROOT / "merge_eval" / "commands").glob("*.py"):
+    commands = list((ROOT / "merge_eval" / "cli" / "commands").glob("*.py"))
+    assert len(commands) >= 6
+    for path in commands:
         assert "from merge_eval.cli import" not in path.read_text(encoding="utf-8"), path
     for package in ("agents", "merge_eval"):
         for path in (ROOT / package).rglob("*.py"):
@@ -140,3 +142,64 @@ def test_set_overlay_is_what_the_renderer_draws() -> None:
     env.unwrapped.set_overlay(None)
     assert not np.array_equal(plain, with_plan) and np.array_equal(plain, env.render())
     env.close()
+
+
+# merge_eval's layers, lowest first: a module may import its own layer and those below it,
+# never one above (so there is no import circle between layers and no upward arrow).
+_LAYERS = (
+    ("merge_eval.io",),
+    ("merge_eval.evaluation.episode", "merge_eval.evaluation.stats",
+     "merge_eval.evaluation.report"),
+    ("merge_eval.evaluation.runner",),
+    ("merge_eval.evaluation.backends",),
+    ("merge_eval.evaluation.fanout", "merge_eval.evaluation"),
+    ("merge_eval.media", "merge_eval.training"),
+    ("merge_eval.studies", "merge_eval.bench"),
+    ("merge_eval.cli",),
+)
+
+
+def _layer_of(module: str) -> int | None:
+    best: tuple[int, int] | None = None  # (length of the matching prefix, layer)
+    for rank, prefixes in enumerate(_LAYERS):
+        for prefix in prefixes:
+            if module == prefix or module.startswith(prefix + "."):
+                if best is None or len(prefix) > best[0]:
+                    best = (len(prefix), rank)
+    return None if best is None else best[1]
+
+
+def _merge_eval_imports(path: Path) -> set[str]:
+    """Every merge_eval module ``path`` imports, at the top or inside a function."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            found.update(n for n in names if n.startswith("merge_eval"))
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.startswith("merge_eval"))
+    return found
+
+
+def test_merge_eval_imports_only_downwards() -> None:
+    upward = []
+    for path in (ROOT / "merge_eval").rglob("*.py"):
+        rel = path.relative_to(ROOT).with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        module = ".".join(parts)
+        if module == "merge_eval":
+            continue
+        mine = _layer_of(module)
+        assert mine is not None, f"{module}: not in a layer of tests/test_repo.py's _LAYERS"
+        for target in _merge_eval_imports(path):
+            theirs = _layer_of(target)
+            if theirs is not None and theirs > mine:
+                upward.append(f"{module} -> {target}")
+    assert not upward, upward
+
+
+def test_merge_eval_is_a_map_of_its_jobs() -> None:
+    top = sorted(p.name for p in (ROOT / "merge_eval").iterdir()
+                 if p.name != "__pycache__" and not p.name.startswith("."))
+    assert top == ["__init__.py", "bench", "cli", "evaluation", "io.py", "media", "studies",
+                   "training"], top

@@ -11,7 +11,7 @@ import yaml
 
 import merge_env  # noqa: F401
 from merge_agents.rl import load_rl_policy
-from merge_eval.episode import run_episode
+from merge_eval.evaluation.episode import run_episode
 from merge_eval.training import train_config_from_dict
 
 MODELS = Path(__file__).resolve().parent.parent / "models"

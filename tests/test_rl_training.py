@@ -194,7 +194,7 @@ def test_training_evaluation_is_the_evaluation_modules() -> None:
     """The callback's evaluate_suite gives the summary `merge-env evaluate` gives."""
     from merge_agents.registry import make_policy
     from merge_env.registration import RIGHT_TURN_V0
-    from merge_eval.evaluation import evaluate
+    from merge_eval.evaluation.fanout import evaluate
     from merge_eval.training import evaluate_suite, headline
 
     ref = evaluate("rule", "random", episodes=3, seed=40, progress=False, env_id=RIGHT_TURN_V0)

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from merge_eval.cli import main
-from merge_eval.robustness import conditions_from_dict, load_conditions
+from merge_eval.studies.robustness import conditions_from_dict, load_conditions
 
 GOOD = {"env": "merge_env/RightTurn-v1", "scenario": "random", "episodes": 2, "seed": 7,
         "conditions": [

@@ -8,7 +8,7 @@ import pytest
 
 import merge_env  # noqa: F401
 from merge_agents.rule import RuleConfig, RulePolicy
-from merge_eval.episode import run_episode
+from merge_eval.evaluation.episode import run_episode
 
 ENV_ID = "merge_env/RightTurn-v0"
 

@@ -320,7 +320,7 @@ class _LaneKeeper:
 
 
 def test_collision_offroad_and_idle_episodes_score_zero(make_env, lane_keeping_action):
-    from merge_eval.episode import EPISODE_FIELDS, run_episode
+    from merge_eval.evaluation.episode import EPISODE_FIELDS, run_episode
 
     rec, _ = run_episode(make_env("paper-1"), _LaneKeeper(lane_keeping_action), 0)
     assert rec["collision"] and rec["score"] == 0.0
@@ -343,7 +343,7 @@ def test_collision_offroad_and_idle_episodes_score_zero(make_env, lane_keeping_a
 
 @pytest.mark.slow
 def test_mpc_scores_above_0_7_on_paper_1():
-    from merge_eval.evaluation import EpisodeRunner
+    from merge_eval.evaluation.runner import EpisodeRunner
 
     rec, _ = EpisodeRunner("mpc", "paper-1").run(0)
     assert rec["success"] and rec["score"] > 0.7

@@ -1,5 +1,5 @@
 """The shared pieces the commands and backends use: flag checks, result writing, the record
-collector (merge_eval.commands.checks, merge_eval.backends.Collector)."""
+collector (merge_eval.cli.checks, merge_eval.evaluation.backends.Collector)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from merge_eval.backends import Collector, WorkerLost, check_workers
-from merge_eval.commands.checks import check_at_least, check_outputs, write_table_results
-from merge_eval.errors import CliError
+from merge_eval.cli.checks import check_at_least, check_outputs, write_table_results
+from merge_eval.cli.errors import CliError
+from merge_eval.evaluation.backends import Collector, WorkerLost, check_workers
 
 
 def test_check_at_least_names_the_flag_and_skips_unset_ones():

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from merge_eval.cli import main
-from merge_eval.sweep import pareto_front
-from merge_eval.sweep_spec import load_sweep, mpc_config_with
+from merge_eval.studies.sweep import pareto_front
+from merge_eval.studies.sweep_spec import load_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,7 +27,7 @@ def test_shipped_horizon_sweep_is_valid_and_has_the_paper_point() -> None:
     assert len(points) == 12 and spec.episodes == 50 and spec.scenario == "random"
     assert {p["n_steps"] for p in points} == {160, 240, 320, 480}
     assert {p["n_blocks"] for p in points} == {4, 8, 16}
-    from merge_eval.sweep import paper_overrides_match
+    from merge_eval.studies.sweep import paper_overrides_match
 
     assert [p for p in points if paper_overrides_match(spec, p)] == [
         {"n_samples": 16, "n_steps": 320, "n_blocks": 8}]
@@ -67,12 +67,18 @@ def test_random_search_draws_reproducibly_from_the_lists(tmp_path: Path) -> None
 
 
 def test_overrides_reach_the_policy() -> None:
-    from merge_eval.evaluation import EpisodeRunner
+    from merge_eval.evaluation.runner import EpisodeRunner
 
     runner = EpisodeRunner("mpc", "paper-1", mpc_overrides={"n_steps": 160, "n_blocks": 4})
     assert (runner.policy.config.n_steps, runner.policy.config.n_blocks) == (160, 4)
+    from merge_agents.mpc.config import mpc_config_with
+    from merge_agents.registry import mpc_config_name
+
     with pytest.raises(ValueError, match=r"mpc\.nope: unknown MPC config field"):
-        mpc_config_with("mpc", {"nope": 1})
+        mpc_config_with(None, {"nope": 1})
+    with pytest.raises(ValueError, match="MPC overrides need an mpc policy, got 'rule'"):
+        mpc_config_name("rule")
+    assert mpc_config_name("mpc") is None and mpc_config_name("mpc:paper-cost") == "paper-cost"
 
 
 def test_pareto_front_keeps_the_undominated_points() -> None:

@@ -7,8 +7,10 @@ field), and ``__post_init__`` checks ranges, so a bad value names the field and 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from merge_env.config import config_dir, from_dict, load_yaml
 from merge_env.validation import finite as _check
@@ -217,3 +219,17 @@ def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCCon
     if not path.exists():
         raise ValueError(f"mpc config file not found: {str(path)!r}")
     return load_yaml(MPCConfig, path, "mpc")
+
+
+def mpc_config_with(config: MPCConfig | dict | str | Path | None, overrides: dict[str, Any],
+                    path: str = "mpc") -> MPCConfig:
+    """The MPCConfig ``config`` (as :func:`load_mpc_config` takes it; the CONFIG of an
+    ``mpc:CONFIG`` spec is merge_agents.registry.mpc_config_name's) with ``overrides`` applied,
+    validated like a YAML file (unknown field, bad type or range: ValueError naming it)."""
+    base = load_mpc_config(config)
+    allowed = tuple(f.name for f in dataclasses.fields(MPCConfig))
+    for key in overrides:
+        if key not in allowed:
+            raise ValueError(f"{path}.{key}: unknown MPC config field "
+                             f"(allowed: {', '.join(allowed)})")
+    return from_dict(MPCConfig, {**dataclasses.asdict(base), **overrides}, path)

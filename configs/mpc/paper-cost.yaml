@@ -16,7 +16,7 @@ n_samples: 16        # K: cost sampled every N / K = 20 steps (0.1 s), at t = 0.
 control_period: 0.1  # [s] re-solved at 10 Hz; the first 0.1 s of the plan is applied
 
 # --- Cost weights (not given in the paper; tuned on paper-1, paper-2, paper-1-empty, the gap
-# sweep of merge_eval.paper_check and 100 random seeds) ------------------------------------
+# sweep of merge_eval.studies.paper_check and 100 random seeds) ------------------------------------
 # Per sample: 0.3 m of offset costs 4.5, 1 m/s of speed error 1, so line following dominates
 # speed, and both are small next to the barrier near eta = 1.
 w_force: 1.0e-3      # w1 on (F_lf / 1 kN)^2 per block: 8 kN costs 0.064, a mild tie-breaker

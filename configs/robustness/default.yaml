@@ -1,7 +1,7 @@
 # Robustness conditions of `merge-env robustness` (docs/robustness.md). Every policy runs the
 # same seeds (seed .. seed + episodes - 1) under every condition; a condition changes the base
 # scenario (`scenario`, `scenario_overrides`) and/or the env config (`env_config`), nothing else.
-# Validated by merge_eval.robustness.load_conditions: unknown keys are errors naming the field.
+# Validated by merge_eval.studies.robustness.load_conditions: unknown keys are errors naming the field.
 env: merge_env/RightTurn-v1
 scenario: random          # the base scenario (training's)
 episodes: 100

@@ -32,14 +32,14 @@ SPACE: dict[str, list[float]] = {
 
 def _runner(scenario: str, combo: dict[str, Any]) -> Any:
     """The default MPC with ``combo`` set, on v1 (merge_eval's runner, as `merge-env sweep`)."""
-    from merge_eval.evaluation import EpisodeRunner
+    from merge_eval.evaluation.runner import EpisodeRunner
 
     return EpisodeRunner("mpc", scenario, env_id="merge_env/RightTurn-v1",
                          mpc_overrides=combo or None)
 
 
 def run(combo: dict[str, float]) -> dict[str, Any]:
-    from merge_eval.evaluation import EpisodeRunner
+    from merge_eval.evaluation.runner import EpisodeRunner
 
     first = _runner("paper-1", combo)
     # paper-2 with the same policy (built, and compiled, once)

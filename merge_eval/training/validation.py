@@ -1,6 +1,7 @@
 """Scoring a policy during and after training, through the evaluation module's episode runner
-(:func:`merge_eval.episode.run_episode`, :func:`merge_eval.evaluation.prepare_policy`) and
-summary (:func:`merge_eval.evaluation.summarize`): training's numbers are the benchmark's.
+(:func:`merge_eval.evaluation.episode.run_episode`,
+:func:`merge_eval.evaluation.runner.prepare_policy`) and summary
+(:func:`merge_eval.evaluation.fanout.summarize`): training's numbers are the benchmark's.
 
 The callback and the export use the same :func:`headline` figures and :func:`selection_score`.
 """
@@ -31,8 +32,9 @@ def evaluate_suite(policy: Any, scenario: str, seeds: list[int] | range,
     import gymnasium as gym
 
     import merge_env  # noqa: F401  (registers the env ids)
-    from merge_eval.episode import run_episode
-    from merge_eval.evaluation import prepare_policy, summarize
+    from merge_eval.evaluation.episode import run_episode
+    from merge_eval.evaluation.fanout import summarize
+    from merge_eval.evaluation.runner import prepare_policy
 
     env = gym.make(env_id, scenario=scenario, env_config=env_config)
     records = []

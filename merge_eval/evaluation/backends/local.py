@@ -16,12 +16,12 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from merge_eval.backends import Collector, RunStats, WorkerLost, check_workers
-from merge_eval.backends.task import TaskSpec, local_worker_id, run_episode_record
+from merge_eval.evaluation.backends import Collector, RunStats, WorkerLost, check_workers
+from merge_eval.evaluation.backends.task import TaskSpec, local_worker_id, run_episode_record
 
 # Modules the forkserver imports once; each worker is forked from it with them loaded. torch is
 # deliberately absent (it is not fork-safe once its thread pools exist; RL workers import it).
-PRELOAD = ["merge_eval._forkserver_preload"]
+PRELOAD = ["merge_eval.evaluation.backends._forkserver_preload"]
 
 _RUNNER: Any = None
 _INIT_ERROR: BaseException | None = None

@@ -4,8 +4,10 @@ Episode k uses seed ``seed + k``. Every worker builds its own env and policy, an
 reset (and re-seeded, if it is stochastic) from the episode's seed before each episode, so an
 episode's record depends on (policy, scenario, seed) only and the episode list is byte-identical
 for any number of workers and either backend. Wall-clock timings cannot be: they live in a
-separate ``timing`` section (docs/evaluation.md). Where episodes run (a process pool, Ray) is
-merge_eval.backends' job; this module owns the runner, the summary and the result layout.
+separate ``timing`` section (docs/evaluation.md). This is the fan-out, above the backends:
+where episodes run (a process pool, Ray) is merge_eval.evaluation.backends' job, and what one
+worker runs is merge_eval.evaluation.runner's; this module owns the summary and the result
+layout.
 """
 
 from __future__ import annotations
@@ -15,17 +17,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
-from merge_agents.registry import check_policy_spec, make_policy, policy_label
+from merge_agents.registry import check_policy_spec, mpc_config_name, policy_label
 from merge_env.config import load_scenario
-from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
+from merge_env.registration import ENV_IDS
 from merge_env.scoring import COMFORT_TERMS, SCORE_TERMS
-from merge_eval.backends import Backend, TaskSpec, open_backend
-from merge_eval.episode import EPISODE_FIELDS, TIMING_FIELDS, run_episode
-from merge_eval.stats import mean_summary, percentiles_ms, rate_summary
-
-ENV_ID = DEFAULT_ENV_ID  # the world evaluations run on unless told otherwise
+from merge_eval.evaluation.backends import Backend, TaskSpec, open_backend
+from merge_eval.evaluation.episode import EPISODE_FIELDS, TIMING_FIELDS
+from merge_eval.evaluation.runner import ENV_ID, check_env_id
+from merge_eval.evaluation.stats import mean_summary, percentiles_ms, rate_summary
 
 RATE_FIELDS = ("success", "collision", "offroad", "timeout", "comfortable")
 MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "final_speed_mps",
@@ -35,72 +34,6 @@ MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "f
                "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation")
 # Dict-valued episode fields: each entry is summarised as "<field>.<key>" in summary.means.
 NESTED_MEAN_FIELDS = {"score_terms": SCORE_TERMS, "comfort_terms": COMFORT_TERMS}
-
-
-# --------------------------------------------------------------------------- one process
-
-
-def check_env_id(env_id: str) -> None:
-    """Raise ValueError unless ``env_id`` is one of this package's env ids."""
-    if env_id not in ENV_IDS:
-        raise ValueError(f"env id must be one of {list(ENV_IDS)}, got {env_id!r}")
-
-
-class EpisodeRunner:
-    """An env and a policy, built once, that run episodes by seed."""
-
-    def __init__(self, policy_spec: str, scenario: Any, seed: int = 0,
-                 render_mode: str | None = None, policy: Any = None, *,
-                 env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None,
-                 env_config: Any = None) -> None:
-        import gymnasium as gym
-
-        import merge_env  # noqa: F401  (registers the env id)
-        from merge_env.road_map import RoadMap
-
-        t0 = time.perf_counter()
-        check_env_id(env_id)
-        self.env_id = env_id
-        self.env = gym.make(env_id, scenario=scenario, render_mode=render_mode,
-                            env_config=env_config)
-        self.env_setup_s = time.perf_counter() - t0
-        road_map = RoadMap.from_env_config(self.env.unwrapped.config)
-        t0 = time.perf_counter()
-        # A caller may share one (expensive to build) policy between runners.
-        vehicle = self.env.unwrapped.config.vehicle  # the world's car: its command bounds
-        if policy is None and mpc_overrides:
-            from merge_agents.mpc import MPCPolicy
-            from merge_eval.sweep_spec import mpc_config_with
-
-            policy = MPCPolicy(road_map=road_map, vehicle=vehicle,
-                               config=mpc_config_with(policy_spec, mpc_overrides))
-        self.policy = (policy if policy is not None
-                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle))
-        self.policy_setup_s = time.perf_counter() - t0
-
-    def run(self, seed: int, *, trace: bool = False, frames: bool = False
-            ) -> tuple[dict[str, Any], Any]:
-        prepare_policy(self.policy, seed)
-        return run_episode(self.env, self.policy, seed, trace=trace, frames=frames,
-                           step_times=True)
-
-    def close(self) -> None:
-        self.env.close()
-
-
-def prepare_policy(policy: Any, seed: int) -> None:
-    """Forget the previous episode and re-seed a stochastic policy from the episode seed.
-
-    Without this, a policy's random stream (and any warm start) would carry over between the
-    episodes a worker happens to run, and results would depend on the number of workers."""
-    reset = getattr(policy, "reset", None)
-    if callable(reset):
-        reset()
-    if isinstance(getattr(policy, "rng", None), np.random.Generator):
-        policy.rng = np.random.default_rng(seed)
-    seed_fn = getattr(policy, "seed", None)
-    if callable(seed_fn):
-        seed_fn(seed)
 
 
 # --------------------------------------------------------------------------- evaluate
@@ -176,8 +109,8 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     """Run ``episodes`` episodes (seeds ``seed + k``) of ``policy_spec`` on ``scenario``.
 
     ``backend`` is ``"local"`` or ``"ray"`` (a session opened and closed here; ``address``
-    joins a Ray cluster) or an open :class:`~merge_eval.backends.Backend` session, which a
-    caller running several evaluations reuses. ``mpc_overrides`` replaces MPC config fields;
+    joins a Ray cluster) or an open :class:`~merge_eval.evaluation.backends.Backend` session,
+    which a caller running several evaluations reuses. ``mpc_overrides`` replaces MPC config fields;
     ``env_config`` overrides EnvConfig fields of the id's defaults (e.g. ``{"sensors":
     {"position_noise": 0.5}}``, merge_env.config.load_env_config), validated here.
     Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
@@ -190,9 +123,10 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if mpc_overrides:
-        from merge_eval.sweep_spec import mpc_config_with
+        from merge_agents.mpc.config import mpc_config_with
 
-        mpc_config_with(policy_spec, mpc_overrides)  # a bad key fails here, not in a worker
+        # A bad key fails here, not in a worker.
+        mpc_config_with(mpc_config_name(policy_spec), mpc_overrides)
     if env_config is not None:
         from merge_env.config import load_env_config
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from merge_eval.commands.checks import check_at_least, check_outputs
+from merge_eval.cli.checks import check_at_least, check_outputs
 from merge_eval.io import json_text, write_json_atomic
 
 
@@ -54,8 +54,8 @@ def _emit(result: dict, path: str | None) -> int:
 
 def _run_env(args: argparse.Namespace) -> int:
     from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
-    from merge_eval.bench_env import run_env_benchmark
-    from merge_eval.errors import CliError
+    from merge_eval.bench.env import run_env_benchmark
+    from merge_eval.cli.errors import CliError
 
     if args.steps < 100:
         raise CliError(f"--steps must be >= 100, got {args.steps}")
@@ -68,8 +68,8 @@ def _run_env(args: argparse.Namespace) -> int:
 
 def _run_mpc(args: argparse.Namespace) -> int:
     from merge_agents.mpc.config import SOLVER_NAMES
-    from merge_eval.bench_mpc import run_mpc_benchmark
-    from merge_eval.errors import CliError
+    from merge_eval.bench.mpc import run_mpc_benchmark
+    from merge_eval.cli.errors import CliError
 
     _check_json(args)
     solvers = None
@@ -83,9 +83,9 @@ def _run_mpc(args: argparse.Namespace) -> int:
 
 
 def _run_backends(args: argparse.Namespace) -> int:
-    from merge_eval.backends import BackendUnavailable, check_backend
-    from merge_eval.bench_backends import run_backend_benchmark
-    from merge_eval.errors import CliError
+    from merge_eval.bench.backends import run_backend_benchmark
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import BackendUnavailable, check_backend
 
     check_at_least(args, episodes=1, workers=1, repeats=1)
     try:

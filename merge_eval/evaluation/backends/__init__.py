@@ -3,7 +3,7 @@
 One interface, :func:`open_backend` giving a :class:`Backend` (a context manager) whose
 ``run(task, seeds, workers, on_record)`` returns one record per seed, in seed order. Each
 worker builds its env and policy once from the :class:`TaskSpec` and then runs episodes by
-seed; an episode depends on (task, seed) alone (merge_eval.evaluation.prepare_policy), so the
+seed; an episode depends on (task, seed) alone (merge_eval.evaluation.runner.prepare_policy), so the
 records are byte-identical for any backend and any number of workers (timing fields aside).
 
 Every record carries two private keys the caller pops: ``_worker`` (``"<node>:<pid>"``, where
@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from merge_eval.backends.task import TaskSpec
+from merge_eval.evaluation.backends.task import TaskSpec
 
 BACKENDS = ("local", "ray")
 DISTRIBUTED_HINT = 'pip install "merge_env[distributed]"'
@@ -121,9 +121,9 @@ def open_backend(name: str = "local", address: str | None = None, workers: int =
     starts on entry (with at least ``workers`` CPUs) and stops on exit."""
     check_backend(name, address)
     if name == "local":
-        from merge_eval.backends.local import LocalBackend
+        from merge_eval.evaluation.backends.local import LocalBackend
 
         return LocalBackend()
-    from merge_eval.backends.ray_backend import RayBackend
+    from merge_eval.evaluation.backends.ray_backend import RayBackend
 
     return RayBackend(address, num_cpus=workers)

@@ -15,7 +15,7 @@ def _warm_up() -> None:
     import numpy as np
 
     import merge_env  # noqa: F401
-    import merge_eval.episode  # noqa: F401
+    import merge_eval.evaluation.episode  # noqa: F401
     from merge_env.registration import RIGHT_TURN_V0
 
     env = gym.make(RIGHT_TURN_V0, scenario="random")
@@ -32,8 +32,8 @@ except Exception:  # noqa: BLE001  (a failed warm-up only costs the workers thei
 # The policies' modules, each on its own: multiprocessing's preload only forgives ImportError,
 # and a policy module that fails otherwise (say, mid-edit) must not take the forkserver down
 # with it; the worker then reports the real error when it builds that policy.
-for _name in ("merge_eval.evaluation", "merge_eval.backends.local", "merge_agents.rule",
-              "merge_agents.mpc"):
+for _name in ("merge_eval.evaluation.runner", "merge_eval.evaluation.backends.local",
+              "merge_agents.rule", "merge_agents.mpc"):
     try:
         __import__(_name)
     except Exception:  # noqa: BLE001

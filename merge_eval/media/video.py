@@ -1,18 +1,17 @@
 """An episode as a GIF (pillow) or MP4 (needs imageio-ffmpeg), from ``env.render()`` frames.
 
 The env's offscreen renderer (merge_env.rendering) draws the targets' 3-sigma ellipses, safe
-regions and ``env.overlay["plan"]``; :func:`merge_eval.episode.run_episode` fills that overlay
-from the policy's ``last_solve.predicted_trajectory``, so an MPC video shows its plan.
+regions and ``env.overlay["plan"]``; :func:`merge_eval.evaluation.episode.run_episode` fills
+that overlay from the policy's ``last_solve.predicted_trajectory``, so an MPC video shows its plan.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from merge_eval.episode import Trace
+from merge_eval.evaluation.episode import Trace
 
 SCALE_BAR_M = 10.0  # [m] length of the frames' scale bar
 
@@ -27,9 +26,10 @@ def _world_to_frame(x: float, y: float) -> tuple[float, float]:
 
 
 def annotate_frames(frames: list[np.ndarray], trace: Trace, title: str = "") -> list[np.ndarray]:
-    """The frames of :func:`merge_eval.episode.run_episode` (frame k drawn at t = k dt, before
-    step k, plus the final state) with the time, a label T1, T2, ... on each target, a legend
-    of the renderer's colours and a 10 m scale bar. New arrays; the inputs are not changed."""
+    """The frames of :func:`merge_eval.evaluation.episode.run_episode` (frame k drawn at
+    t = k dt, before step k, plus the final state) with the time, a label T1, T2, ... on each
+    target, a legend of the renderer's colours and a 10 m scale bar. New arrays; the inputs
+    are not changed."""
     from PIL import Image, ImageDraw
 
     from merge_env import rendering as rd
@@ -93,18 +93,3 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 10) -> Pa
     finally:
         tmp.unlink(missing_ok=True)
     return path
-
-
-def record_episode(policy_spec: str, scenario: str, seed: int, path: str | Path,
-                   fps: int = 10) -> tuple[dict[str, Any], Trace, Path]:
-    """Run one episode with ``render_mode="rgb_array"`` and write its video to ``path``."""
-    from merge_eval.evaluation import EpisodeRunner
-
-    runner = EpisodeRunner(policy_spec, scenario, seed, render_mode="rgb_array")
-    try:
-        record, trace = runner.run(seed, trace=True, frames=True)
-    finally:
-        runner.close()
-    out = write_video(annotate_frames(trace.frames, trace, scenario), path, fps=fps)
-    trace.frames = []  # the frames are on disk; do not keep hundreds of MB around
-    return record, trace, out

@@ -1,6 +1,7 @@
-"""Run a sweep of MPC configurations (merge_eval.sweep_spec) and reduce it to a Pareto front.
+"""Run a sweep of MPC configurations (merge_eval.studies.sweep_spec) and reduce it to a Pareto
+front.
 
-Every point is one evaluation (merge_eval.evaluation.evaluate) on the same seeds, all on one
+Every point is one evaluation (merge_eval.evaluation.fanout.evaluate) on the same seeds, all on one
 backend session, so a Ray instance starts once for the whole sweep. A point is scored by the
 mean episode ``score`` when the episode records carry one, else by its success rate; its cost
 is the median MPC solve time pooled over every step of its episodes.
@@ -13,15 +14,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from merge_eval.sweep_spec import SweepSpec, mpc_config_with
+from merge_agents.registry import mpc_config_name
+from merge_eval.studies.sweep_spec import SweepSpec
 
 
 def paper_overrides_match(spec: SweepSpec, point: dict[str, Any]) -> bool:
     """True if the point is the paper's setting (configs/mpc/paper.yaml) on the swept keys."""
-    from merge_agents.mpc.config import load_mpc_config
+    from merge_agents.mpc.config import load_mpc_config, mpc_config_with
 
     paper = dataclasses.asdict(load_mpc_config(None))
-    mine = dataclasses.asdict(mpc_config_with(spec.policy, point))
+    mine = dataclasses.asdict(mpc_config_with(mpc_config_name(spec.policy), point))
     return all(mine[k] == paper[k] for k, _ in spec.grid) and all(
         mine[k] == paper[k] for k, _ in spec.fixed)
 
@@ -32,7 +34,7 @@ def point_summary(spec: SweepSpec, point: dict[str, Any], result: dict[str, Any]
     rates = result["summary"]["rates"]
     scores = [e["score"] for e in eps if e.get("score") is not None]
     has_score = len(scores) == len(eps) and bool(eps)
-    from merge_eval.stats import mean_summary
+    from merge_eval.evaluation.stats import mean_summary
 
     return {
         "overrides": point,
@@ -70,7 +72,7 @@ def pareto_front(points: list[dict[str, Any]]) -> list[int]:
 def run_sweep(spec: SweepSpec, backend: Any, workers: int, *, progress: bool | None = None,
               on_point: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Evaluate every point on ``backend`` (an open session); the sweep's JSON document."""
-    from merge_eval.evaluation import evaluate
+    from merge_eval.evaluation.fanout import evaluate
 
     points, results = [], []
     for point in spec.points():
@@ -140,7 +142,7 @@ def pareto_figure(doc: dict[str, Any], path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from merge_eval.plots import _save
+    from merge_eval.media.plots import _save
 
     pts = doc["points"]
     fig, ax = plt.subplots(figsize=(7, 4.5))

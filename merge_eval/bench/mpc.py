@@ -146,7 +146,7 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
 
     import merge_env  # noqa: F401  (registers the env)
     from merge_agents.mpc import MPCPolicy
-    from merge_eval.episode import run_episode
+    from merge_eval.evaluation.episode import run_episode
 
     figures: dict = {}
     if setup:
@@ -198,17 +198,3 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
         "replay": {**replay, "median_ratio": ratios,
                    "load_average_1min": os.getloadavg()[0]},
     }
-
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=None)
-    parser.add_argument("--solvers", default=None,
-                        help="comma-separated solvers to replay the problems with")
-    parser.add_argument("--no-setup", action="store_true", help="skip the set-up timings")
-    ns = parser.parse_args()
-    out = run_mpc_benchmark(ns.config, ns.solvers.split(",") if ns.solvers else None,
-                            setup=not ns.no_setup)
-    print(json.dumps(out, indent=2))

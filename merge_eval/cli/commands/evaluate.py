@@ -91,7 +91,7 @@ def _env_arg(p: argparse.ArgumentParser, default: str) -> None:
 def _env_id(args: argparse.Namespace, default: str | None = None) -> str:
     """The validated ``--env`` (its default is the registration's DEFAULT_ENV_ID)."""
     from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
-    from merge_eval.errors import CliError
+    from merge_eval.cli.errors import CliError
 
     env_id = args.env or default or DEFAULT_ENV_ID
     if env_id not in ENV_IDS:
@@ -109,8 +109,8 @@ def backend_args(p: argparse.ArgumentParser) -> None:
 
 def check_backend_args(args: argparse.Namespace) -> None:
     """One line naming the problem (and the extra to install), before any work starts."""
-    from merge_eval.backends import BackendUnavailable, check_backend
-    from merge_eval.errors import CliError
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import BackendUnavailable, check_backend
 
     try:
         check_backend(args.backend, args.address)
@@ -125,20 +125,15 @@ def check_backend_args(args: argparse.Namespace) -> None:
 
 def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
     """Validate before any work starts; returns the scenario's name."""
-    from merge_agents.registry import check_policy_spec
     from merge_env.config import load_scenario
-    from merge_eval.commands.checks import check_at_least, check_outputs
-    from merge_eval.errors import CliError
+    from merge_eval.cli.checks import check_at_least, check_outputs, check_policy_specs
+    from merge_eval.cli.errors import CliError
 
     check_at_least(args, episodes=1, workers=1, seed=0)
     check_backend_args(args)
     args.env = _env_id(args)
     check_outputs(args, "json", "markdown", "plots", "video")
-    for spec in policies:
-        try:
-            check_policy_spec(spec)
-        except (ImportError, ValueError) as exc:
-            raise CliError(f"--policy: {exc}") from None
+    check_policy_specs(policies, "policy")
     try:
         return load_scenario(args.scenario).name
     except ValueError as exc:
@@ -148,9 +143,9 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
 
 
 def _evaluate(spec: str, args: argparse.Namespace, backend: Any) -> dict[str, Any]:
-    from merge_eval.backends import WorkerLost
-    from merge_eval.errors import CliError
-    from merge_eval.evaluation import evaluate
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import WorkerLost
+    from merge_eval.evaluation.fanout import evaluate
 
     try:
         return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers,
@@ -167,8 +162,8 @@ def open_session(args: argparse.Namespace) -> Iterator[Any]:
     """The backend session of ``--backend``/``--address`` (a Ray instance lives as long as it);
     record its start-up with :func:`charge_startup`. A cluster that cannot be joined is one
     line, exit 2."""
-    from merge_eval.backends import BackendUnavailable, open_backend
-    from merge_eval.errors import CliError
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import BackendUnavailable, open_backend
 
     backend = open_backend(args.backend, args.address, args.workers)
     try:
@@ -199,9 +194,9 @@ def _overhead_line(result: dict[str, Any]) -> str:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from merge_eval.errors import CliError
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.report import summary_row, text_table
     from merge_eval.io import write_json_atomic
-    from merge_eval.report import summary_row, text_table
 
     _check_common(args, [args.policy])
     if not 0 <= args.plot_episode < args.episodes:
@@ -221,7 +216,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: str | None,
                env_id: str) -> None:
-    from merge_eval.artifacts import episode_figures, episode_video
+    from merge_eval.media.artifacts import episode_figures, episode_video
 
     trace = None
     if video:
@@ -233,15 +228,11 @@ def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: st
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    from merge_eval.errors import CliError
+    from merge_eval.cli.checks import policy_list
+    from merge_eval.evaluation.report import markdown_table, summary_row, text_table
     from merge_eval.io import write_json_atomic, write_text_atomic
-    from merge_eval.report import markdown_table, summary_row, text_table
 
-    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    if not policies:
-        raise CliError("--policies: give at least one policy, e.g. mpc,rule")
-    if len(set(policies)) != len(policies):
-        raise CliError(f"--policies: duplicate entries in {args.policies!r}")
+    policies = policy_list(args)
     scenario = _check_common(args, policies)
     with open_session(args) as backend:  # one Ray instance for every policy
         results = [_evaluate(p, args, backend) for p in policies]
@@ -259,7 +250,7 @@ def _run_compare(args: argparse.Namespace) -> int:
                           + markdown_table(rows))
         print(f"wrote {args.markdown}")
     if args.plots:
-        from merge_eval.artifacts import overlay_figure
+        from merge_eval.media.artifacts import overlay_figure
 
         print(f"wrote {overlay_figure(policies, args.scenario, args.seed, args.plots, args.env)}")
     print(f"wrote {args.json}")
@@ -267,18 +258,14 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    from merge_agents.registry import check_policy_spec
-    from merge_eval.commands.checks import check_outputs
-    from merge_eval.demo import run_demo
-    from merge_eval.errors import CliError
+    from merge_eval.cli.checks import check_outputs, check_policy_specs
+    from merge_eval.cli.errors import CliError
+    from merge_eval.studies.demo import run_demo
 
-    try:
-        check_policy_spec(args.policy)
-    except (ImportError, ValueError) as exc:
-        raise CliError(f"--policy: {exc}") from None
+    check_policy_specs([args.policy], "policy")
     check_outputs(args, "out")
 
-    from merge_eval.demo import WORLDS
+    from merge_eval.studies.demo import WORLDS
 
     env_ids = WORLDS if args.env is None else (_env_id(args, WORLDS[0]),)
     t0 = time.perf_counter()

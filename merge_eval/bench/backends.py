@@ -18,8 +18,8 @@ from typing import Any
 def _timed_run(name: str, policy: str, scenario: str, episodes: int, workers: int,
                seed: int) -> tuple[dict[str, Any], str]:
     """One evaluation on backend ``name``, timed from the call until the backend is closed."""
-    from merge_eval.backends import open_backend
-    from merge_eval.evaluation import evaluate
+    from merge_eval.evaluation.backends import open_backend
+    from merge_eval.evaluation.fanout import evaluate
 
     t0 = time.perf_counter()
     session = open_backend(name, None, workers)

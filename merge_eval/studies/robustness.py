@@ -5,7 +5,7 @@ A condition is the base scenario with some fields replaced (``scenario``, then
 ``scenario_overrides`` merged onto it) and/or EnvConfig overrides (``env_config``, merged onto
 the env id's defaults by :func:`merge_env.config.load_env_config`). Everything is resolved and
 validated when the file is loaded, so a bad field is one error naming its dotted path before
-any episode runs. Episodes run through :func:`merge_eval.evaluation.evaluate`.
+any episode runs. Episodes run through :func:`merge_eval.evaluation.fanout.evaluate`.
 """
 
 from __future__ import annotations
@@ -184,7 +184,7 @@ def run_robustness(spec: RobustnessSpec, policies: list[str], backend: Any, work
                    *, on_cell: Callable[[dict[str, Any]], None] | None = None,
                    progress: bool | None = None) -> dict[str, Any]:
     """Evaluate every policy under every condition on ``spec.seeds()``; the result document."""
-    from merge_eval.evaluation import evaluate
+    from merge_eval.evaluation.fanout import evaluate
 
     cells = []
     for cond in spec.conditions:

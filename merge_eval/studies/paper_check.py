@@ -1,7 +1,7 @@
 """The paper's decision, checked in one command: paper-1, paper-2 and the gap sweep (issue 10).
 
-    python -m merge_eval.paper_check [--config paper] [--set KEY=VALUE] [--seed 0] [--workers 2]
-                                     [--quick] [--env merge_env/RightTurn-v1]
+    merge-env paper-check [--config paper] [--set KEY=VALUE] [--seed 0] [--workers 2]
+                          [--quick] [--env merge_env/RightTurn-v1]
 
 runs the MPC on RightTurn-v0 (or ``--env``) in paper-1, paper-2 and paper-1 with the second
 target moved to x = -45 ... -120 m (the paper's speeds), and prints one row per run: the targets
@@ -14,15 +14,13 @@ status is 1 if any requirement of docs/mpc-design.md ("Checks") fails.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 from merge_env import safety
-from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+from merge_env.registration import RIGHT_TURN_V0
 from merge_env.traffic import T_HEADING, T_VMEAN, T_X, T_Y
 
 # Second-target positions [m]: yield to both at -45 ... -60, merge between at -78 ... -120.
@@ -45,9 +43,9 @@ class MergeMetrics:
 
 def merge_metrics(trace: Any, ego_half_length: float, ego_half_width: float,
                   target_half_length: float, target_half_width: float) -> MergeMetrics:
-    """From an episode trace (merge_eval.episode.Trace): bumper gaps along each target's axis
-    while the footprints overlap laterally, and DRAC = (v_f - v_l)^2 / (2 s) of a target
-    following the ego while it closes (v_f the target's mean speed W', v_l the ego's velocity
+    """From an episode trace (merge_eval.evaluation.episode.Trace): bumper gaps along each
+    target's axis while the footprints overlap laterally, and DRAC = (v_f - v_l)^2 / (2 s) of a
+    target following the ego while it closes (v_f the target's mean speed W', v_l the ego's velocity
     along the target's axis, s the bumper gap). The mean speed, not the 10 Hz redrawn W, is
     the speed the target's driver holds; a gap s <= 0 counts as DRAC = inf."""
     n = trace.target_states[0].shape[0] if trace.target_states else 0
@@ -79,7 +77,7 @@ def run_case(config: str | None, scenario: str, second_x: float | None, seed: in
     import gymnasium as gym
 
     import merge_env
-    from merge_eval.episode import run_episode
+    from merge_eval.evaluation.episode import run_episode
 
     sc: Any = scenario
     if second_x is not None:
@@ -114,11 +112,10 @@ def _policy(config: str | None, vehicle: Any = None) -> Any:
 
 def _config(spec: str | None) -> Any:
     """An MPCConfig from ``NAME`` or ``NAME|key=value,...`` (values parsed as YAML), the
-    overrides validated as a sweep's (merge_eval.sweep_spec.mpc_config_with)."""
+    overrides validated as a sweep's (merge_agents.mpc.config.mpc_config_with)."""
     import yaml
 
-    from merge_agents.mpc import load_mpc_config
-    from merge_eval.sweep_spec import mpc_config_with
+    from merge_agents.mpc.config import load_mpc_config, mpc_config_with
 
     name, _, sets = (spec or "").partition("|")
     if not sets:
@@ -129,7 +126,7 @@ def _config(spec: str | None) -> Any:
         if not eq:
             raise ValueError(f"--set expects key=value, got {item!r}")
         changes[key.strip()] = yaml.safe_load(value)
-    return mpc_config_with(f"mpc:{name}" if name else "mpc", changes)
+    return mpc_config_with(name or None, changes)
 
 
 def expected_ahead(row: dict[str, Any]) -> int | None:
@@ -194,43 +191,33 @@ HEADER = (f"{'case':<16} {'ahead':>5} {'success':>7} {'collision':>9} {'bound':>
           f"{'a_lon, lon jerk':>20}  check")
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=None, help="MPC config name or YAML (default: paper)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config field (repeatable), e.g. --set barrier_p=3")
-    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    ap.add_argument("--quick", action="store_true", help="paper-1, paper-2 and two sweep points")
-    ap.add_argument("--seed", type=int, default=0, help="episode seed (the targets' noise)")
-    ap.add_argument("--env", default=RIGHT_TURN_V0,
-                    help=f"env id (default {RIGHT_TURN_V0}, the paper's model; "
-                         f"{RIGHT_TURN_V1} the saturating-tyre world)")
-    a = ap.parse_args(argv)
-    if a.workers < 1:
-        ap.error(f"--workers must be >= 1, got {a.workers}")
-    spec = (a.config or "") + ("|" + ",".join(a.set) if a.set else "") or None
+def run_paper_check(config: str | None = None, sets: tuple[str, ...] = (), workers: int = 2,
+                    quick: bool = False, seed: int = 0, env_id: str = RIGHT_TURN_V0) -> bool:
+    """Run every case (``quick``: paper-1, paper-2 and two sweep points), print the table as it
+    comes and return True if every check passes. ``sets`` are ``KEY=VALUE`` overrides of the
+    MPC config. ValueError (naming the field) for a bad config, override or env id, before any
+    episode runs."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    spec = (config or "") + ("|" + ",".join(sets) if sets else "") or None
     _config(spec)  # a bad config or override fails here, naming the field
     import gymnasium as gym
 
     import merge_env  # noqa: F401 - registers the env ids
     try:
-        gym.spec(a.env)
+        gym.spec(env_id)
     except gym.error.Error as exc:
-        ap.error(f"--env: {exc}")
-    jobs = [(spec, sc, x, a.seed, a.env) for sc, x in cases(a.quick)]
+        raise ValueError(f"env: {exc}") from None
+    jobs = [(spec, sc, x, seed, env_id) for sc, x in cases(quick)]
     print(HEADER, flush=True)
     ok = True
-    if a.workers == 1:
+    if workers == 1:
         rows = map(_run, jobs)
     else:
-        pool = ProcessPoolExecutor(a.workers)
+        pool = ProcessPoolExecutor(workers)
         rows = pool.map(_run, jobs)
     for row in rows:
         print(format_row(row), flush=True)
         ok = ok and not failures(row)
     print("all checks pass" if ok else "SOME CHECKS FAIL", flush=True)
-    return 0 if ok else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return ok

@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from merge_eval.commands.checks import check_at_least, check_outputs, write_table_results
-from merge_eval.commands.evaluate import backend_args, check_backend_args, open_session
+from merge_eval.cli.checks import check_at_least, check_outputs, write_table_results
+from merge_eval.cli.commands.evaluate import backend_args, check_backend_args, open_session
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,10 +45,10 @@ def _run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from merge_env.config import load_scenario
-    from merge_eval.backends import WorkerLost
-    from merge_eval.errors import CliError
-    from merge_eval.sweep import markdown_table, pareto_figure, run_sweep
-    from merge_eval.sweep_spec import load_sweep
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import WorkerLost
+    from merge_eval.studies.sweep import markdown_table, pareto_figure, run_sweep
+    from merge_eval.studies.sweep_spec import load_sweep
 
     check_at_least(args, workers=1, episodes=1)
     check_outputs(args, "json", "markdown", "plots")

@@ -12,8 +12,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from merge_eval.commands.checks import check_at_least, check_outputs, write_table_results
-from merge_eval.commands.evaluate import backend_args, check_backend_args, open_session
+from merge_eval.cli.checks import (
+    check_at_least,
+    check_outputs,
+    check_policy_specs,
+    policy_list,
+    write_table_results,
+)
+from merge_eval.cli.commands.evaluate import backend_args, check_backend_args, open_session
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,10 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from merge_agents.registry import check_policy_spec
-    from merge_eval.backends import WorkerLost
-    from merge_eval.errors import CliError
-    from merge_eval.robustness import (
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import WorkerLost
+    from merge_eval.studies.robustness import (
         heatmap_figure,
         load_conditions,
         markdown_table,
@@ -51,16 +56,8 @@ def _run(args: argparse.Namespace) -> int:
     )
 
     check_at_least(args, workers=1, episodes=1, seed=0)
-    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    if not policies:
-        raise CliError("--policies: give at least one policy, e.g. mpc,rule")
-    if len(set(policies)) != len(policies):
-        raise CliError(f"--policies: duplicate entries in {args.policies!r}")
-    for spec in policies:
-        try:
-            check_policy_spec(spec)
-        except (ImportError, ValueError) as exc:
-            raise CliError(f"--policies: {exc}") from None
+    policies = policy_list(args)
+    check_policy_specs(policies, "policies")
     check_backend_args(args)
     check_outputs(args, "json", "markdown", "plots")
     try:

@@ -18,8 +18,14 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from merge_eval.backends import BackendUnavailable, Collector, RunStats, WorkerLost, check_workers
-from merge_eval.backends.task import TaskSpec, run_episode_record
+from merge_eval.evaluation.backends import (
+    BackendUnavailable,
+    Collector,
+    RunStats,
+    WorkerLost,
+    check_workers,
+)
+from merge_eval.evaluation.backends.task import TaskSpec, run_episode_record
 
 # Restarts of one worker (and re-runs of its episodes) before the run gives up.
 MAX_RESTARTS = 2

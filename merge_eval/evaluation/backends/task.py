@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from merge_env.registration import DEFAULT_ENV_ID
+
+if TYPE_CHECKING:
+    from merge_eval.evaluation.runner import EpisodeRunner
 
 
 @dataclass(frozen=True)
@@ -31,9 +34,11 @@ class TaskSpec:
     def overrides(mapping: dict[str, Any] | None) -> tuple[tuple[str, Any], ...]:
         return tuple(sorted((mapping or {}).items()))
 
-    def build_runner(self) -> Any:
+    def build_runner(self) -> EpisodeRunner:
         """The worker's EpisodeRunner (env and policy built once)."""
-        from merge_eval.evaluation import EpisodeRunner
+        # Imported here only so that a flag check (check_backend) need not load the simulator;
+        # the runner sits below the backends and never imports them.
+        from merge_eval.evaluation.runner import EpisodeRunner
 
         return EpisodeRunner(self.policy, self.scenario, self.seed, env_id=self.env_id,
                              mpc_overrides=dict(self.mpc_overrides) or None,

@@ -18,12 +18,13 @@ from typing import Any
 
 from merge_env.config import load_scenario
 from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
-from merge_eval.artifacts import REFERENCE_SCENARIO
-from merge_eval.evaluation import EpisodeRunner, build_result
+from merge_eval.evaluation.fanout import build_result
+from merge_eval.evaluation.report import COLUMNS, markdown_table, summary_row, text_table
+from merge_eval.evaluation.runner import EpisodeRunner
 from merge_eval.io import write_json_atomic, write_text_atomic
-from merge_eval.plots import paper_figures
-from merge_eval.report import COLUMNS, markdown_table, summary_row, text_table
-from merge_eval.video import annotate_frames, write_video
+from merge_eval.media.artifacts import REFERENCE_SCENARIO
+from merge_eval.media.plots import paper_figures
+from merge_eval.media.video import annotate_frames, write_video
 
 SCENARIOS = ("paper-1", "paper-2")
 WORLDS = (RIGHT_TURN_V0, RIGHT_TURN_V1)

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from merge_eval.errors import CliError
+from merge_eval.cli.errors import CliError
 
 DIRECTORY_FLAGS = ("plots", "video", "out")  # flags that name a directory; the rest name files
 
@@ -20,6 +20,29 @@ def check_at_least(args: argparse.Namespace, **lows: int) -> None:
         value = getattr(args, flag)
         if value is not None and value < lo:
             raise CliError(f"--{flag.replace('_', '-')} must be >= {lo}, got {value}")
+
+
+def policy_list(args: argparse.Namespace, flag: str = "policies") -> list[str]:
+    """The comma-separated policies of ``--flag``: at least one, no duplicates, each a known
+    policy (merge_agents.registry.check_policy_spec), or one line naming the flag."""
+    value = getattr(args, flag)
+    policies = [p.strip() for p in value.split(",") if p.strip()]
+    if not policies:
+        raise CliError(f"--{flag}: give at least one policy, e.g. mpc,rule")
+    if len(set(policies)) != len(policies):
+        raise CliError(f"--{flag}: duplicate entries in {value!r}")
+    return policies
+
+
+def check_policy_specs(specs: list[str], flag: str) -> None:
+    """Each spec names a policy that can be built here (``--flag: <why not>`` otherwise)."""
+    from merge_agents.registry import check_policy_spec
+
+    for spec in specs:
+        try:
+            check_policy_spec(spec)
+        except (ImportError, ValueError) as exc:
+            raise CliError(f"--{flag}: {exc}") from None
 
 
 def check_outputs(args: argparse.Namespace, *flags: str) -> None:

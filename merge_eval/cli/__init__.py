@@ -8,7 +8,7 @@ import importlib
 import os
 import sys
 
-from merge_eval.errors import CliError
+from merge_eval.cli.errors import CliError
 
 __all__ = ["CliError", "build_parser", "main", "run"]
 
@@ -17,11 +17,12 @@ DESCRIPTION = ("The merge_env benchmark: evaluate and compare policies (MPC, rul
                "Bad input exits with code 2, Ctrl-C with 130.")
 
 COMMAND_MODULES = (
-    "merge_eval.commands.benchmark",
-    "merge_eval.commands.evaluate",
-    "merge_eval.commands.robustness",
-    "merge_eval.commands.sweep",
-    "merge_eval.commands.train",
+    "merge_eval.cli.commands.benchmark",
+    "merge_eval.cli.commands.evaluate",
+    "merge_eval.cli.commands.robustness",
+    "merge_eval.cli.commands.studies",
+    "merge_eval.cli.commands.sweep",
+    "merge_eval.cli.commands.train",
 )
 
 
@@ -96,6 +97,3 @@ def run() -> None:
         os._exit(code)
     sys.exit(code)
 
-
-if __name__ == "__main__":
-    run()

@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from merge_agents.registry import is_mpc_spec, mpc_config_name
+
 SEARCHES = ("grid", "random")
 _KEYS = ("policy", "scenario", "episodes", "seed", "search", "samples", "sample_seed", "grid",
          "fixed")
@@ -37,22 +39,6 @@ def _mpc_fields() -> tuple[str, ...]:
 
     return tuple(f.name for f in dataclasses.fields(MPCConfig))
 
-
-def mpc_config_with(policy_spec: str, overrides: dict[str, Any], path: str = "mpc") -> Any:
-    """The MPCConfig of ``policy_spec`` (``mpc`` or ``mpc:CONFIG``) with ``overrides`` applied,
-    validated like a YAML file (unknown field, bad type or range: ValueError naming it)."""
-    from merge_agents.mpc.config import MPCConfig, load_mpc_config
-    from merge_env.config import from_dict
-
-    if policy_spec != "mpc" and not policy_spec.startswith("mpc:"):
-        raise ValueError(f"MPC overrides need an mpc policy, got {policy_spec!r}")
-    base = load_mpc_config(policy_spec.split(":", 1)[1] if ":" in policy_spec else None)
-    allowed = _mpc_fields()
-    for key in overrides:
-        if key not in allowed:
-            raise ValueError(f"{path}.{key}: unknown MPC config field "
-                             f"(allowed: {', '.join(allowed)})")
-    return from_dict(MPCConfig, {**dataclasses.asdict(base), **overrides}, path)
 
 
 @dataclass(frozen=True)
@@ -98,7 +84,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         if key not in raw:
             raise _err(f"{name}.{key}", "missing")
     policy = raw.get("policy", "mpc")
-    if not isinstance(policy, str) or not (policy == "mpc" or policy.startswith("mpc:")):
+    if not isinstance(policy, str) or not is_mpc_spec(policy):
         raise _err(f"{name}.policy", f"must be mpc or mpc:CONFIG, got {policy!r}")
     ints = {"episodes": (1, 100000), "seed": (0, 2**31), "samples": (1, 100000),
             "sample_seed": (0, 2**31)}
@@ -133,8 +119,11 @@ def load_sweep(path: str | Path) -> SweepSpec:
                      grid=tuple((k, tuple(v)) for k, v in grid.items()),
                      fixed=tuple(fixed.items()), samples=raw.get("samples"),
                      sample_seed=raw.get("sample_seed", 0))
+    from merge_agents.mpc.config import mpc_config_with
+
     for k, point in enumerate(spec.points()):
-        mpc_config_with(policy, point, path=f"{name}.point[{k}]({_label(point)})")
+        mpc_config_with(mpc_config_name(policy), point,
+                        path=f"{name}.point[{k}]({_label(point)})")
     return spec
 
 

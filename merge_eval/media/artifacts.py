@@ -9,10 +9,10 @@ from typing import Any
 from merge_agents.registry import policy_label
 from merge_env.config import EnvConfig, load_env_config, load_scenario
 from merge_env.registration import ENV_IDS
-from merge_eval.episode import Trace
-from merge_eval.evaluation import ENV_ID, EpisodeRunner
-from merge_eval.plots import paper_figures, plot_overlay
-from merge_eval.video import annotate_frames, write_video
+from merge_eval.evaluation.episode import Trace
+from merge_eval.evaluation.runner import ENV_ID, EpisodeRunner
+from merge_eval.media.plots import paper_figures, plot_overlay
+from merge_eval.media.video import annotate_frames, write_video
 
 REFERENCE_SCENARIO = "paper-1-empty"  # the no-target run of Figs 7a/9a
 

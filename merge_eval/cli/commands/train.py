@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from merge_eval.commands.checks import check_at_least
+from merge_eval.cli.checks import check_at_least
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from merge_agents.rl import MissingExtraError, require_rl_extra
-    from merge_eval.errors import CliError
+    from merge_eval.cli.errors import CliError
 
     try:
         require_rl_extra("training")
@@ -108,7 +108,7 @@ def _run(args: argparse.Namespace) -> int:
 def _benchmark(args: argparse.Namespace) -> int:
     import json
 
-    from merge_eval.errors import CliError
+    from merge_eval.cli.errors import CliError
     from merge_eval.io import write_json_atomic
     from merge_eval.training import (
         benchmark_throughput,

@@ -1,7 +1,7 @@
 """The paper's figures (docs/model.md §7) for any policy and episode, and trajectory overlays.
 
-Headless (matplotlib's Agg backend), PNG. Every function takes :class:`merge_eval.episode.Trace`
-objects, so any policy's episode can be drawn:
+Headless (matplotlib's Agg backend), PNG. Every function takes
+:class:`merge_eval.evaluation.episode.Trace` objects, so any policy's episode can be drawn:
 
 * :func:`plot_snapshots`: scene snapshots with the targets' predicted 3-sigma ellipses (eqs
   19-21) and safe regions (Fig. 4), as in Figs 3, 6 and 8;
@@ -27,7 +27,7 @@ from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 from merge_env import geometry as geo  # noqa: E402
 from merge_env.config import EnvConfig, Scenario  # noqa: E402
 from merge_env.scene import scene_shapes  # noqa: E402
-from merge_eval.episode import Trace  # noqa: E402
+from merge_eval.evaluation.episode import Trace  # noqa: E402
 from merge_eval.io import atomic_output  # noqa: E402
 
 ROAD_COLOUR = "#d9d9d9"

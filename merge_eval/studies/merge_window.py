@@ -1,6 +1,6 @@
 """The earliest merge a comfortable car can make: a bound no controller beats (docs/comfort.md).
 
-    python -m merge_eval.merge_window [--scenario paper-2] [--follower 1] [--comfort-accel 3]
+    merge-env merge-window [--scenario paper-2] [--follower 1] [--comfort-accel 3]
                                       [--accel-max 2.4] [--decel-max 4.05] [--racing-line D]
                                       [--json FILE]
 
@@ -29,11 +29,9 @@ The bound is the centre line's. ``--racing-line D`` also searches smooth paths w
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from dataclasses import asdict, dataclass
-from pathlib import Path
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -42,7 +40,6 @@ from merge_env import geometry as geo
 from merge_env.config import Scenario, load_scenario
 from merge_env.scoring import COMFORT_BOUNDS
 from merge_env.validation import finite, integer
-from merge_eval.io import json_text, write_json_atomic
 
 DEFAULT_DS = 0.01  # [m] profile resolution: the C2 arrival time moves by < 1 ms at half of it
 EXTRA_ROAD_M = 120.0  # [m] of road gamma after C2 the profile covers
@@ -297,43 +294,24 @@ def racing_line(scenario: Scenario, follower: int, max_offset: float, comfort_ac
                       gamma_speed_mps=float(v[i_gamma]), min_eta=tuple(etas))
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m merge_eval.merge_window",
-                                     description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenario", default="paper-2")
-    parser.add_argument("--follower", type=int, default=1,
-                        help="index of the target to merge ahead of (default 1: paper-2's second)")
-    parser.add_argument("--comfort-accel", type=float, default=3.0, help="alpha [m/s^2]")
-    parser.add_argument("--accel-max", type=float, default=COMFORT_BOUNDS["max_lon_accel"])
-    parser.add_argument("--decel-max", type=float, default=-COMFORT_BOUNDS["min_lon_accel"])
-    parser.add_argument("--required-gap", type=float, default=2.0, help="[m] bumper to bumper")
-    parser.add_argument("--racing-line", type=float, default=None, metavar="D",
-                        help="also search paths within |D| <= D m of the centre line")
-    parser.add_argument("--json", type=Path, default=None, help="also write the result here")
-    args = parser.parse_args(argv)
-    try:
-        scenario = load_scenario(args.scenario)
-        bound = merge_bound(scenario, args.follower, args.comfort_accel, args.accel_max,
-                            args.decel_max)
-        least = least_accel_for_gap(scenario, args.follower, args.comfort_accel,
-                                    args.decel_max, args.required_gap)
-        racing = (None if args.racing_line is None else
-                  racing_line(scenario, args.follower, args.racing_line, args.comfort_accel,
-                              args.accel_max, args.decel_max))
-    except ValueError as exc:
-        print(f"merge_window: error: {exc}", file=sys.stderr)
-        return 2
-    out = {"scenario": scenario.name, "follower": args.follower, **asdict(bound),
-           "required_gap_m": args.required_gap,
-           "feasible": bound.follower_min_gap_m >= args.required_gap,
+def merge_window_report(scenario: str = "paper-2", follower: int = 1, comfort_accel: float = 3.0,
+                        accel_max: float = COMFORT_BOUNDS["max_lon_accel"],
+                        decel_max: float = -COMFORT_BOUNDS["min_lon_accel"],
+                        required_gap: float = 2.0, racing_line_offset: float | None = None
+                        ) -> dict[str, Any]:
+    """``merge-env merge-window``'s result: the bound, whether it leaves ``required_gap`` [m],
+    the least ``accel_max`` that would, and (``racing_line_offset`` D) the racing-line search
+    within |D| m of the centre line. ValueError naming a bad argument."""
+    scen = load_scenario(scenario)
+    bound = merge_bound(scen, follower, comfort_accel, accel_max, decel_max)
+    least = least_accel_for_gap(scen, follower, comfort_accel, decel_max, required_gap)
+    racing = (None if racing_line_offset is None else
+              racing_line(scen, follower, racing_line_offset, comfort_accel, accel_max,
+                          decel_max))
+    out = {"scenario": scen.name, "follower": follower, **asdict(bound),
+           "required_gap_m": required_gap,
+           "feasible": bound.follower_min_gap_m >= required_gap,
            "least_accel_max_for_required_gap": least}
     if racing is not None:
         out["racing_line"] = asdict(racing)
-    print(json_text(out))  # inf (the gap closes) as null
-    if args.json is not None:
-        write_json_atomic(args.json, out)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return out

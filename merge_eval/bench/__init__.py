@@ -1,0 +1,1 @@
+"""Benchmarks (``merge-env benchmark env|mpc|backends``): each prints JSON; docs/benchmarks.md."""
