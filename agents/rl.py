@@ -18,7 +18,7 @@ import numpy as np
 
 from merge_agents.base import Policy
 
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3")  # the one owner: training (merge_eval.training) imports it
 RL_MODULES = ("torch", "stable_baselines3")  # what the [rl] extra provides for these agents
 
 
@@ -55,6 +55,34 @@ def normalization_path(model_path: str | Path) -> Path:
     if beside.exists() or p.name != "model.zip":
         return beside
     return p.with_name("normalize.json")
+
+
+def algo_class(algo: str) -> type:
+    """The stable-baselines3 class of ``algo`` (one of :data:`ALGOS`)."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
+    from stable_baselines3 import PPO, SAC, TD3
+
+    return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+
+
+# normalize.json: VecNormalize's observation statistics, written by training
+# (merge_eval.training.rundir) through normalize_stats and read back by RLPolicy. Besides these
+# keys the file carries the algorithm (``algo``) and the run's provenance.
+NORMALIZE_KEYS = ("norm_obs", "mean", "var", "count", "clip_obs", "epsilon")
+
+
+def normalize_stats(vec_normalize: Any) -> dict[str, Any]:
+    """The observation normalisation of a VecNormalize as plain data (:data:`NORMALIZE_KEYS`)."""
+    rms = vec_normalize.obs_rms
+    return {
+        "norm_obs": bool(vec_normalize.norm_obs),
+        "mean": np.asarray(rms.mean, dtype=np.float64).tolist(),
+        "var": np.asarray(rms.var, dtype=np.float64).tolist(),
+        "count": float(rms.count),
+        "clip_obs": float(vec_normalize.clip_obs),
+        "epsilon": float(vec_normalize.epsilon),
+    }
 
 
 class RLPolicy(Policy):
@@ -126,11 +154,13 @@ def load_rl_policy(path: str, device: str = "cpu", torch_threads: int | None = 1
     if algo not in ALGOS:
         raise ValueError(f"{str(norm)!r}: algo must be one of {list(ALGOS)}, got {algo!r}")
     require_rl_extra(f"RL model {path!r}")
+    missing = [k for k in NORMALIZE_KEYS if k not in stats]
+    if missing:
+        raise ValueError(f"{str(norm)!r}: missing {missing} (normalize.json carries "
+                         f"{list(NORMALIZE_KEYS)})")
     import torch
-    from stable_baselines3 import PPO, SAC, TD3
 
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
-    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
-    model = cls.load(str(p), device=device)
+    model = algo_class(algo).load(str(p), device=device)
     return RLPolicy(model, stats, name=algo)

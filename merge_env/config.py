@@ -16,8 +16,9 @@ from typing import Any, TypeVar
 
 import yaml
 
+from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams, v1_vehicle
-from merge_env.resources import config_dir
+from merge_env.resources import config_dir, config_file, config_names  # noqa: F401 (re-export)
 from merge_env.validation import finite as _finite
 from merge_env.validation import range_pair as _range_pair
 from merge_env.validation import require as _require
@@ -270,6 +271,11 @@ class EnvConfig:
     def substeps_per_step(self) -> int:
         return int(round(self.dt / self.substep))
 
+    @property
+    def s_goal(self) -> float:
+        """[m] route coordinate of the goal line (merge_env.geometry.goal_route_s)."""
+        return geo.goal_route_s(self.x_goal)
+
 
 # --------------------------------------------------------------------------- loading
 
@@ -354,7 +360,7 @@ def load_yaml(cls: type[T], path: str | Path, prefix: str = "") -> T:
 
 
 def scenario_names() -> list[str]:
-    return sorted(p.stem for p in (config_dir() / "scenarios").glob("*.yaml"))
+    return config_names("scenarios")
 
 
 def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
@@ -364,13 +370,10 @@ def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
         return spec
     if isinstance(spec, dict):
         return from_dict(Scenario, spec, "scenario")
-    text = str(spec)
-    path = Path(text)
-    if not (text.endswith((".yaml", ".yml")) and path.exists()):
-        path = config_dir() / "scenarios" / f"{text}.yaml"
-        if not path.exists():
-            raise ValueError(
-                f"scenario must be one of {scenario_names()} or a YAML file, got {text!r}")
+    path = config_file("scenarios", spec)
+    if path is None:
+        raise ValueError(
+            f"scenario must be one of {scenario_names()} or a YAML file, got {str(spec)!r}")
     return load_yaml(Scenario, path, "scenario")
 
 

@@ -192,7 +192,7 @@ class RightTurnEnv(gym.Env):
         self._method = integrator_code(cfg.integrator)
         self._n_sub = cfg.substeps_per_step
         self._obs_low, self._obs_high = observation_bounds(cfg.n_target_slots)
-        self._s_goal = geo.ARC_LENGTH + (cfg.x_goal - geo.C2[0])
+        self._s_goal = cfg.s_goal
         # v_cap at the turn's entry C1 (eq. 17 at k_c = k(t = 0)): the reward's preview target.
         self._v_cap_entry = float(geo.entry_v_cap(cfg.comfort_accel, cfg.speed_limit))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -305,7 +305,7 @@ class RightTurnEnv(gym.Env):
         if self._targets.shape[0]:
             noise = self.np_random.standard_normal((self._targets.shape[0], 2))
             speed = math.hypot(ego[0], ego[1])
-            in_lane = ego[3] > -geo.LANE_WIDTH and abs(ego[4] - geo.GAMMA_Y) < geo.LANE_WIDTH
+            in_lane = geo.in_gamma_lane(ego[3], ego[4])
             traffic_step(self._targets, noise, cfg.dt, self._sigma[0], self._sigma[1],
                          geo.GAMMA_Y, self.scenario.traffic.lane_keeping_gain, self._behaviour,
                          self._idm, ego[3], ego[4], speed, in_lane,

@@ -72,6 +72,28 @@ ARC_T_TABLE, ARC_S_TABLE = _arc_length_table()
 ARC_LENGTH = float(ARC_S_TABLE[-1])  # [m] about 12.62
 
 
+def goal_route_s(x_goal: float) -> float:
+    """Route coordinate s [m] (0 at C1) of the goal line x = ``x_goal`` on road gamma: the turn's
+    arc, then road gamma from C2. The one owner of the goal's s (env, observation, scores)."""
+    return ARC_LENGTH + (x_goal - C2[0])
+
+
+@nb.njit(cache=True)
+def in_gamma_lane(x: float, y: float) -> bool:
+    """The point (the ego's centre) occupies road gamma's lane: the targets' IDM then treats
+    the ego as a leader, and the longitudinal safety measures pair it with the targets."""
+    return x > -LANE_WIDTH and abs(y - GAMMA_Y) < LANE_WIDTH
+
+
+@nb.njit(cache=True)
+def in_gamma_lane_mask(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`in_gamma_lane` per sample."""
+    out = np.empty(x.shape[0], dtype=np.bool_)
+    for k in range(x.shape[0]):
+        out[k] = in_gamma_lane(x[k], y[k])
+    return out
+
+
 @nb.njit(cache=True)
 def arc_s_of_t(t: float) -> float:
     return np.interp(t, ARC_T_TABLE, ARC_S_TABLE)

@@ -69,3 +69,20 @@ def shipped_model_names() -> list[str]:
 def shipped_model(name: str) -> Path | None:
     """The archive of shipped model ``name``, or None if there is none of that name."""
     return models_dir() / f"{name}.zip" if name in shipped_model_names() else None
+
+
+def config_file(kind: str, spec: str | Path) -> Path | None:
+    """A configuration YAML by path or by name: ``spec`` itself if it is an existing ``.yaml``
+    or ``.yml`` file, else ``configs/<kind>/<spec>.yaml`` (``kind``: scenarios, mpc, rl,
+    robustness, sweeps) if that exists; None if neither does. The one owner of that lookup."""
+    text = str(spec)
+    path = Path(text)
+    if text.endswith((".yaml", ".yml")) and path.is_file():
+        return path
+    named = config_dir() / kind / f"{text}.yaml"
+    return named if named.is_file() else None
+
+
+def config_names(kind: str) -> list[str]:
+    """The names of ``configs/<kind>/*.yaml``, sorted."""
+    return sorted(p.stem for p in (config_dir() / kind).glob("*.yaml"))

@@ -11,15 +11,22 @@ from dataclasses import dataclass
 from merge_env import geometry as geo
 from merge_env.config import EnvConfig
 
+_ENV = EnvConfig()  # the defaults below are EnvConfig's (one owner; tests/test_repo.py)
+
 
 @dataclass(frozen=True)
 class RoadMap:
-    speed_limit: float = 15.0  # [m/s] v_limit, eq (17)
-    comfort_accel: float = 3.0  # [m/s^2] alpha, eq (17)
-    x_goal: float = 45.0  # [m]
+    speed_limit: float = _ENV.speed_limit  # [m/s] v_limit, eq (17)
+    comfort_accel: float = _ENV.comfort_accel  # [m/s^2] alpha, eq (17)
+    x_goal: float = _ENV.x_goal  # [m]
     lane_width: float = geo.LANE_WIDTH  # [m]
-    n_target_slots: int = 6  # layout of the observation
-    dt: float = 0.1  # [s] control period
+    n_target_slots: int = _ENV.n_target_slots  # layout of the observation
+    dt: float = _ENV.dt  # [s] control period
+
+    @property
+    def s_goal(self) -> float:
+        """[m] route coordinate of the goal line (merge_env.geometry.goal_route_s)."""
+        return geo.goal_route_s(self.x_goal)
 
     @classmethod
     def from_env_config(cls, cfg: EnvConfig) -> RoadMap:

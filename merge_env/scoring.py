@@ -19,6 +19,7 @@ import numpy as np
 
 from merge_env import geometry as geo
 from merge_env import surrogate_safety as ss
+from merge_env.config import EnvConfig, Scenario
 from merge_env.traffic import N_TARGET_COLS
 
 # --- nuPlan closed_loop_*_weighted_average.yaml: weights of the weighted average -------------
@@ -48,31 +49,38 @@ JERK_POLY = 2
 
 SCORE_TERMS = MULTIPLIERS + tuple(WEIGHTS)
 COMFORT_TERMS = tuple(COMFORT_BOUNDS)
+# The keys of episode_metrics, in order: this module's part of the episode record
+# (merge_eval.evaluation.episode.EPISODE_FIELDS appends them to the harness's own).
+METRIC_FIELDS = ("score", "score_terms", "comfortable", "comfort_terms", "speeding_s",
+                 "max_overspeed_mps", "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s",
+                 "max_tyre_utilisation", "progress_m", "reference_progress_m")
+
+_ENV, _SCENARIO = EnvConfig(), Scenario()  # ScoringParams' defaults are theirs (one owner)
 
 
 @dataclass(frozen=True)
 class ScoringParams:
     """What the scores need from the env config (:meth:`from_env_config`)."""
 
-    dt: float = 0.1  # [s]
-    speed_limit: float = 15.0  # [m/s]
-    comfort_accel: float = 3.0  # [m/s^2] alpha of v_cap (eq 17), the reference drive's cap
-    s_goal: float = geo.ARC_LENGTH + 36.0  # [m] route coordinate of the goal
-    ego_half_length: float = 2.5  # [m]
-    ego_half_width: float = 1.0  # [m]
-    target_half_length: float = 2.5  # [m]
-    target_half_width: float = 1.0  # [m]
-    reaction_time: float = 0.7  # [s] RSS response time rho
-    ttc_horizon: float = 10.0  # [s] min_ttc_s's horizon (the env's info["ttc"])
-    shoulder: float = 0.5  # [m] the env's offroad_margin: paved beyond the lane edge
-    time_limit: float = 20.0  # [s] the scenario's duration, over which progress is compared
+    dt: float = _ENV.dt  # [s]
+    speed_limit: float = _ENV.speed_limit  # [m/s]
+    comfort_accel: float = _ENV.comfort_accel  # [m/s^2] alpha (eq 17), the reference's cap
+    s_goal: float = _ENV.s_goal  # [m] route coordinate of the goal
+    ego_half_length: float = _ENV.vehicle.half_length  # [m]
+    ego_half_width: float = _ENV.vehicle.half_width  # [m]
+    target_half_length: float = _SCENARIO.traffic.half_length  # [m]
+    target_half_width: float = _SCENARIO.traffic.half_width  # [m]
+    reaction_time: float = _ENV.reaction_time  # [s] RSS response time rho
+    ttc_horizon: float = _ENV.ttc_horizon  # [s] min_ttc_s's horizon (the env's info["ttc"])
+    shoulder: float = _ENV.offroad_margin  # [m] the env's offroad_margin: paved beyond the lane
+    time_limit: float = _SCENARIO.time_limit  # [s] the scenario's duration (progress compared)
 
     @classmethod
     def from_env_config(cls, config: Any, scenario: Any) -> ScoringParams:
         veh, tr = config.vehicle, scenario.traffic
         return cls(dt=config.dt, speed_limit=config.speed_limit,
                    comfort_accel=config.comfort_accel,
-                   s_goal=geo.ARC_LENGTH + (config.x_goal - geo.C2[0]),
+                   s_goal=config.s_goal,
                    ego_half_length=veh.half_length, ego_half_width=veh.half_width,
                    target_half_length=tr.half_length, target_half_width=tr.half_width,
                    reaction_time=config.reaction_time, ttc_horizon=config.ttc_horizon,

@@ -37,10 +37,7 @@ BEHIND_DEG = 150.0
 STOPPED_SPEED = 5e-3  # [m/s] below this the ego counts as stopped (no TTC)
 
 
-@nb.njit(cache=True)
-def ego_in_lane(x: float, y: float) -> bool:
-    """The ego occupies road gamma's lane (the targets' IDM then treats it as a leader)."""
-    return x > -geo.LANE_WIDTH and abs(y - geo.GAMMA_Y) < geo.LANE_WIDTH
+ego_in_lane = geo.in_gamma_lane  # the ego occupies road gamma's lane (one owner: geometry)
 
 
 @nb.njit(cache=True)
@@ -203,9 +200,8 @@ def post_encroachment_time(time: np.ndarray, ego: np.ndarray, targets: np.ndarra
     extrapolated at constant speed."""
     if targets.shape[1] == 0:
         return None
-    # ego_in_lane, vectorised
-    inside = np.flatnonzero((ego[:, 3] > -geo.LANE_WIDTH)
-                            & (np.abs(ego[:, 4] - geo.GAMMA_Y) < geo.LANE_WIDTH))
+    inside = np.flatnonzero(geo.in_gamma_lane_mask(np.ascontiguousarray(ego[:, 3]),
+                                                   np.ascontiguousarray(ego[:, 4])))
     if inside.size == 0:
         return None
     k_m = int(inside[0])

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from merge_env.config import config_dir, from_dict, load_yaml
+from merge_env.resources import config_file, config_names
 from merge_env.validation import finite as _check
 from merge_env.validation import integer as _check_int
 
@@ -213,11 +214,10 @@ def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCCon
         return spec
     if isinstance(spec, dict):
         return from_dict(MPCConfig, spec, "mpc")
-    path = default_config_path() if spec is None else Path(spec)
-    if spec is not None and not path.exists() and not str(spec).endswith((".yaml", ".yml")):
-        path = config_dir() / "mpc" / f"{spec}.yaml"
-    if not path.exists():
-        raise ValueError(f"mpc config file not found: {str(path)!r}")
+    path = default_config_path() if spec is None else config_file("mpc", spec)
+    if path is None or not path.is_file():
+        raise ValueError(f"mpc config file not found: {str(spec)!r} (a YAML file or one of "
+                         f"{config_names('mpc')})")
     return load_yaml(MPCConfig, path, "mpc")
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import random
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +31,10 @@ SPACE: dict[str, list[float]] = {
 
 def _runner(scenario: str, combo: dict[str, Any]) -> Any:
     """The default MPC with ``combo`` set, on v1 (merge_eval's runner, as `merge-env sweep`)."""
+    from merge_env.registration import RIGHT_TURN_V1
     from merge_eval.evaluation.runner import EpisodeRunner
 
-    return EpisodeRunner("mpc", scenario, env_id="merge_env/RightTurn-v1",
-                         mpc_overrides=combo or None)
+    return EpisodeRunner("mpc", scenario, env_id=RIGHT_TURN_V1, mpc_overrides=combo or None)
 
 
 def run(combo: dict[str, float]) -> dict[str, Any]:
@@ -74,15 +73,16 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, int]:
             "paper1_comfortable_paper2_collides": sum(r["paper-2"]["collision"] for r in comfy)}
 
 
-def random_seeds(task: tuple[dict[str, Any], list[int]]) -> list[tuple[int, bool, bool, float]]:
-    """(seed, collision, comfortable, score) of `random` episodes on v1 with ``combo`` set."""
-    combo, seeds = task
-    runner = _runner("random", combo)
-    out = []
-    for seed in seeds:
-        rec, _ = runner.run(seed)
-        out.append((seed, bool(rec["collision"]), bool(rec["comfortable"]), float(rec["score"])))
-    return out
+def random_seeds(combo: dict[str, Any], workers: int = 2) -> list[tuple[int, bool, bool, float]]:
+    """(seed, collision, comfortable, score) of `random` seeds 0-99 on v1 with ``combo`` set:
+    merge_eval's evaluation (the local backend's workers), as `merge-env sweep` runs a point."""
+    from merge_env.registration import RIGHT_TURN_V1
+    from merge_eval.evaluation.fanout import evaluate
+
+    result = evaluate("mpc", "random", 100, 0, workers, env_id=RIGHT_TURN_V1,
+                      mpc_overrides=combo or None, progress=False)
+    return [(e["seed"], bool(e["collision"]), bool(e["comfortable"]), float(e["score"]))
+            for e in result["episodes"]]
 
 
 def main(argv: list[str]) -> int:
@@ -93,10 +93,7 @@ def main(argv: list[str]) -> int:
     if argv[:1] == ["--random"]:
         combo = {k: yaml.safe_load(v) for k, v in
                  (kv.split("=") for kv in (argv[1] if len(argv) > 1 else "").split(",") if kv)}
-        with ProcessPoolExecutor(2) as pool:
-            halves = pool.map(random_seeds, [(combo, list(range(0, 100, 2))),
-                                             (combo, list(range(1, 100, 2)))])
-            rows = sorted(r for half in halves for r in half)
+        rows = random_seeds(combo)
         print(json.dumps({"set": combo, "comfortable": sum(r[2] for r in rows) / len(rows),
                           "collision_seeds": [r[0] for r in rows if r[1]],
                           "mean_score": round(sum(r[3] for r in rows) / len(rows), 3)}))
@@ -109,8 +106,9 @@ def main(argv: list[str]) -> int:
     rng = random.Random(int(argv[1]) if len(argv) > 1 else 1)
     out = Path(argv[2]) if len(argv) > 2 else ROOT / "results/comfort-search.jsonl"
     combos = [{k: rng.choice(v) for k, v in SPACE.items()} for _ in range(n)]
-    with ProcessPoolExecutor(2) as pool:
-        rows = list(pool.map(run, combos))
+    from merge_eval.evaluation.backends.local import process_map
+
+    rows = list(process_map(run, combos, 2))
     write_text_atomic(out, "".join(json.dumps(r) + "\n" for r in rows))
     print(json.dumps(summary(rows), indent=2))
     return 0

@@ -11,20 +11,20 @@ import numpy as np
 
 from merge_env import geometry as geo
 from merge_env import interrupt
-from merge_env.scoring import ScoringParams, Trajectory, episode_metrics
+from merge_env.scoring import METRIC_FIELDS, ScoringParams, Trajectory, episode_metrics
+from merge_eval.evaluation.stats import percentiles_ms
 
-# Deterministic fields of an episode record, in the order they are written: a function of the
-# policy, the scenario and the seed only (docs/evaluation.md).
-EPISODE_FIELDS = (
+# What this runner measures while the episode runs, in the order it is written.
+RUN_FIELDS = (
     "seed", "success", "collision", "offroad", "timeout", "min_eta", "targets_ahead_at_merge",
     "input_bound_violations", "final_speed_mps", "min_distance_m", "max_collision_probability",
     "time_to_goal_s", "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
     "steps", "return",
-    # Closed-loop score, comfort and surrogate safety (merge_env/scoring.py, docs/metrics.md).
-    "score", "score_terms", "comfortable", "comfort_terms", "speeding_s", "max_overspeed_mps",
-    "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation",
-    "progress_m", "reference_progress_m",
 )
+# Deterministic fields of an episode record, in the order they are written: a function of the
+# policy, the scenario and the seed only (docs/evaluation.md). The closed-loop score, comfort
+# and surrogate safety are merge_env.scoring.episode_metrics' (docs/metrics.md).
+EPISODE_FIELDS = RUN_FIELDS + METRIC_FIELDS
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.
 TIMING_FIELDS = ("solve_time_ms", "policy_time_s", "env_step_time_s", "harness_time_s",
@@ -88,14 +88,6 @@ def _plan_of(policy: Any) -> np.ndarray | None:
         return None
     plan = np.asarray(plan, dtype=float)
     return plan[:, 3:5] if plan.ndim == 2 and plan.shape[1] >= 5 else plan
-
-
-def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
-    if not times_s:
-        return {"median": 0.0, "p95": 0.0, "max": 0.0}
-    a = np.asarray(times_s) * 1e3
-    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "max": float(a.max())}
 
 
 def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
@@ -211,8 +203,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "comfort_violation_s": float(comfort_steps * dt),
         "steps": int(steps),
         "return": float(reward_sum),
-        **{k: scores[k] for k in EPISODE_FIELDS[EPISODE_FIELDS.index("score"):]},
-        "solve_time_ms": _percentiles_ms(compute),
+        **{k: scores[k] for k in METRIC_FIELDS},
+        "solve_time_ms": percentiles_ms(compute),
         "policy_time_s": policy_time,
         "env_step_time_s": float(env_time),
         "metrics_time_s": float(metrics_time),

@@ -15,11 +15,11 @@ status is 1 if any requirement of docs/mpc-design.md ("Checks") fails.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 from merge_env import safety
+from merge_env import surrogate_safety as ss
 from merge_env.registration import RIGHT_TURN_V0
 from merge_env.traffic import T_HEADING, T_VMEAN, T_X, T_Y
 
@@ -45,9 +45,10 @@ def merge_metrics(trace: Any, ego_half_length: float, ego_half_width: float,
                   target_half_length: float, target_half_width: float) -> MergeMetrics:
     """From an episode trace (merge_eval.evaluation.episode.Trace): bumper gaps along each
     target's axis while the footprints overlap laterally, and DRAC = (v_f - v_l)^2 / (2 s) of a
-    target following the ego while it closes (v_f the target's mean speed W', v_l the ego's velocity
-    along the target's axis, s the bumper gap). The mean speed, not the 10 Hz redrawn W, is
-    the speed the target's driver holds; a gap s <= 0 counts as DRAC = inf."""
+    target following the ego while it closes (merge_env.surrogate_safety.drac; v_f the target's
+    mean speed W', v_l the ego's velocity along the target's axis, s the bumper gap). The mean
+    speed, not the 10 Hz redrawn W, is the speed the target's driver holds; a gap s <= 0 counts
+    as DRAC = inf."""
     n = trace.target_states[0].shape[0] if trace.target_states else 0
     gaps = [math.inf] * n
     dracs = [0.0] * n
@@ -65,7 +66,7 @@ def merge_metrics(trace: Any, ego_half_length: float, ego_half_width: float,
             v_ego = evx * math.cos(th) + evy * math.sin(th)
             v_t = ts[j, T_VMEAN]
             if dl > 0.0 and v_t > v_ego:  # the target follows the ego and closes on it
-                drac = math.inf if gap <= 0.0 else (v_t - v_ego) ** 2 / (2.0 * gap)
+                drac = math.inf if gap <= 0.0 else ss.drac(gap, v_t, v_ego)
                 dracs[j] = max(dracs[j], drac)
     return MergeMetrics(tuple(gaps), tuple(dracs))
 
@@ -211,12 +212,9 @@ def run_paper_check(config: str | None = None, sets: tuple[str, ...] = (), worke
     jobs = [(spec, sc, x, seed, env_id) for sc, x in cases(quick)]
     print(HEADER, flush=True)
     ok = True
-    if workers == 1:
-        rows = map(_run, jobs)
-    else:
-        pool = ProcessPoolExecutor(workers)
-        rows = pool.map(_run, jobs)
-    for row in rows:
+    from merge_eval.evaluation.backends.local import process_map
+
+    for row in process_map(_run, jobs, workers):
         print(format_row(row), flush=True)
         ok = ok and not failures(row)
     print("all checks pass" if ok else "SOME CHECKS FAIL", flush=True)

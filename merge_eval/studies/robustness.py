@@ -21,12 +21,12 @@ import yaml
 from merge_env.config import (
     Scenario,
     _merge,  # the config loader's override rule (one owner)
-    config_dir,
     from_dict,
     load_env_config,
     load_scenario,
 )
 from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
+from merge_env.resources import config_file, config_names
 
 _FILE_KEYS = ("env", "scenario", "episodes", "seed", "conditions")
 _CONDITION_KEYS = ("name", "description", "scenario", "scenario_overrides", "env_config")
@@ -144,13 +144,10 @@ def conditions_from_dict(data: Any, source: str = "conditions") -> RobustnessSpe
 
 def conditions_path(spec: str | Path) -> Path:
     """A conditions file by name (``configs/robustness/NAME.yaml``) or path."""
-    text = str(spec)
-    path = Path(text)
-    if not (text.endswith((".yaml", ".yml")) and path.exists()):
-        path = config_dir() / "robustness" / f"{text}.yaml"
-        if not path.exists():
-            names = sorted(p.stem for p in (config_dir() / "robustness").glob("*.yaml"))
-            raise ValueError(f"conditions must be one of {names} or a YAML file, got {text!r}")
+    path = config_file("robustness", spec)
+    if path is None:
+        raise ValueError(f"conditions must be one of {config_names('robustness')} or a YAML "
+                         f"file, got {str(spec)!r}")
     return path
 
 

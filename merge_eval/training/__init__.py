@@ -16,9 +16,9 @@ Importing it does not import stable-baselines3 or torch (the callback module doe
 run starts).
 """
 
+from merge_agents.rl import ALGOS, algo_class, normalize_stats
 from merge_eval.training.config import (
     ACTIVATIONS,
-    ALGOS,
     DEFAULT_ENV_ID,
     HYPERPARAMETERS,
     OFF_POLICY,
@@ -39,7 +39,6 @@ from merge_eval.training.envs import CurriculumWrapper, make_env_fn, make_vec_en
 from merge_eval.training.loop import train
 from merge_eval.training.models import (
     activation,
-    algo_class,
     build_model,
     schedule,
     set_initial_action,
@@ -48,7 +47,6 @@ from merge_eval.training.rundir import (
     TrainLog,
     export_policy,
     latest_checkpoint,
-    normalize_stats,
     save_checkpoint,
     save_policy_dir,
     vec_normalize_of,

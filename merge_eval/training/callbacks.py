@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from merge_agents.rl import normalize_stats
 from merge_env.config import load_scenario
 from merge_eval.training.config import TrainConfig
 from merge_eval.training.rundir import (
-    normalize_stats,
     save_checkpoint,
     save_policy_dir,
     vec_normalize_of,

@@ -14,10 +14,11 @@ from typing import Any
 
 import yaml
 
-from merge_env.config import EnvConfig, config_dir, from_dict, load_env_config, load_scenario
+from merge_agents.rl import ALGOS
+from merge_env.config import EnvConfig, from_dict, load_env_config, load_scenario
 from merge_env.registration import ENV_IDS, RIGHT_TURN_V1
+from merge_env.resources import config_file, config_names
 
-ALGOS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
 # The env trained on unless the config's ``env.id`` says otherwise.
 DEFAULT_ENV_ID = RIGHT_TURN_V1
@@ -324,13 +325,10 @@ def train_config_from_dict(data: Any, source: str = "config") -> TrainConfig:
 
 def load_train_config(spec: str | Path) -> TrainConfig:
     """``configs/rl/<name>.yaml`` by name (``ppo``, ``sac``) or a YAML path."""
-    text = str(spec)
-    path = Path(text)
-    if not (text.endswith((".yaml", ".yml")) and path.exists()):
-        path = config_dir() / "rl" / f"{text}.yaml"
-        if not path.exists():
-            names = sorted(p.stem for p in (config_dir() / "rl").glob("*.yaml"))
-            raise ValueError(f"config must be one of {names} or a YAML file, got {text!r}")
+    path = config_file("rl", spec)
+    if path is None:
+        raise ValueError(f"config must be one of {config_names('rl')} or a YAML file, got "
+                         f"{str(spec)!r}")
     with open(path, encoding="utf-8") as fh:
         data = yaml.safe_load(fh) or {}
     return train_config_from_dict(data, str(path))

@@ -12,10 +12,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from merge_agents.rl import algo_class
 from merge_eval.io import write_json_atomic, write_text_atomic
 from merge_eval.training.config import OFF_POLICY, TrainConfig, dump_config, load_run_config
 from merge_eval.training.envs import make_vec_env, wrap_normalize
-from merge_eval.training.models import algo_class, build_model, set_initial_action
+from merge_eval.training.models import build_model, set_initial_action
 from merge_eval.training.rundir import (
     TrainLog,
     command_record,

@@ -25,12 +25,6 @@ def schedule(lr: float, kind: str) -> float | Callable[[float], float]:
     return lr
 
 
-def algo_class(algo: str) -> type:
-    from stable_baselines3 import PPO, SAC, TD3
-
-    return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
-
-
 def build_model(cfg: TrainConfig, venv: Any, tensorboard_log: str | None = None) -> Any:
     """The SB3 algorithm object described by ``cfg`` on ``venv``."""
     from stable_baselines3 import PPO, SAC, TD3

@@ -26,9 +26,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
+from merge_agents.rl import normalize_stats
 from merge_eval.io import write_json_atomic, write_text_atomic
 from merge_eval.training.config import OFF_POLICY, TrainConfig, _one_of, config_to_dict
 from merge_eval.training.validation import validate_candidates
@@ -112,19 +112,6 @@ def read_eval_csv(path: Path) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- normalisation
-
-
-def normalize_stats(vec_normalize: Any) -> dict[str, Any]:
-    """The observation normalisation of a VecNormalize as plain data (normalize.json)."""
-    rms = vec_normalize.obs_rms
-    return {
-        "norm_obs": bool(vec_normalize.norm_obs),
-        "mean": np.asarray(rms.mean, dtype=np.float64).tolist(),
-        "var": np.asarray(rms.var, dtype=np.float64).tolist(),
-        "count": float(rms.count),
-        "clip_obs": float(vec_normalize.clip_obs),
-        "epsilon": float(vec_normalize.epsilon),
-    }
 
 
 def vec_normalize_of(model: Any) -> Any:

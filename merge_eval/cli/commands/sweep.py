@@ -32,13 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def _sweep_path(name: str) -> Path:
-    from merge_env.config import config_dir
+def _sweep_path(name: str) -> Path | None:
+    from merge_env.resources import config_file
 
-    path = Path(name)
-    if not path.exists() and not name.endswith((".yaml", ".yml")):
-        path = config_dir() / "sweeps" / f"{name}.yaml"
-    return path
+    return config_file("sweeps", name)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -54,7 +51,7 @@ def _run(args: argparse.Namespace) -> int:
     check_outputs(args, "json", "markdown", "plots")
     check_backend_args(args)
     path = _sweep_path(args.sweep)
-    if not path.exists():
+    if path is None:
         raise CliError(f"sweep file not found: {args.sweep!r}")
     try:
         spec = load_sweep(path)

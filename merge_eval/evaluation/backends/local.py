@@ -11,7 +11,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -39,10 +39,46 @@ def pool_context() -> mp.context.BaseContext:
     return mp.get_context("spawn")
 
 
-def _init_worker(task: TaskSpec) -> None:
-    global _RUNNER, _INIT_ERROR
+def _ignore_sigint() -> None:
     # The parent handles Ctrl-C and stops the pool; workers must not die mid-episode first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def process_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int) -> Iterator[Any]:
+    """``fn(job)`` for every job, in job order, in ``workers`` processes of this backend's
+    kind (``workers == 1``: here). For studies whose unit of work is not a seeded episode of
+    one task (merge-env paper-check's cases); ``fn`` must be a module-level function. The
+    workers ignore Ctrl-C, which the parent handles; an interrupted or failed map stops them."""
+    jobs = list(jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        yield from map(fn, jobs)
+        return
+    before = set(mp.active_children())
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=pool_context(),
+                               initializer=_ignore_sigint)
+    clean = False
+    ours: list = []
+    try:
+        futures = [pool.submit(fn, job) for job in jobs]
+        ours = [p for p in mp.active_children() if p not in before]
+        for fut in futures:
+            try:
+                yield fut.result()
+            except BrokenProcessPool:
+                raise WorkerLost("a local worker process died; no result written") from None
+        clean = True
+    finally:
+        pool.shutdown(wait=clean, cancel_futures=True)
+        if not clean:
+            for proc in ours:
+                proc.terminate()
+            for proc in ours:
+                proc.join(timeout=5.0)
+
+
+def _init_worker(task: TaskSpec) -> None:
+    global _RUNNER, _INIT_ERROR
+    _ignore_sigint()
     try:
         _RUNNER = task.build_runner()
     except Exception as exc:  # noqa: BLE001
