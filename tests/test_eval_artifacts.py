@@ -7,6 +7,7 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from frozen import frozen_episode
 
 from merge_eval.media.artifacts import (
     episode_figures,
@@ -27,7 +28,9 @@ def _assert_real_image(img: np.ndarray, min_h: int = 200, min_w: int = 300,
 
 @pytest.fixture(scope="module")
 def rule_trace():
-    return traced_episode("rule", "paper-1", 0)
+    """Shared by the module's tests, read-only."""
+    record, trace, config = traced_episode("rule", "paper-1", 0)
+    return (*frozen_episode(record, trace), config)
 
 
 def test_paper_figures(tmp_path: Path, rule_trace) -> None:

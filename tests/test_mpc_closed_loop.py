@@ -13,6 +13,7 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import pytest
+from frozen import frozen_episode
 
 import merge_env  # noqa: F401  (registers merge_env/RightTurn-v0)
 from merge_agents.mpc import MPCPolicy, load_mpc_config
@@ -28,7 +29,7 @@ def _policy(config: str | None = None) -> MPCPolicy:
     return MPCPolicy(None, dataclasses.replace(load_mpc_config(config), **TIMING_FREE))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def policy() -> MPCPolicy:
     return _policy()
 
@@ -40,14 +41,15 @@ def _run(policy: MPCPolicy, scenario, seed: int = 0):
     return record, trace
 
 
+# The two paper runs are shared by the module's tests, read-only.
 @pytest.fixture(scope="module")
-def paper1(policy: MPCPolicy):
-    return _run(policy, "paper-1")
+def paper1():
+    return frozen_episode(*_run(_policy(), "paper-1"))
 
 
 @pytest.fixture(scope="module")
-def paper2(policy: MPCPolicy):
-    return _run(policy, "paper-2")
+def paper2():
+    return frozen_episode(*_run(_policy(), "paper-2"))
 
 
 def _paper_outcome(rec: dict, ahead: int) -> None:

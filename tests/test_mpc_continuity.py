@@ -27,7 +27,7 @@ from merge_env import geometry as geo
 from merge_env import safety
 
 
-@pytest.fixture(scope="module", params=[0.0, 1.5])
+@pytest.fixture(params=[0.0, 1.5])
 def policy(request: pytest.FixtureRequest) -> MPCPolicy:
     """The MPC with the curvature easement (2 m), and with v_cap's rise at C2 blended over
     1.5 m too."""

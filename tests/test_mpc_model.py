@@ -17,7 +17,7 @@ from merge_env.dynamics import VehicleParams, derivatives, euler_step, v1_vehicl
 P = VehicleParams().as_array()
 
 
-@pytest.fixture(scope="module", params=["directional", "symmetric"])
+@pytest.fixture(params=["directional", "symmetric"])
 def policy(request: pytest.FixtureRequest) -> MPCPolicy:
     """The default MPC with each braking-space reading of the controller's safe region."""
     return MPCPolicy(None, dataclasses.replace(load_mpc_config(), braking_space=request.param))

@@ -41,7 +41,7 @@ STATES = [
 ]
 
 
-@pytest.fixture(scope="module", params=["directional", "symmetric"])
+@pytest.fixture(params=["directional", "symmetric"])
 def policy(request: pytest.FixtureRequest) -> MPCPolicy:
     """The default MPC with each braking-space reading of the controller's safe region (the
     default, directional, one adds d d_l / d dl through the switch to d eta / d s)."""

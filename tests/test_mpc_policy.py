@@ -27,7 +27,7 @@ def _config(**changes: object):
     return dataclasses.replace(load_mpc_config(), **changes)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def policy() -> MPCPolicy:
     return MPCPolicy(RoadMap(), _config(time_budget=1.0))
 
@@ -39,11 +39,24 @@ def _hand_made_obs(x: float, y: float, v: float, theta: float,
     obs[:N_EGO] = [v, 0.0, 0.0, x, y, theta]
     offset, _, heading, kappa, s, region = geo.route_features(x, y)
     obs[N_EGO:N_EGO + N_ROUTE] = [offset, theta - heading, kappa, 0.0, region, -s,
-                                  geo.ARC_LENGTH - s, 45.0 - s]
+                                  geo.ARC_LENGTH - s, RoadMap().s_goal - s]
     for k, (tx, ty, tv) in enumerate(targets):
         base = N_EGO + N_ROUTE + N_TARGET * k
         obs[base:base + N_TARGET] = [1.0, tx - x, ty - y, tx, ty, tv, 0.0, 0.0]
     return obs
+
+
+def test_hand_made_observation_is_the_envs() -> None:
+    """The layout the tests build by hand is the env's (goal distance included: s_goal - s)."""
+    from merge_env.registration import RIGHT_TURN_V0
+
+    env = gym.make(RIGHT_TURN_V0, scenario="paper-1-empty")
+    obs, _ = env.reset(seed=0)
+    e = env.unwrapped.ego_state
+    env.close()
+    hand = _hand_made_obs(e[3], e[4], e[0], e[5], [])
+    np.testing.assert_allclose(hand[N_EGO:N_EGO + N_ROUTE], obs[N_EGO:N_EGO + N_ROUTE],
+                               rtol=0, atol=1e-5)
 
 
 def test_acts_from_an_observation_array_and_the_map_alone(policy: MPCPolicy) -> None:
@@ -77,12 +90,12 @@ def test_env_observation_gives_the_same_action_as_a_copy(policy: MPCPolicy) -> N
 
 def test_mpc_package_never_imports_the_simulator() -> None:
     """Only the pure modules (dynamics, geometry, safety, traffic prediction, observation
-    decoding, road map, config, validators, Ctrl-C checks) may be used: never merge_env.env or
-    its internals."""
+    decoding, road map, config and its files, validators, Ctrl-C checks) may be used: never
+    merge_env.env or its internals."""
     allowed = {"merge_env", "merge_env.dynamics", "merge_env.geometry", "merge_env.safety",
                "merge_env.traffic", "merge_env.observation", "merge_env.road_map",
                "merge_env.config", "merge_env.numba_cache", "merge_env.validation",
-               "merge_env.interrupt"}
+               "merge_env.interrupt", "merge_env.resources"}
     for path in MPC_DIR.glob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

@@ -26,7 +26,7 @@ from merge_eval.studies.paper_check import merge_metrics
 TIMING_FREE = {"time_budget": 2.0}
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def policy() -> MPCPolicy:
     cfg = dataclasses.replace(load_mpc_config(), **TIMING_FREE)
     return MPCPolicy(None, cfg, vehicle=v1_vehicle())

@@ -203,3 +203,111 @@ def test_merge_eval_is_a_map_of_its_jobs() -> None:
                  if p.name != "__pycache__" and not p.name.startswith("."))
     assert top == ["__init__.py", "bench", "cli", "evaluation", "io.py", "media", "studies",
                    "training"], top
+
+
+# --------------------------------------------------------------------------- one owner each
+
+
+def _sources(*packages: str) -> dict[str, str]:
+    return {str(p.relative_to(ROOT)): p.read_text(encoding="utf-8")
+            for package in packages for p in (ROOT / package).rglob("*.py")}
+
+
+def _defined_in(name: str, *packages: str) -> list[str]:
+    """The files that define ``name`` (a function, class or module-level assignment)."""
+    where = []
+    for path, text in _sources(*packages).items():
+        for node in ast.parse(text).body:
+            names = ([t.id for t in node.targets if isinstance(t, ast.Name)]
+                     if isinstance(node, ast.Assign) else
+                     [node.name] if isinstance(node, (ast.FunctionDef, ast.ClassDef)) else [])
+            if name in names:
+                where.append(path)
+    return sorted(where)
+
+
+def test_roadmap_and_scoring_defaults_are_envconfigs() -> None:
+    import dataclasses
+
+    from merge_env.config import EnvConfig, Scenario
+    from merge_env.road_map import RoadMap
+    from merge_env.scoring import ScoringParams
+
+    env, scenario = EnvConfig(), Scenario()
+    assert RoadMap() == RoadMap.from_env_config(env)
+    assert ScoringParams() == ScoringParams.from_env_config(env, scenario)
+    # and each default is a field default, not a number typed twice
+    for cls in (RoadMap, ScoringParams):
+        text = (ROOT / "merge_env" / f"{'road_map' if cls is RoadMap else 'scoring'}.py"
+                ).read_text(encoding="utf-8")
+        for f in dataclasses.fields(cls):
+            if f.name != "lane_width":
+                assert re.search(rf"\b{f.name}: \w+ = _(ENV|SCENARIO)\.", text), (cls, f.name)
+
+
+def test_the_goals_route_coordinate_has_one_owner() -> None:
+    from merge_env import geometry as geo
+    from merge_env.config import EnvConfig
+    from merge_env.road_map import RoadMap
+    from merge_env.scoring import ScoringParams
+
+    cfg = EnvConfig(x_goal=60.0)
+    assert cfg.s_goal == geo.goal_route_s(60.0) == RoadMap(x_goal=60.0).s_goal
+    assert ScoringParams().s_goal == EnvConfig().s_goal
+    for path, text in _sources("merge_env", "agents", "merge_eval", "tests").items():
+        if path not in ("merge_env/geometry.py", "tests/test_repo.py"):
+            assert "ARC_LENGTH + (" not in text and "ARC_LENGTH + 36" not in text, path
+            assert "45.0 - s" not in text, path
+
+
+def test_ego_in_lane_and_drac_have_one_definition() -> None:
+    for path, text in _sources("merge_env", "agents", "merge_eval").items():
+        if path != "merge_env/geometry.py":
+            assert "- geo.GAMMA_Y) < geo.LANE_WIDTH" not in text, path
+        if path != "merge_env/surrogate_safety.py":
+            assert not re.search(r"\) \*\* 2 / \(2\.0 \* gap\)", text), path
+    assert _defined_in("drac", "merge_env", "merge_eval") == ["merge_env/surrogate_safety.py"]
+
+
+def test_the_episode_record_is_the_runners_fields_then_the_scores() -> None:
+    import gymnasium as gym
+
+    from merge_agents.registry import make_policy
+    from merge_env.registration import RIGHT_TURN_V0
+    from merge_env.road_map import RoadMap
+    from merge_env.scoring import METRIC_FIELDS
+    from merge_eval.evaluation.episode import EPISODE_FIELDS, RUN_FIELDS, run_episode
+
+    env = gym.make(RIGHT_TURN_V0, scenario="paper-1")
+    policy = make_policy("idle", RoadMap.from_env_config(env.unwrapped.config))
+    record, _ = run_episode(env, policy, 0)
+    env.close()
+    assert EPISODE_FIELDS == RUN_FIELDS + METRIC_FIELDS
+    assert [k for k in record if k in EPISODE_FIELDS] == list(EPISODE_FIELDS)
+    text = (ROOT / "merge_eval" / "evaluation" / "episode.py").read_text(encoding="utf-8")
+    assert ".index(" not in text  # no slice of the field list glues the two halves
+
+
+def test_single_definitions() -> None:
+    owners = {
+        "ALGOS": ["agents/rl.py"],
+        "algo_class": ["agents/rl.py"],
+        "normalize_stats": ["agents/rl.py"],
+        "percentiles_ms": ["merge_eval/evaluation/stats.py"],
+        "mpc_config_with": ["agents/mpc/config.py"],
+        "mpc_config_name": ["agents/registry.py"],
+        "config_file": ["merge_env/resources.py"],
+        "policy_list": ["merge_eval/cli/checks.py"],
+        "record_episode": [],  # dead: artifacts.episode_video records an episode's video
+    }
+    for name, files in owners.items():
+        assert _defined_in(name, "merge_env", "agents", "merge_eval") == files, name
+    for path, text in _sources("merge_env", "agents", "merge_eval", "docs").items():
+        if path not in ("agents/registry.py",):
+            assert 'split(":", 1)' not in text, path  # the mpc:CONFIG grammar
+        if path != "merge_env/resources.py":
+            assert not re.search(r'config_dir\(\) / "\w+" / f"', text), path  # NAME -> YAML
+        if path != "merge_eval/evaluation/backends/local.py":
+            assert "ProcessPoolExecutor" not in text, path  # pools: the backends'
+        if path != "agents/rl.py":
+            assert not re.search(r'"ppo": PPO\b', text), path  # the algorithm class map

@@ -181,8 +181,12 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
             obs, _ = env.reset(seed=12)
     ab, _ = loaded.predict(np.stack(batch), deterministic=True)
     assert ab.shape == (len(batch), 2)
+    # What training saves from: the VecNormalize a model runs in, and a clear error without one.
+    with pytest.raises(RuntimeError, match="no VecNormalize"):
+        vec_normalize_of(model)
+    model.set_env(venv)
+    assert vec_normalize_of(model) is venv
     venv.close()
-    assert vec_normalize_of  # imported for symmetry with training
     from merge_eval.training import validate_candidates
 
     val = validate_candidates(run, episodes=2)

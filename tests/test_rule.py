@@ -13,7 +13,7 @@ from merge_eval.evaluation.episode import run_episode
 ENV_ID = "merge_env/RightTurn-v0"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def rule() -> RulePolicy:
     return RulePolicy()
 

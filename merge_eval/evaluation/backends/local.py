@@ -31,12 +31,33 @@ _SETUP_REPORTED = False
 def pool_context() -> mp.context.BaseContext:
     """forkserver where available: a fresh server process (not a fork of this one, which may
     hold threads, a tqdm monitor or a pygame surface) that pays the imports once; spawn
-    elsewhere."""
+    elsewhere. The server starts here with SIGINT blocked (:func:`_start_deaf`)."""
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
+        from multiprocessing import forkserver
+
+        _start_deaf(forkserver.ensure_running)
         return ctx
     return mp.get_context("spawn")
+
+
+def _start_deaf(start: Callable[[], None]) -> None:
+    """Run ``start`` (which starts a process) with SIGINT blocked in this thread, so the new
+    process and every process forked from it inherit the blocked signal (the mask survives
+    fork and exec) and a Ctrl-C never reaches a worker, not even while its interpreter boots
+    or imports (where a handler installed later could not help, and a traceback would be
+    printed). The parent handles Ctrl-C and stops its workers (merge_eval.cli); a Ctrl-C that
+    arrives meanwhile stays pending here and is delivered when the mask is restored. The
+    standard library starts its resource tracker the same way."""
+    if not hasattr(signal, "pthread_sigmask"):
+        start()
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _ignore_sigint() -> None:
