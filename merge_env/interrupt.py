@@ -38,12 +38,26 @@ _watchdog: threading.Thread | None = None
 _reported = False
 
 
+def kill_forkserver() -> None:
+    """Kill multiprocessing's forkserver, if this process started one. After an interrupt it
+    would otherwise go on to fork the workers already asked for (their requests hold its
+    lifeline open), which then fail noisily with their parent gone."""
+    forkserver = sys.modules.get("multiprocessing.forkserver")
+    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
+    if pid:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
 def _force_exit() -> None:
     """Terminate the worker processes this process started, then exit with code 130."""
     mp = sys.modules.get("multiprocessing")
     if mp is not None:
         for child in mp.active_children():
             child.kill()
+    kill_forkserver()
     report()
     os._exit(EXIT_CODE)
 

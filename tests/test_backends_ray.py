@@ -20,6 +20,9 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+# One Ray instance at a time on the machine (pyproject: --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("ray")
+
 from merge_eval.evaluation.backends import TaskSpec  # noqa: E402
 from merge_eval.evaluation.backends.ray_backend import RayBackend  # noqa: E402
 from merge_eval.evaluation.fanout import evaluate  # noqa: E402

@@ -9,6 +9,9 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+# One Ray instance at a time on the machine (pyproject: --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("ray")
+
 from merge_eval.evaluation.backends.ray_backend import RayBackend  # noqa: E402
 
 

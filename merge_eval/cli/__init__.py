@@ -45,8 +45,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# merge_env.interrupt.EXIT_CODE (128 + SIGINT), also needed before that module is imported;
+# tests/test_interrupt.py holds the two equal.
+EXIT_INTERRUPTED = 130
+
+
+def _interrupted() -> int:
+    """One line on stderr for a Ctrl-C, and the exit code. The line is merge_env.interrupt's
+    (printed once per process); before that module is imported (its import is most of the
+    start-up: numba, gymnasium, the simulator) the same line is written here."""
+    interrupt = sys.modules.get("merge_env.interrupt")
+    if interrupt is not None and hasattr(interrupt, "report"):
+        interrupt.report()
+    else:
+        sys.stderr.write("merge-env: interrupted\n")
+        sys.stderr.flush()
+    return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
-    from merge_env import interrupt
+    try:
+        from merge_env import interrupt
+    except KeyboardInterrupt:  # during start-up's imports, before the handler below exists
+        return _interrupted()
 
     # Ctrl-C must also stop numba-compiled loops (merge_env/interrupt.py).
     restore = interrupt.install()
@@ -62,19 +83,22 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         interrupt.clear()
-        interrupt.report()
         _stop_children()
-        return interrupt.EXIT_CODE
+        return _interrupted()
     finally:
         restore()
 
 
 def _stop_children(timeout_s: float = 1.0) -> None:
-    """Terminate the worker processes this run started (whatever pool started them), so that
-    an interrupted run exits now instead of waiting at exit for workers that ignore SIGINT."""
+    """Terminate the worker processes this run started (whatever pool started them), and the
+    forkserver they come from, so that an interrupted run exits now instead of waiting at exit
+    for workers that ignore SIGINT."""
     mp = sys.modules.get("multiprocessing")
     if mp is None:
         return
+    from merge_env.interrupt import kill_forkserver
+
+    kill_forkserver()
     children = mp.active_children()
     for child in children:
         child.terminate()
@@ -87,11 +111,13 @@ def _stop_children(timeout_s: float = 1.0) -> None:
 def run() -> None:
     """The ``merge-env`` script: :func:`main`, then exit. After Ctrl-C it exits at once (the
     results are written atomically or not at all), skipping an interpreter teardown that took
-    over a second on a loaded machine."""
-    from merge_env.interrupt import EXIT_CODE
-
-    code = main()
-    if code == EXIT_CODE:
+    over a second on a loaded machine. A Ctrl-C outside :func:`main`'s handler (the first
+    imports, or on the way out) is the same one line and exit code, never a traceback."""
+    try:
+        code = main()
+    except KeyboardInterrupt:
+        code = _interrupted()
+    if code == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

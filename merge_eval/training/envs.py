@@ -70,7 +70,13 @@ def make_vec_env(cfg: TrainConfig, seed: int) -> Any:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     fns = [make_env_fn(cfg.env) for _ in range(cfg.n_envs)]
-    venv = SubprocVecEnv(fns) if cfg.vec_env == "subproc" else DummyVecEnv(fns)
+    if cfg.vec_env == "subproc":
+        from merge_eval.evaluation.backends.local import start_forkserver
+
+        start_forkserver()  # its workers never see Ctrl-C; the parent stops them
+        venv = SubprocVecEnv(fns)
+    else:
+        venv = DummyVecEnv(fns)
     venv.seed(seed)
     return VecMonitor(venv, info_keywords=("success", "collision", "offroad"))
 

@@ -31,33 +31,46 @@ _SETUP_REPORTED = False
 def pool_context() -> mp.context.BaseContext:
     """forkserver where available: a fresh server process (not a fork of this one, which may
     hold threads, a tqdm monitor or a pygame surface) that pays the imports once; spawn
-    elsewhere. The server starts here with SIGINT blocked (:func:`_start_deaf`)."""
+    elsewhere. The server starts here, deaf to Ctrl-C (:func:`start_forkserver`)."""
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
-        from multiprocessing import forkserver
-
-        _start_deaf(forkserver.ensure_running)
+        start_forkserver()
         return ctx
     return mp.get_context("spawn")
 
 
-def _start_deaf(start: Callable[[], None]) -> None:
-    """Run ``start`` (which starts a process) with SIGINT blocked in this thread, so the new
-    process and every process forked from it inherit the blocked signal (the mask survives
-    fork and exec) and a Ctrl-C never reaches a worker, not even while its interpreter boots
-    or imports (where a handler installed later could not help, and a traceback would be
-    printed). The parent handles Ctrl-C and stops its workers (merge_eval.cli); a Ctrl-C that
-    arrives meanwhile stays pending here and is delivered when the mask is restored. The
-    standard library starts its resource tracker the same way."""
-    if not hasattr(signal, "pthread_sigmask"):
-        start()
+def start_forkserver() -> None:
+    """Start multiprocessing's forkserver (if it is not running) with SIGINT ignored, so the
+    server and every worker forked from it ignore it from their first instruction: an ignored
+    signal stays ignored across fork and exec, and Python keeps an inherited "ignore". A
+    Ctrl-C (which a terminal sends to every process of the job) then never reaches a worker,
+    not even while its interpreter boots or imports, where a handler installed later could
+    not help and a traceback would be printed; the parent handles it and stops its workers
+    (merge_eval.cli). (A blocked signal would be pending instead, but the process spawn resets
+    the child's mask.) In this process SIGINT is blocked meanwhile and the handler put back
+    before it is unblocked, which leaves a window of the spawn's few milliseconds in which a
+    Ctrl-C is lost. Training's SubprocVecEnv workers come from the same server."""
+    if "forkserver" not in mp.get_all_start_methods():
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    from multiprocessing import forkserver
+
+    if not hasattr(signal, "pthread_sigmask"):
+        forkserver.ensure_running()
+        return
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        start()
+        try:
+            old_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: no handler to change, start it as it is
+            forkserver.ensure_running()
+            return
+        try:
+            forkserver.ensure_running()
+        finally:
+            signal.signal(signal.SIGINT, old_handler)
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
 
 def _ignore_sigint() -> None:
