@@ -18,14 +18,10 @@ import argparse
 from merge_eval.cli.checks import check_at_least, check_outputs
 from merge_eval.cli.errors import CliError
 
-# merge_env.scoring.COMFORT_BOUNDS' max_lon_accel and -min_lon_accel (nuPlan's comfort bounds),
-# the defaults of --accel-max/--decel-max; read from there at run time (importing the scoring
-# module would compile numba kernels for --help) and held equal by tests/test_merge_window.py.
-_HELP_ACCEL_MAX, _HELP_DECEL_MAX = 2.40, 4.05
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+    from merge_env.scoring import COMFORT_BOUNDS  # nuPlan's comfort box: the bound's defaults
 
     pc = sub.add_parser("paper-check", help="The paper's decision in one command: paper-1, "
                         "paper-2 and the gap sweep (exit 1 if a check fails).",
@@ -50,10 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     mw.add_argument("--follower", type=int, default=1,
                     help="index of the target to merge ahead of (default 1: paper-2's second)")
     mw.add_argument("--comfort-accel", type=float, default=3.0, help="alpha [m/s^2]")
-    mw.add_argument("--accel-max", type=float, default=None,
-                    help=f"[m/s^2] (default {_HELP_ACCEL_MAX}, nuPlan's max_lon_accel)")
-    mw.add_argument("--decel-max", type=float, default=None,
-                    help=f"[m/s^2] (default {_HELP_DECEL_MAX}, nuPlan's -min_lon_accel)")
+    mw.add_argument("--accel-max", type=float, default=COMFORT_BOUNDS["max_lon_accel"],
+                    help="[m/s^2] (default: nuPlan's max_lon_accel)")
+    mw.add_argument("--decel-max", type=float, default=-COMFORT_BOUNDS["min_lon_accel"],
+                    help="[m/s^2] (default: nuPlan's -min_lon_accel)")
     mw.add_argument("--required-gap", type=float, default=2.0, help="[m] bumper to bumper")
     mw.add_argument("--racing-line", type=float, default=None, metavar="D",
                     help="also search paths within |D| <= D m of the centre line")
@@ -74,16 +70,14 @@ def _run_paper_check(args: argparse.Namespace) -> int:
 
 
 def _run_merge_window(args: argparse.Namespace) -> int:
-    from merge_env.scoring import COMFORT_BOUNDS
     from merge_eval.io import json_text, write_json_atomic
     from merge_eval.studies.merge_window import merge_window_report
 
     check_outputs(args, "json")
-    accel_max = COMFORT_BOUNDS["max_lon_accel"] if args.accel_max is None else args.accel_max
-    decel_max = -COMFORT_BOUNDS["min_lon_accel"] if args.decel_max is None else args.decel_max
     try:
-        out = merge_window_report(args.scenario, args.follower, args.comfort_accel, accel_max,
-                                  decel_max, args.required_gap, args.racing_line)
+        out = merge_window_report(args.scenario, args.follower, args.comfort_accel,
+                                  args.accel_max, args.decel_max, args.required_gap,
+                                  args.racing_line)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     print(json_text(out))  # inf (the gap closes) as null
