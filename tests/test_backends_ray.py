@@ -44,8 +44,10 @@ def _episodes(result: dict) -> str:
     return json.dumps(result["episodes"])
 
 
-@pytest.mark.parametrize(("policy", "scenario", "n"), [("rule", "random", 4),
-                                                       ("mpc", "paper-1", 2)])
+# The MPC's case is -m slow: the rule's covers Ray against local, and the MPC's records are
+# worker-count independent locally (tests/test_eval_workers.py); here it costs two compiles.
+@pytest.mark.parametrize(("policy", "scenario", "n"), [
+    ("rule", "random", 4), pytest.param("mpc", "paper-1", 2, marks=pytest.mark.slow)])
 def test_ray_gives_the_same_episodes_as_local(local_ray, policy: str, scenario: str,
                                               n: int) -> None:
     local = evaluate(policy, scenario, n, seed=5, workers=1, progress=False)
@@ -134,6 +136,7 @@ def _kill_our_processes(popens: list[subprocess.Popen], marker: str) -> None:
                 pass
 
 
+@pytest.mark.xdist_group("ray-cluster")  # its own cluster: beside the others' instance
 def test_two_node_loopback_cluster_runs_an_evaluation_on_both_nodes(tmp_path: Path) -> None:
     if ray.is_initialized():
         ray.shutdown()

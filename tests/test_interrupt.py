@@ -17,8 +17,8 @@ from merge_env import interrupt
 ROOT = Path(__file__).resolve().parent.parent
 
 # The timed runs one after the other on one test worker (pyproject: --dist loadgroup), so
-# two of them do not load the machine at once; Ray's with them.
-pytestmark = pytest.mark.xdist_group("ray")
+# two of them do not load the machine at once.
+pytestmark = pytest.mark.xdist_group("interrupt")
 
 
 def test_check_raises_a_deferred_interrupt_once(monkeypatch) -> None:

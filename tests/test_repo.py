@@ -4,6 +4,7 @@ explains itself; generated output stays out of git."""
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -208,16 +209,22 @@ def test_merge_eval_is_a_map_of_its_jobs() -> None:
 # --------------------------------------------------------------------------- one owner each
 
 
+@functools.cache
 def _sources(*packages: str) -> dict[str, str]:
     return {str(p.relative_to(ROOT)): p.read_text(encoding="utf-8")
             for package in packages for p in (ROOT / package).rglob("*.py")}
 
 
+@functools.cache
+def _module_body(path: str) -> list[ast.stmt]:
+    return ast.parse((ROOT / path).read_text(encoding="utf-8")).body
+
+
 def _defined_in(name: str, *packages: str) -> list[str]:
     """The files that define ``name`` (a function, class or module-level assignment)."""
     where = []
-    for path, text in _sources(*packages).items():
-        for node in ast.parse(text).body:
+    for path in _sources(*packages):
+        for node in _module_body(path):
             names = ([t.id for t in node.targets if isinstance(t, ast.Name)]
                      if isinstance(node, ast.Assign) else
                      [node.name] if isinstance(node, (ast.FunctionDef, ast.ClassDef)) else [])
