@@ -16,6 +16,10 @@ from merge_env.config import load_scenario, scenario_names
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# The wheel is built once, by one test worker: two builds of the same tree at once share its
+# build/ directory and one of them fails (pyproject: --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("wheel")
+
 
 def test_lookup_prefers_the_override_then_the_packaged_copy(tmp_path, monkeypatch) -> None:
     monkeypatch.delenv("MERGE_ENV_CONFIGS", raising=False)
