@@ -16,13 +16,17 @@ from typing import Any, TypeVar
 
 import yaml
 
+from merge_env import geometry as geo
 from merge_env.dynamics import VehicleParams, v1_vehicle
-from merge_env.resources import config_dir
-from merge_env.scoring import COLLISION_SCORING
+from merge_env.resources import config_dir, config_file, config_names  # noqa: F401 (re-export)
 from merge_env.validation import finite as _finite
 from merge_env.validation import one_of as _one_of
 from merge_env.validation import range_pair as _range_pair
 from merge_env.validation import require as _require
+
+# How the score counts a collision (EnvConfig.collision_scoring; merge_env/scoring.py): "any"
+# contact scores 0, or only one nuPlan's no_ego_at_fault_collisions holds the ego at fault for.
+COLLISION_SCORING = ("any", "at_fault")
 
 T = TypeVar("T")
 
@@ -260,7 +264,7 @@ class EnvConfig:
     mu_range: tuple[float, float] | None = None  # draw mu ~ U(range) per episode (option)
     # How the score counts a collision: "any" contact scores 0 (the benchmark's default), or
     # only one nuPlan holds the ego "at_fault" for (merge_env/scoring.py, docs/metrics.md).
-    collision_scoring: str = "any"
+    collision_scoring: str = "any"  # one of COLLISION_SCORING
 
     def __post_init__(self) -> None:
         _finite("dt", self.dt, 0.0, 1.0, lo_open=True)
@@ -288,6 +292,11 @@ class EnvConfig:
     @property
     def substeps_per_step(self) -> int:
         return int(round(self.dt / self.substep))
+
+    @property
+    def s_goal(self) -> float:
+        """[m] route coordinate of the goal line (merge_env.geometry.goal_route_s)."""
+        return geo.goal_route_s(self.x_goal)
 
 
 # --------------------------------------------------------------------------- loading
@@ -373,7 +382,7 @@ def load_yaml(cls: type[T], path: str | Path, prefix: str = "") -> T:
 
 
 def scenario_names() -> list[str]:
-    return sorted(p.stem for p in (config_dir() / "scenarios").glob("*.yaml"))
+    return config_names("scenarios")
 
 
 def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
@@ -383,13 +392,10 @@ def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
         return spec
     if isinstance(spec, dict):
         return from_dict(Scenario, spec, "scenario")
-    text = str(spec)
-    path = Path(text)
-    if not (text.endswith((".yaml", ".yml")) and path.exists()):
-        path = config_dir() / "scenarios" / f"{text}.yaml"
-        if not path.exists():
-            raise ValueError(
-                f"scenario must be one of {scenario_names()} or a YAML file, got {text!r}")
+    path = config_file("scenarios", spec)
+    if path is None:
+        raise ValueError(
+            f"scenario must be one of {scenario_names()} or a YAML file, got {str(spec)!r}")
     return load_yaml(Scenario, path, "scenario")
 
 

@@ -1,5 +1,5 @@
 """Perception: a constant-velocity Kalman filter per target, on the flat observation
-(SPEC §9 "Perception", docs/failsafe.md "Perception"). Shared by every policy.
+(docs/model.md §9 "Perception", docs/failsafe.md "Perception"). Shared by every policy.
 
 Per track the state is ``m = [x, y, v_x, v_y]`` (world frame, m and m/s) with covariance ``P``.
 
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from merge_env.observation import N_TARGET, TARGET_INDEX, TARGETS_START
+from merge_env.observation import N_TARGET, TARGET_INDEX, TARGETS_START, ObservationLayout
 from merge_env.validation import finite
 
 CHI2_4DOF_9999 = 23.513  # chi-square 99.99 % quantile, 4 degrees of freedom (gate)
@@ -147,10 +147,12 @@ class TargetTracker:
     def measurements(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The present slots of an observation: z (m, 4) = [x, y, v_x, v_y] and headings."""
         o = np.asarray(obs, dtype=np.float64).reshape(-1)
-        n_slots, rem = divmod(o.size - TARGETS_START, N_TARGET)
-        if rem or n_slots < 0:
-            raise ValueError(f"obs: size {o.size} does not match the observation layout")
-        slots = o[TARGETS_START:].reshape(n_slots, N_TARGET)
+        try:
+            n_slots = ObservationLayout.from_size(o.size).n_slots  # v0's or v1's (with a tail)
+        except ValueError as exc:
+            raise ValueError(f"obs: size {o.size} does not match the observation layout"
+                             ) from exc
+        slots = o[TARGETS_START:TARGETS_START + N_TARGET * n_slots].reshape(n_slots, N_TARGET)
         present = slots[slots[:, _PRESENT] > 0.5]
         z = present[:, [_X, _Y, _VX, _VY]].copy()
         return z, present[:, _HEADING].copy()

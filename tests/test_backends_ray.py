@@ -20,9 +20,12 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from merge_eval.backends import TaskSpec  # noqa: E402
-from merge_eval.backends.ray_backend import RayBackend  # noqa: E402
-from merge_eval.evaluation import evaluate  # noqa: E402
+# One Ray instance at a time on the machine (pyproject: --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("ray")
+
+from merge_eval.evaluation.backends import TaskSpec  # noqa: E402
+from merge_eval.evaluation.backends.ray_backend import RayBackend  # noqa: E402
+from merge_eval.evaluation.fanout import evaluate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -41,8 +44,10 @@ def _episodes(result: dict) -> str:
     return json.dumps(result["episodes"])
 
 
-@pytest.mark.parametrize(("policy", "scenario", "n"), [("rule", "random", 4),
-                                                       ("mpc", "paper-1", 2)])
+# The MPC's case is -m slow: the rule's covers Ray against local, and the MPC's records are
+# worker-count independent locally (tests/test_eval_workers.py); here it costs two compiles.
+@pytest.mark.parametrize(("policy", "scenario", "n"), [
+    ("rule", "random", 4), pytest.param("mpc", "paper-1", 2, marks=pytest.mark.slow)])
 def test_ray_gives_the_same_episodes_as_local(local_ray, policy: str, scenario: str,
                                               n: int) -> None:
     local = evaluate(policy, scenario, n, seed=5, workers=1, progress=False)
@@ -71,7 +76,7 @@ def test_a_killed_ray_worker_reruns_its_episodes(local_ray) -> None:
         records, _ = backend.run(TaskSpec("rule", "random", 10), seeds, 2, kill_one)
     assert killed
     assert [r["seed"] for r in records] == seeds  # never a shorter list
-    from merge_eval.episode import EPISODE_FIELDS
+    from merge_eval.evaluation.episode import EPISODE_FIELDS
 
     got = [{k: r[k] for k in EPISODE_FIELDS} for r in records]
     assert json.dumps(got) == _episodes(reference)
@@ -131,6 +136,7 @@ def _kill_our_processes(popens: list[subprocess.Popen], marker: str) -> None:
                 pass
 
 
+@pytest.mark.xdist_group("ray-cluster")  # its own cluster: beside the others' instance
 def test_two_node_loopback_cluster_runs_an_evaluation_on_both_nodes(tmp_path: Path) -> None:
     if ray.is_initialized():
         ray.shutdown()

@@ -7,7 +7,15 @@ import json
 from merge_eval.cli import main
 
 
-def test_benchmark_env_json(tmp_path, capsys):
+def test_benchmark_env_json(tmp_path, capsys, monkeypatch):
+    import functools
+
+    from merge_eval.bench import env as bench_env
+
+    # highway-env takes ~100x longer per step: 30 of its steps (the command's minimum is 200)
+    # are enough to check the figures and the JSON; the rates themselves are not asserted.
+    monkeypatch.setattr(bench_env, "run_env_benchmark",
+                        functools.partial(bench_env.run_env_benchmark, highway_steps=30))
     out = tmp_path / "bench.json"
     assert main(["benchmark", "env", "--steps", "300", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
@@ -35,7 +43,7 @@ def test_benchmark_backends_rejects_bad_repeats(capsys):
 def test_benchmark_backends_pairs_interleaved_runs(monkeypatch):
     """`--repeats N` runs N local/ray pairs in that order and reports the ratio of the mean
     walls, each run's figures, and whether all episode lists were identical."""
-    from merge_eval import bench_backends
+    from merge_eval.bench import backends as bench_backends
 
     order = []
 

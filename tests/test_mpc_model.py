@@ -19,7 +19,7 @@ from merge_env.road_map import RoadMap
 P = VehicleParams().as_array()
 
 
-@pytest.fixture(scope="module", params=["directional", "symmetric"])
+@pytest.fixture(params=["directional", "symmetric"])
 def policy(request: pytest.FixtureRequest) -> MPCPolicy:
     """The default MPC with each braking-space reading of the controller's safe region."""
     return MPCPolicy(None, dataclasses.replace(load_mpc_config(), braking_space=request.param))

@@ -7,10 +7,13 @@ field), and ``__post_init__`` checks ranges, so a bad value names the field and 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from merge_env.config import config_dir, from_dict, load_yaml
+from merge_env.resources import config_file, config_names
 from merge_env.validation import finite as _check
 from merge_env.validation import integer as _check_int
 
@@ -217,9 +220,22 @@ def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCCon
         return spec
     if isinstance(spec, dict):
         return from_dict(MPCConfig, spec, "mpc")
-    path = default_config_path() if spec is None else Path(spec)
-    if spec is not None and not path.exists() and not str(spec).endswith((".yaml", ".yml")):
-        path = config_dir() / "mpc" / f"{spec}.yaml"
-    if not path.exists():
-        raise ValueError(f"mpc config file not found: {str(path)!r}")
+    path = default_config_path() if spec is None else config_file("mpc", spec)
+    if path is None or not path.is_file():
+        raise ValueError(f"mpc config file not found: {str(spec)!r} (a YAML file or one of "
+                         f"{config_names('mpc')})")
     return load_yaml(MPCConfig, path, "mpc")
+
+
+def mpc_config_with(config: MPCConfig | dict | str | Path | None, overrides: dict[str, Any],
+                    path: str = "mpc") -> MPCConfig:
+    """The MPCConfig ``config`` (as :func:`load_mpc_config` takes it; the CONFIG of an
+    ``mpc:CONFIG`` spec is merge_agents.registry.mpc_config_name's) with ``overrides`` applied,
+    validated like a YAML file (unknown field, bad type or range: ValueError naming it)."""
+    base = load_mpc_config(config)
+    allowed = tuple(f.name for f in dataclasses.fields(MPCConfig))
+    for key in overrides:
+        if key not in allowed:
+            raise ValueError(f"{path}.{key}: unknown MPC config field "
+                             f"(allowed: {', '.join(allowed)})")
+    return from_dict(MPCConfig, {**dataclasses.asdict(base), **overrides}, path)

@@ -1,0 +1,96 @@
+"""``merge-env benchmark {env,mpc,backends} --json FILE``: speed figures as JSON."""
+
+from __future__ import annotations
+
+import argparse
+
+from merge_eval.cli.checks import check_at_least, check_outputs
+from merge_eval.io import json_text, write_json_atomic
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("benchmark",
+                       help="Measure the env's or the MPC's speed and print the figures as JSON.")
+    which = p.add_subparsers(dest="which", required=True, parser_class=type(p))
+    env = which.add_parser("env", help="env steps/s (--id) vs highway-env intersection-v0")
+    env.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
+    env.add_argument("--steps", type=int, default=20000, help="env steps to time (default 20000)")
+    env.add_argument("--seed", type=int, default=0)
+    env.add_argument("--id", default=None, metavar="ID",
+                     help="env id to time: merge_env/RightTurn-v1 (default) or -v0")
+    env.set_defaults(func=_run_env)
+    mpc = which.add_parser("mpc", help="closed-loop MPC solve times on paper-1 and paper-2")
+    mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
+    mpc.add_argument("--config", default=None,
+                     help="MPC config YAML (default configs/mpc/paper.yaml)")
+    mpc.add_argument("--solvers", default=None, metavar="A,B",
+                     help="solvers to replay the same closed-loop problems with, side by side "
+                          "(default: the configured one and bfgs; choices: "
+                          "newton, bfgs, scipy-lbfgsb, scipy-slsqp)")
+    mpc.set_defaults(func=_run_mpc)
+    be = which.add_parser("backends", help="episodes/s of --backend ray vs local, start-up "
+                          "included, and the start-up cost (docs/scaling.md)")
+    be.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
+    be.add_argument("--policy", default="mpc", help="policy (default mpc)")
+    be.add_argument("--scenario", default="random", help="scenario (default random)")
+    be.add_argument("--episodes", type=int, default=200, help="episodes (default 200)")
+    be.add_argument("--workers", type=int, default=2, help="workers of both runs (default 2)")
+    be.add_argument("--repeats", type=int, default=1,
+                    help="interleaved local/ray pairs; the ratio is of the mean walls "
+                         "(default 1)")
+    be.set_defaults(func=_run_backends)
+
+
+def _check_json(args: argparse.Namespace) -> None:
+    check_outputs(args, "json")  # before the benchmark runs
+
+
+def _emit(result: dict, path: str | None) -> int:
+    print(json_text(result))
+    if path:
+        write_json_atomic(path, result)
+    return 0
+
+
+def _run_env(args: argparse.Namespace) -> int:
+    from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
+    from merge_eval.bench.env import run_env_benchmark
+    from merge_eval.cli.errors import CliError
+
+    if args.steps < 100:
+        raise CliError(f"--steps must be >= 100, got {args.steps}")
+    _check_json(args)
+    env_id = args.id or DEFAULT_ENV_ID
+    if env_id not in ENV_IDS:
+        raise CliError(f"--id must be one of {list(ENV_IDS)}, got {env_id!r}")
+    return _emit(run_env_benchmark(steps=args.steps, seed=args.seed, env_id=env_id), args.json)
+
+
+def _run_mpc(args: argparse.Namespace) -> int:
+    from merge_agents.mpc.config import SOLVER_NAMES
+    from merge_eval.bench.mpc import run_mpc_benchmark
+    from merge_eval.cli.errors import CliError
+
+    _check_json(args)
+    solvers = None
+    if args.solvers is not None:
+        solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
+        bad = [s for s in solvers if s not in SOLVER_NAMES]
+        if bad or not solvers:
+            raise CliError(f"--solvers must be a comma-separated list of {list(SOLVER_NAMES)}, "
+                           f"got {args.solvers!r}")
+    return _emit(run_mpc_benchmark(config=args.config, solvers=solvers), args.json)
+
+
+def _run_backends(args: argparse.Namespace) -> int:
+    from merge_eval.bench.backends import run_backend_benchmark
+    from merge_eval.cli.errors import CliError
+    from merge_eval.evaluation.backends import BackendUnavailable, check_backend
+
+    check_at_least(args, episodes=1, workers=1, repeats=1)
+    try:
+        check_backend("ray")
+    except BackendUnavailable as exc:
+        raise CliError(f"benchmark backends: {exc}") from None
+    return _emit(run_backend_benchmark(args.policy, args.scenario, args.episodes,
+                                       args.workers, repeats=args.repeats), args.json)

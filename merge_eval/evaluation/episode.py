@@ -1,0 +1,216 @@
+"""Run one episode of any policy and reduce it to the shared per-episode metrics."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from merge_env import geometry as geo
+from merge_env import interrupt
+from merge_env.scoring import METRIC_FIELDS, ScoringParams, Trajectory, episode_metrics
+from merge_eval.evaluation.stats import percentiles_ms
+
+# What this runner measures while the episode runs, in the order it is written.
+RUN_FIELDS = (
+    "seed", "success", "collision", "offroad", "timeout", "min_eta", "targets_ahead_at_merge",
+    "input_bound_violations", "final_speed_mps", "min_distance_m", "max_collision_probability",
+    "time_to_goal_s", "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
+    "steps", "return",
+)
+# Deterministic fields of an episode record, in the order they are written: a function of the
+# policy, the scenario and the seed only (docs/evaluation.md). The closed-loop score, comfort
+# and surrogate safety are merge_env.scoring.episode_metrics' (docs/metrics.md).
+EPISODE_FIELDS = RUN_FIELDS + METRIC_FIELDS
+# Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
+# apart from the episode list so that list is byte-identical for any number of workers.
+TIMING_FIELDS = ("solve_time_ms", "policy_time_s", "env_step_time_s", "harness_time_s",
+                 "metrics_time_s", "wall_time_s")
+
+
+@dataclass
+class Trace:
+    """Per-step record of an episode, for plots and videos."""
+
+    time: list[float] = field(default_factory=list)
+    ego: list[np.ndarray] = field(default_factory=list)  # simulator state [v_l, v_c, w, x, y, th]
+    targets: list[np.ndarray] = field(default_factory=list)  # (n, 2) positions
+    target_states: list[np.ndarray] = field(default_factory=list)  # (n, 7) merge_env.traffic.T_*
+    action: list[np.ndarray] = field(default_factory=list)  # normalised, as returned
+    inputs: list[np.ndarray] = field(default_factory=list)  # physical, as applied [N, rad]
+    eta: list[np.ndarray] = field(default_factory=list)
+    speed: list[float] = field(default_factory=list)
+    lateral_offset: list[float] = field(default_factory=list)
+    lateral_accel: list[float] = field(default_factory=list)
+    v_cap: list[float] = field(default_factory=list)  # eq (17) at the ego's position [m/s]
+    region: list[int] = field(default_factory=list)
+    plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+class _Recorder:
+    """The per-sample arrays of a :class:`merge_env.scoring.Trajectory`, appended as the
+    episode runs (sample 0 at reset)."""
+
+    def __init__(self) -> None:
+        self.time: list[float] = []
+        self.ego: list[np.ndarray] = []
+        self.targets: list[np.ndarray] = []
+        self.scalars: list[tuple[float, float, int, float, float, float, float]] = []
+        self.util: list[np.ndarray] = []
+
+    def add(self, info: dict[str, Any], ego: np.ndarray, targets: np.ndarray) -> None:
+        self.time.append(info["time"])
+        self.ego.append(ego)
+        self.targets.append(targets)
+        self.scalars.append((info["route_s"], info["speed"], info["region"], info["accel_lon"],
+                             info["accel_lat"], info["yaw_accel"], info["ttc"]))
+        self.util.append(info["tyre_utilisation"])
+
+    def trajectory(self, collision: bool, offroad: bool, success: bool) -> Trajectory:
+        sc = np.array(self.scalars, dtype=float)
+        return Trajectory(time=np.array(self.time), ego=np.array(self.ego),
+                          targets=np.array(self.targets), route_s=sc[:, 0], speed=sc[:, 1],
+                          region=sc[:, 2].astype(np.int64), accel_lon=sc[:, 3],
+                          accel_lat=sc[:, 4], yaw_accel=sc[:, 5],
+                          tyre_utilisation=np.array(self.util, dtype=float),
+                          collision=bool(collision), offroad=bool(offroad),
+                          success=bool(success), ttc=sc[:, 6])
+
+
+def _plan_of(policy: Any) -> np.ndarray | None:
+    solve = getattr(policy, "last_solve", None)
+    plan = getattr(solve, "predicted_trajectory", None) if solve is not None else None
+    if plan is None:
+        return None
+    plan = np.asarray(plan, dtype=float)
+    return plan[:, 3:5] if plan.ndim == 2 and plan.shape[1] >= 5 else plan
+
+
+def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
+                frames: bool = False, step_times: bool = False
+                ) -> tuple[dict[str, Any], Trace | None]:
+    """Roll ``policy`` (SB3 ``predict`` contract) out in ``env`` from ``reset(seed=seed)``.
+
+    Returns the episode's metrics (:data:`EPISODE_FIELDS`) and, if asked, its :class:`Trace`.
+    Timing (:data:`TIMING_FIELDS`): ``policy_time_s`` is the wall time inside ``predict``,
+    ``env_step_time_s`` inside ``reset``/``step``, ``metrics_time_s`` recording the trajectory
+    and reducing it to the score and safety figures, ``harness_time_s`` the rest of the
+    episode's wall time (other bookkeeping, tracing, rendering). With ``step_times``, the
+    record also carries ``step_times_s`` (every per-step policy time) so callers can pool
+    percentiles.
+    """
+    t_start = time.perf_counter()
+    base = env.unwrapped
+    dt = base.config.dt
+    comfort = base.config.comfort_accel
+    t_env = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    env_time = time.perf_counter() - t_env
+    t_met = time.perf_counter()
+    rec = _Recorder()
+    rec.add(info, base.ego_state, base.target_states)
+    metrics_time = time.perf_counter() - t_met
+    tr = Trace() if (trace or frames) else None
+    episode_start = np.ones(1, dtype=bool)
+    compute: list[float] = []
+    min_eta, min_dist, max_pcol, max_alat = math.inf, math.inf, 0.0, 0.0
+    violations, comfort_steps, steps = 0, 0, 0
+    offsets_sq: list[float] = []
+    ahead_at_merge: int | None = None
+    terminated = truncated = False
+    reward_sum = 0.0
+    while not (terminated or truncated):
+        interrupt.check()  # a Ctrl-C deferred out of compiled code stops here
+        t0 = time.perf_counter()
+        action, _ = policy.predict(obs, state=None, episode_start=episode_start,
+                                   deterministic=True)
+        compute.append(time.perf_counter() - t0)
+        episode_start = np.zeros(1, dtype=bool)
+        action = np.asarray(action, dtype=np.float32).reshape(-1)
+        if tr is not None:
+            tr.plans.append(_plan_of(policy))
+            if frames:
+                # Drawn before the step, so the plan appears on the state it was computed from.
+                base.set_overlay({"plan": tr.plans[-1]} if tr.plans[-1] is not None else None)
+                tr.frames.append(env.render())
+        t_env = time.perf_counter()
+        obs, reward, terminated, truncated, info = env.step(action)
+        env_time += time.perf_counter() - t_env
+        reward_sum += float(reward)
+        steps += 1
+        violations += int(info["input_clipped"])
+        min_eta = min(min_eta, info["min_eta"])
+        max_pcol = max(max_pcol, info["collision_probability"])
+        max_alat = max(max_alat, abs(info["lateral_accel"]))
+        comfort_steps += int(abs(info["lateral_accel"]) > comfort)
+        offsets_sq.append(info["lateral_offset"] ** 2)
+        ego = base.ego_state
+        tstates = base.target_states
+        tpos = tstates[:, :2]
+        t_met = time.perf_counter()
+        rec.add(info, ego, tstates)
+        metrics_time += time.perf_counter() - t_met
+        if len(tpos):
+            min_dist = min(min_dist, float(np.min(np.hypot(tpos[:, 0] - ego[3],
+                                                           tpos[:, 1] - ego[4]))))
+        if ahead_at_merge is None and info["region"] == geo.REGION_TARGET_ROAD:
+            ahead_at_merge = int(info["targets_ahead"])
+        if tr is not None:
+            tr.time.append(info["time"])
+            tr.ego.append(ego)
+            tr.targets.append(tpos.copy())
+            tr.target_states.append(base.target_states)
+            tr.action.append(action.copy())
+            tr.inputs.append(np.asarray(info["input"]).copy())
+            tr.eta.append(np.asarray(info["eta"]).copy())
+            tr.speed.append(info["speed"])
+            tr.lateral_offset.append(info["lateral_offset"])
+            tr.lateral_accel.append(info["lateral_accel"])
+            tr.v_cap.append(info["v_cap"])
+            tr.region.append(int(info["region"]))
+    if tr is not None and frames:
+        base.set_overlay(None)
+        tr.frames.append(env.render())  # the final state
+    t_met = time.perf_counter()
+    scores = episode_metrics(rec.trajectory(info["collision"], info["offroad"], info["success"]),
+                             ScoringParams.from_env_config(base.config, base.scenario))
+    metrics_time += time.perf_counter() - t_met
+    wall = time.perf_counter() - t_start
+    policy_time = float(sum(compute))
+
+    def finite(v: float) -> float | None:
+        return float(v) if math.isfinite(v) else None
+
+    record = {
+        "seed": int(seed),
+        "success": bool(info["success"]),
+        "collision": bool(info["collision"]),
+        "offroad": bool(info["offroad"]),
+        "timeout": bool(truncated and not terminated),
+        "min_eta": finite(min_eta),
+        "targets_ahead_at_merge": ahead_at_merge,
+        "input_bound_violations": int(violations),
+        "final_speed_mps": float(info["speed"]),
+        "min_distance_m": finite(min_dist),
+        "max_collision_probability": float(max_pcol),
+        "time_to_goal_s": float(info["time"]) if info["success"] else None,
+        "rms_lateral_offset_m": float(math.sqrt(np.mean(offsets_sq))) if offsets_sq else 0.0,
+        "max_lateral_accel_mps2": float(max_alat),
+        "comfort_violation_s": float(comfort_steps * dt),
+        "steps": int(steps),
+        "return": float(reward_sum),
+        **{k: scores[k] for k in METRIC_FIELDS},
+        "solve_time_ms": percentiles_ms(compute),
+        "policy_time_s": policy_time,
+        "env_step_time_s": float(env_time),
+        "metrics_time_s": float(metrics_time),
+        "harness_time_s": float(max(wall - policy_time - env_time - metrics_time, 0.0)),
+        "wall_time_s": float(wall),
+    }
+    if step_times:
+        record["step_times_s"] = compute
+    return record, tr

@@ -1,0 +1,190 @@
+"""Evaluate one policy on one scenario over seeded episodes, on an execution backend.
+
+Episode k uses seed ``seed + k``. Every worker builds its own env and policy, and the policy is
+reset (and re-seeded, if it is stochastic) from the episode's seed before each episode, so an
+episode's record depends on (policy, scenario, seed) only and the episode list is byte-identical
+for any number of workers and either backend. Wall-clock timings cannot be: they live in a
+separate ``timing`` section (docs/evaluation.md). This is the fan-out, above the backends:
+where episodes run (a process pool, Ray) is merge_eval.evaluation.backends' job, and what one
+worker runs is merge_eval.evaluation.runner's; this module owns the summary and the result
+layout.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+from merge_agents.registry import check_policy_spec, mpc_config_name, policy_label
+from merge_env.config import load_scenario
+from merge_env.registration import ENV_IDS
+from merge_env.scoring import COMFORT_TERMS, SCORE_TERMS
+from merge_eval.evaluation.backends import Backend, TaskSpec, open_backend
+from merge_eval.evaluation.episode import EPISODE_FIELDS, TIMING_FIELDS
+from merge_eval.evaluation.runner import ENV_ID, check_env_id
+from merge_eval.evaluation.stats import mean_summary, percentiles_ms, rate_summary
+
+RATE_FIELDS = ("success", "collision", "offroad", "timeout", "comfortable")
+MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "final_speed_mps",
+               "min_distance_m", "max_collision_probability", "time_to_goal_s",
+               "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s", "steps",
+               "return", "score", "speeding_s", "max_overspeed_mps", "min_ttc_s", "pet_s",
+               "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation")
+# Dict-valued episode fields: each entry is summarised as "<field>.<key>" in summary.means.
+NESTED_MEAN_FIELDS = {"score_terms": SCORE_TERMS, "comfort_terms": COMFORT_TERMS}
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rates with Wilson intervals and means with t intervals over the episode records."""
+    return {
+        "episodes": len(episodes),
+        "rates": {f: rate_summary([e[f] for e in episodes]) for f in RATE_FIELDS}
+        | {"input_bound_violation": rate_summary(
+            [e["input_bound_violations"] > 0 for e in episodes])},
+        "means": {f: mean_summary([e[f] for e in episodes]) for f in MEAN_FIELDS}
+        | {f"{f}.{k}": mean_summary([e[f][k] for e in episodes])
+           for f, keys in NESTED_MEAN_FIELDS.items() for k in keys},
+    }
+
+
+def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wall: float,
+            workers: int, execution: dict[str, Any]) -> dict[str, Any]:
+    steps = [t for r in records for t in r["step_times_s"]]
+    policy_s = float(sum(r["policy_time_s"] for r in records))
+    env_s = float(sum(r["env_step_time_s"] for r in records))
+    harness_s = float(sum(r["harness_time_s"] for r in records))
+    metrics_s = float(sum(r["metrics_time_s"] for r in records))
+    env_setup = float(sum(s[0] for s in setups))
+    policy_setup = float(sum(s[1] for s in setups))
+    capacity = wall * workers  # process-seconds the run had available
+    policy_compute = policy_s + policy_setup
+    beyond = max(capacity - policy_compute, 0.0)
+    return {
+        # "worker" (node:pid) says where the episode ran; only the backends set it.
+        "episodes": [{"seed": r["seed"], **{k: r[k] for k in TIMING_FIELDS},
+                      **({"worker": r["_worker"]} if "_worker" in r else {})} for r in records],
+        "summary": {
+            "workers": workers,
+            **execution,
+            "wall_s": wall,
+            "steps": len(steps),
+            "solve_time_ms": percentiles_ms(steps),
+            "policy_compute_s": policy_compute,
+            "policy_step_s": policy_s,
+            "policy_setup_s": policy_setup,
+            "env_step_s": env_s,
+            "env_setup_s": env_setup,
+            "harness_s": harness_s,
+            # Recording the trajectory and computing the score and safety figures
+            # (merge_env/scoring.py), and its share of the run's capacity wall * workers.
+            "metrics_s": metrics_s,
+            "metrics_fraction": metrics_s / capacity if capacity > 0 else 0.0,
+            "overhead_s": beyond,
+            # Everything that is not the policy thinking (the simulator, bookkeeping, process
+            # start-up, idle workers at the tail), as a share of the capacity wall * workers.
+            "overhead_fraction": beyond / capacity if capacity > 0 else 0.0,
+            # The same without the simulator's own stepping: the evaluation machinery alone.
+            "harness_overhead_fraction": (max(beyond - env_s, 0.0) / capacity
+                                          if capacity > 0 else 0.0),
+            # Steady state, inside episodes only (no start-up, no idle tail): env + bookkeeping
+            # as a share of episode time.
+            "episode_overhead_fraction": (
+                (env_s + harness_s + metrics_s) / (policy_s + env_s + harness_s + metrics_s)
+                if policy_s + env_s + harness_s + metrics_s > 0 else 0.0),
+        },
+    }
+
+
+def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, workers: int = 1,
+             *, progress: bool | None = None,
+             on_episode: Callable[[dict[str, Any]], None] | None = None,
+             backend: str | Backend = "local", address: str | None = None,
+             env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None,
+             env_config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run ``episodes`` episodes (seeds ``seed + k``) of ``policy_spec`` on ``scenario``.
+
+    ``backend`` is ``"local"`` or ``"ray"`` (a session opened and closed here; ``address``
+    joins a Ray cluster) or an open :class:`~merge_eval.evaluation.backends.Backend` session,
+    which a caller running several evaluations reuses. ``mpc_overrides`` replaces MPC config fields;
+    ``env_config`` overrides EnvConfig fields of the id's defaults (e.g. ``{"sensors":
+    {"position_noise": 0.5}}``, merge_env.config.load_env_config), validated here.
+    Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
+    defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad argument."""
+    check_policy_spec(policy_spec)
+    check_env_id(env_id)
+    scen = load_scenario(scenario)
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if mpc_overrides:
+        from merge_agents.mpc.config import mpc_config_with
+
+        # A bad key fails here, not in a worker.
+        mpc_config_with(mpc_config_name(policy_spec), mpc_overrides)
+    if env_config is not None:
+        from merge_env.config import load_env_config
+
+        load_env_config(env_config, ENV_IDS.index(env_id))  # a bad key fails here
+    workers = min(workers, episodes)
+    seeds = [seed + k for k in range(episodes)]
+    # The loaded scenario, not its name or path: a worker on another node need not have the
+    # YAML file.
+    task = TaskSpec(policy_spec, scen, seed, env_id, TaskSpec.overrides(mpc_overrides),
+                    env_config)
+    show = sys.stderr.isatty() if progress is None else progress
+    from tqdm import tqdm
+
+    bar = tqdm(total=episodes, desc=f"{policy_label(policy_spec)} on {scen.name}", unit="ep",
+               disable=not show, file=sys.stderr)
+
+    def collect(rec: dict[str, Any]) -> None:
+        if on_episode is not None:
+            on_episode(rec)
+        bar.update(1)
+
+    session = open_backend(backend, address, workers) if isinstance(backend, str) else None
+    t_start = time.perf_counter()
+    try:
+        if session is not None:
+            with session as b:
+                records, stats = b.run(task, seeds, workers, collect)
+                backend_startup = b.startup_s
+        else:
+            assert not isinstance(backend, str)
+            records, stats = backend.run(task, seeds, workers, collect)
+            backend_startup = 0.0  # paid when the caller opened the session
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t_start
+    setups = [s for r in records for s in r.pop("_setup", [])]
+    name = backend if isinstance(backend, str) else backend.name
+    return build_result(policy_spec, scen.name, seed, records, setups, wall, stats.workers,
+                        execution={"backend": name, "backend_startup_s": backend_startup,
+                                   "worker_startup_s": stats.startup_s},
+                        env_id=env_id)
+
+
+def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[str, Any]],
+                 setups: list[tuple[float, float]], wall: float, workers: int,
+                 execution: dict[str, Any] | None = None, env_id: str = ENV_ID
+                 ) -> dict[str, Any]:
+    """The evaluation JSON from full episode records (run_episode with ``step_times=True``).
+
+    ``execution`` (backend name and start-up times) goes into ``timing.summary``."""
+    episodes_out = [{k: r[k] for k in EPISODE_FIELDS} for r in records]
+    return {
+        "policy": policy_label(policy_spec),
+        "policy_spec": policy_spec,
+        "env_id": env_id,
+        "scenario": scenario,
+        "seed": seed,
+        "episodes": episodes_out,
+        "summary": summarize(episodes_out),
+        "timing": _timing(records, setups, wall, workers, execution or {}),
+    }
