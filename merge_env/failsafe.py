@@ -1,4 +1,4 @@
-"""The fail-safe verifier (docs/model.md §9, docs/failsafe.md): does a way out exist from this state?
+"""The fail-safe verifier (docs/model.md §9, docs/failsafe.md): is there a way out?
 
 Two fail-safe manoeuvres (Pek & Althoff 2020; RSS's proper response), each an executable
 controller (:func:`stop_command`, :func:`clear_command`) and a cheap, conservative rollout that
@@ -92,7 +92,7 @@ REASON_NAMES = {REASON_OK: "ok", REASON_OVERLAP: "overlap", REASON_STOP_LINE: "s
 class FailSafeConfig:
     """The verifier's constants (docs/failsafe.md gives each one's reason)."""
 
-    k_sigma: float = 3.0  # occupancy = mean ± k sigma on each lane axis (the paper's 3-sigma ellipse, docs/model.md §4)
+    k_sigma: float = 3.0  # occupancy = mean ± k sigma on each lane axis (eqs 19-21's 3 sigma)
     stop_friction_fraction: float = 0.75  # f_stop: stop brakes within f_stop mu_hat g
     clear_friction_fraction: float = 0.75  # f_clear: clear's combined acceleration budget
     traction_fraction: float = 0.5  # clear's traction command <= f_trac sqrt((mu_hat g)^2-a_lat^2)
