@@ -27,3 +27,13 @@ def frozen_episode(record: dict[str, Any], trace: Any) -> tuple[Any, Any]:
     trace = dataclasses.replace(
         trace, **{f.name: _frozen(getattr(trace, f.name)) for f in dataclasses.fields(trace)})
     return _frozen(record), trace
+
+
+def thawed(value: Any) -> Any:
+    """A comparable plain copy: mappings as dicts and sequences as lists (a frozen record's
+    tuples equal the fresh record's lists)."""
+    if isinstance(value, (dict, MappingProxyType)):
+        return {k: thawed(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [thawed(v) for v in value]
+    return value

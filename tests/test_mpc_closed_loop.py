@@ -13,7 +13,7 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import pytest
-from frozen import frozen_episode
+from frozen import frozen_episode, thawed
 
 import merge_env  # noqa: F401  (registers merge_env/RightTurn-v0)
 from merge_agents.mpc import MPCPolicy, load_mpc_config
@@ -143,7 +143,7 @@ def test_same_seed_same_closed_loop(policy: MPCPolicy, paper1) -> None:
         return {k: v for k, v in r.items()
                 if k == "time_to_goal_s" or not ("time" in k and k.endswith(("_s", "_ms")))}
 
-    assert outcome(rec) == outcome(rec0)
+    assert thawed(outcome(rec)) == thawed(outcome(rec0))
     assert "success" in outcome(rec) and "min_eta" in outcome(rec)
     np.testing.assert_array_equal(np.asarray(tr.ego), np.asarray(tr0.ego))
 
