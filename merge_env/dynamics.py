@@ -265,20 +265,27 @@ def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray
     return f_xf, f_yf, f_lr, f_cr  # rear: delta_r = 0
 
 
-@nb.njit(cache=True, fastmath=False)
-def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Continuous-time model x_dot = f(x, u), eq (7), with the (2c) sign corrected."""
+@nb.njit(cache=True, inline="always")
+def derivatives_into(x: np.ndarray, u: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    """:func:`derivatives` written into ``out`` (6,): no allocation, for kernels that integrate
+    many trajectories (the ``pdm`` planner's proposals)."""
     v_l, v_c, omega, theta = x[VL], x[VC], x[OMEGA], x[THETA]
     a, b, inertia, mass = p[P_A], p[P_B], p[P_I], p[P_M]
     f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p)
     st, ct = math.sin(theta), math.cos(theta)
-    out = np.empty(6)
     out[VL] = v_c * omega + (2.0 * f_xf + 2.0 * f_xr) / mass  # (2a)
     out[VC] = -v_l * omega + (2.0 * f_yf + 2.0 * f_yr) / mass  # (2b)
     out[OMEGA] = (2.0 * a * f_yf - 2.0 * b * f_yr) / inertia  # (2c), sign corrected
     out[XE] = v_l * ct - v_c * st  # (6a)
     out[YE] = v_l * st + v_c * ct  # (6b)
     out[THETA] = omega  # (6c)
+
+
+@nb.njit(cache=True, fastmath=False)
+def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Continuous-time model x_dot = f(x, u), eq (7), with the (2c) sign corrected."""
+    out = np.empty(6)
+    derivatives_into(x, u, p, out)
     return out
 
 
@@ -400,6 +407,45 @@ def integrate_actuated(
         else:
             x = euler_step(x, u, p, dt)
     return x, u
+
+
+@nb.njit(cache=True)
+def _stage_into(x: np.ndarray, k: np.ndarray, h: float, out: np.ndarray) -> None:
+    """out = x + h k with v_l clamped to >= 0 (an RK4 stage state, as :func:`_forward`)."""
+    for i in range(N_STATE):
+        out[i] = x[i] + h * k[i]
+    if out[VL] < 0.0:
+        out[VL] = 0.0
+
+
+@nb.njit(cache=True)
+def integrate_actuated_into(
+    x: np.ndarray, applied: np.ndarray, command: np.ndarray, p: np.ndarray, dt: float,
+    n_steps: int, method: int, work: np.ndarray,
+) -> None:
+    """:func:`integrate_actuated` in place: ``x`` and ``applied`` are advanced, nothing is
+    allocated (``work`` is a (5, 6) scratch array). The same operations in the same order, so
+    the result equals :func:`integrate_actuated`'s (tests/test_physics_v1.py); for planners
+    that simulate many candidate trajectories per control step."""
+    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
+    for _ in range(n_steps):
+        _actuate(applied, command, p, dt)
+        if method == RK4:
+            derivatives_into(x, applied, p, k1)
+            _stage_into(x, k1, 0.5 * dt, xs)
+            derivatives_into(xs, applied, p, k2)
+            _stage_into(x, k2, 0.5 * dt, xs)
+            derivatives_into(xs, applied, p, k3)
+            _stage_into(x, k3, dt, xs)
+            derivatives_into(xs, applied, p, k4)
+            for i in range(N_STATE):
+                x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        else:
+            derivatives_into(x, applied, p, k1)
+            for i in range(N_STATE):
+                x[i] = x[i] + dt * k1[i]
+        if x[VL] < 0.0:
+            x[VL] = 0.0
 
 
 @nb.njit(cache=True)

@@ -200,6 +200,39 @@ def is_comfortable(terms: dict[str, float]) -> bool:
                 and terms["min_lon_accel"] > b["min_lon_accel"])
 
 
+def _savgol_matrix(n: int, dt: float) -> np.ndarray:
+    """(n, n) matrix D with D @ y == _savgol_derivative(y, dt): the filter is linear in y."""
+    return _savgol_matrix_cached(int(n), float(dt))
+
+
+@functools.lru_cache(maxsize=16)
+def _savgol_matrix_cached(n: int, dt: float) -> np.ndarray:
+    return np.stack([_savgol_derivative(e, dt) for e in np.eye(n)], axis=1)
+
+
+def comfortable_rows(a_lon: np.ndarray, a_lat: np.ndarray, yaw_rate: np.ndarray,
+                     yaw_accel: np.ndarray, dt: float) -> np.ndarray:
+    """``is_comfortable(comfort_terms(...))`` for each row of (P, N) arrays of the samples after
+    the start (what :func:`comfort_terms` takes from a Trajectory): a planner scoring P short
+    predicted trajectories at once (the ``pdm`` policy). Same jerk (the Savitzky-Golay
+    derivative, applied as its linear map) and the same strict bounds
+    (tests/test_scoring.py holds the two equal)."""
+    a_lon, a_lat = np.atleast_2d(a_lon), np.atleast_2d(a_lat)
+    if a_lon.shape[1] == 0:
+        return np.ones(a_lon.shape[0], dtype=bool)
+    d = _savgol_matrix(a_lon.shape[1], dt)
+    lon_jerk = a_lon @ d.T
+    jerk = np.hypot(a_lon, a_lat) @ d.T
+    b = COMFORT_BOUNDS
+    return ((np.max(np.abs(a_lat), axis=1) < b["max_abs_lat_accel"])
+            & (np.min(a_lon, axis=1) > b["min_lon_accel"])
+            & (np.max(a_lon, axis=1) < b["max_lon_accel"])
+            & (np.max(np.abs(lon_jerk), axis=1) < b["max_abs_lon_jerk"])
+            & (np.max(np.abs(jerk), axis=1) < b["max_abs_jerk"])
+            & (np.max(np.abs(np.atleast_2d(yaw_rate)), axis=1) < b["max_abs_yaw_rate"])
+            & (np.max(np.abs(np.atleast_2d(yaw_accel)), axis=1) < b["max_abs_yaw_accel"]))
+
+
 # --------------------------------------------------------------------------- speed, progress
 
 
@@ -306,6 +339,27 @@ def max_outside_depth(ego: np.ndarray, half_l: float, half_w: float, shoulder: f
                 y = ego[k, 4] + sl * half_l * s + sw * half_w * c
                 worst = max(worst, _outside_depth(x, y, shoulder))
     return worst
+
+
+# nuPlan's driving_direction_compliance thresholds, as PDM-Closed's scorer applies them to a
+# proposal (tuplan_garage pdm_scorer.py: DRIVING_DIRECTION_{COMPLIANCE,VIOLATION}_THRESHOLD).
+DRIVING_DIRECTION_COMPLIANCE_M = 2.0
+DRIVING_DIRECTION_VIOLATION_M = 6.0
+
+
+@nb.njit(cache=True)
+def driving_direction_compliance(route_s: np.ndarray) -> float:
+    """1, 0.5 or 0 as the longest stretch driven against the route (backwards along s, in
+    consecutive samples) is under 2 m, under 6 m, or longer. The route is one-way, so driving
+    against its direction is the oncoming-lane progress nuPlan's metric measures."""
+    worst, run = 0.0, 0.0
+    for k in range(1, route_s.shape[0]):
+        ds = route_s[k] - route_s[k - 1]
+        run = run - ds if ds < 0.0 else 0.0
+        worst = max(worst, run)
+    if worst < DRIVING_DIRECTION_COMPLIANCE_M:
+        return 1.0
+    return 0.5 if worst < DRIVING_DIRECTION_VIOLATION_M else 0.0
 
 
 # --------------------------------------------------------------------------- the score

@@ -1,0 +1,194 @@
+"""PDMPolicy: a PDM-Closed-style proposal planner (Dauner et al., CoRL 2023) as an SB3-style
+policy (merge_agents.base.Policy).
+
+Every control step: forecast the sensed targets (constant velocity; the ``kalman`` hook is
+for the shared filter), build the proposals (gap choice x speed fraction x lateral offset,
+merge_agents.pdm.proposals), simulate each for the horizon with the env's vehicle model and
+a path-tracking controller (merge_agents.pdm.simulate), score them with the project's
+metrics (merge_agents.pdm.scorer) and execute the best proposal's first command through
+merge_env.actions.ActionMap. It reads only the observation, the static map and its own car.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from merge_agents.base import Policy
+from merge_agents.pdm.config import PDMConfig, load_pdm_config
+from merge_agents.pdm.proposals import (
+    build_proposals,
+    gap_modes,
+    sensed_targets,
+    speed_preview,
+    target_table,
+)
+from merge_agents.pdm.scorer import ProposalScores, forecast_constant_velocity, score_proposals
+from merge_agents.pdm.simulate import (
+    N_SIM_PARAMS,
+    S_A,
+    S_B,
+    S_BRAKE,
+    S_CLEARX,
+    S_DT,
+    S_EL,
+    S_EXP,
+    S_FMAX,
+    S_FMIN,
+    S_KUS,
+    S_LANETOL,
+    S_LDGAIN,
+    S_LDMAX,
+    S_LDMIN,
+    S_MASS,
+    S_METHOD,
+    S_NCTRL,
+    S_NSUB,
+    S_OVERRUN,
+    S_REAR,
+    S_S0,
+    S_STEERMAX,
+    S_STOP,
+    S_SUBSTEP,
+    S_T,
+    S_TL,
+    S_WB,
+    route_table,
+    simulate_proposals,
+)
+from merge_env import geometry as geo
+from merge_env.actions import ActionMap
+from merge_env.dynamics import VehicleParams, integrator_code
+from merge_env.observation import EGO_INDEX
+from merge_env.road_map import RoadMap
+
+_EGO = [EGO_INDEX[k] for k in ("v_l", "v_c", "omega", "x", "y", "theta")]
+
+
+class ConstantVelocityForecast:
+    """Targets as sensed: each keeps its velocity (PDM-Closed's forecast of other agents)."""
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        return sensed_targets(obs)
+
+
+def make_forecast(name: str) -> ConstantVelocityForecast:
+    """The forecast of ``PDMConfig.forecast``. ``kalman`` is the hook for the shared
+    constant-velocity Kalman filter (SPEC §9, merge_env.perception): its ``targets(obs)``
+    must return the filtered rows [x, y, vx, vy, heading] like the constant-velocity one."""
+    if name == "cv":
+        return ConstantVelocityForecast()
+    raise NotImplementedError(
+        "pdm.forecast: 'kalman' is not wired yet: it needs the shared Kalman filter of "
+        "merge_env.perception (SPEC §9); use forecast: cv")
+
+
+@dataclass
+class PDMPlan:
+    """What the last call decided, for tests, plots and analysis."""
+
+    mode: int  # gap mode of the best proposal (MODE_YIELD, MODE_FREE or target k)
+    fraction: float
+    offset: float
+    score: float
+    n_proposals: int
+    states: np.ndarray  # (N+1, 6) the executed proposal's simulated states
+    scores: ProposalScores
+    modes: np.ndarray
+    elapsed_s: float
+
+
+@dataclass
+class _Slot:
+    applied: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the env resets to 0
+    forecast: Any = None
+
+
+class PDMPolicy(Policy):
+    """PDM-Closed-style planner; ``config`` is a PDMConfig, mapping, name or YAML path."""
+
+    name = "pdm"
+
+    def __init__(self, road_map: RoadMap | None = None,
+                 config: PDMConfig | dict | str | Path | None = None,
+                 vehicle: VehicleParams | None = None) -> None:
+        super().__init__(road_map)
+        self.config = cfg = load_pdm_config(config)
+        make_forecast(cfg.forecast)  # a bad forecast fails here, not at the first step
+        self.vehicle = veh = vehicle or VehicleParams()
+        rm = self.road_map
+        self._p = veh.as_array()
+        self._action_map = ActionMap.from_vehicle(veh)
+        s_goal = geo.ARC_LENGTH + (rm.x_goal - geo.C2[0])
+        self._preview = speed_preview(rm.speed_limit, rm.comfort_accel,
+                                      cfg.idm.curve_preview_decel, s_goal)
+        self._route = route_table(-150.0, s_goal + 100.0)
+        sp = np.zeros(N_SIM_PARAMS)
+        sp[S_SUBSTEP], sp[S_NSUB] = cfg.substep, cfg.substeps
+        sp[S_METHOD], sp[S_NCTRL], sp[S_DT] = (integrator_code(cfg.integrator), cfg.n_control,
+                                               cfg.control_period)
+        i = cfg.idm
+        sp[S_S0], sp[S_T], sp[S_A], sp[S_B] = i.min_gap, i.headway, i.accel_max, i.decel_comfort
+        sp[S_EXP], sp[S_BRAKE] = i.exponent, i.brake_max
+        g = cfg.gaps
+        sp[S_STOP], sp[S_OVERRUN], sp[S_CLEARX], sp[S_LANETOL] = (
+            g.stop_s, g.stop_overrun, g.clear_x, g.lane_tolerance)
+        sp[S_TL], sp[S_EL] = cfg.scorer.target_half_length, veh.half_length
+        t = cfg.tracker
+        sp[S_LDMIN], sp[S_LDGAIN], sp[S_LDMAX] = t.lookahead_min, t.lookahead_gain, t.lookahead_max
+        sp[S_WB], sp[S_REAR], sp[S_KUS] = veh.wheelbase, veh.b, veh.understeer_gradient
+        sp[S_STEERMAX], sp[S_MASS] = veh.steer_max, veh.mass
+        sp[S_FMIN], sp[S_FMAX] = veh.force_min, veh.force_max
+        self._sp = sp
+        self.last_plan: PDMPlan | None = None
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernels outside the control loop."""
+        from merge_env.observation import observation_size
+
+        obs = np.zeros(observation_size(self.road_map.n_target_slots))
+        obs[_EGO] = [9.3, 0.0, 0.0, 0.3, -15.5, 0.5 * np.pi]
+        self.plan(obs, _Slot(forecast=make_forecast(self.config.forecast)))
+
+    def new_slot(self) -> _Slot:
+        return _Slot(forecast=make_forecast(self.config.forecast))
+
+    def plan(self, obs: np.ndarray, slot: _Slot) -> tuple[np.ndarray, np.ndarray, PDMPlan]:
+        """The best proposal's first command [N, rad], the applied input it leaves after one
+        period, and the plan."""
+        t0 = time.perf_counter()
+        cfg = self.config
+        x0 = np.asarray(obs, dtype=np.float64)[_EGO].copy()
+        rows = slot.forecast.targets(obs)
+        table, n_conflict = target_table(rows, cfg)
+        s_ego = geo.route_features(x0[3], x0[4])[4]
+        modes = gap_modes(table, n_conflict, s_ego, cfg)
+        props = build_proposals(modes, self.road_map.speed_limit, cfg)
+        states, acc, route_s, region, cmd, applied = simulate_proposals(
+            x0, slot.applied, self._p, props.offsets, props.v0s, props.modes, props.twins, table,
+            self._preview, self._route, self._sp)
+        forecast = forecast_constant_velocity(rows, cfg.n_control + 1, cfg.control_period)
+        scores = score_proposals(states, acc, route_s, region, forecast, cfg.control_period,
+                                 self.vehicle.half_length, self.vehicle.half_width, cfg.scorer)
+        if scores.score.max() > 0.0:
+            best = int(np.argmax(scores.score))
+        else:  # nothing is admissible: the proposal that stays clear longest (yield first)
+            best = int(np.argmax(scores.first_collision))
+        plan = PDMPlan(mode=int(props.modes[best]), fraction=float(props.fractions[best]),
+                       offset=float(props.offsets[best]), score=float(scores.score[best]),
+                       n_proposals=len(props), states=states[best], scores=scores,
+                       modes=props.modes, elapsed_s=time.perf_counter() - t0)
+        return cmd[best], applied[best], plan
+
+    def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
+        if slot is None:
+            slot = self.new_slot()
+        command, applied, plan = self.plan(obs, slot)
+        slot.applied = applied.copy()
+        self.last_plan = plan
+        return np.clip(self._action_map.to_normalised(command), -1.0, 1.0)

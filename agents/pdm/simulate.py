@@ -1,0 +1,283 @@
+"""Closed-loop simulation of the proposals with the world's own vehicle model (compiled).
+
+Each proposal is (lateral offset d, desired speed v0, gap mode). Every ``control_period`` the
+proposal's controller reads the simulated state and commands ``[F_l, delta_f]``:
+
+* longitudinal: the IDM acceleration behind the proposal's leader (:func:`idm_accel`), the
+  leader being the nearest of the virtual stop line (while the gap mode holds it) and the
+  sensed targets that have cleared the crossing, forecast at constant velocity; the
+  acceleration becomes the per-tyre-equivalent force ``F = m a / 2`` (2 F is the total);
+* lateral: pure pursuit of the centre line shifted by d, from the rear axle, with the linear
+  bicycle's understeer feed-forward (the ``rule`` baseline's tracker).
+
+The command is held over the period and integrated with ``merge_env.dynamics`` (the env's
+actuator rate limits, tyres and integrators, :func:`integrate_actuated_into`). Samples are
+taken every period: the state, the body-frame accelerations the env reports, and the route
+coordinate and region of the centre.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from merge_env import geometry as geo
+from merge_env.dynamics import (
+    N_STATE,
+    OMEGA,
+    VC,
+    VL,
+    _actuate,
+    derivatives_into,
+    integrate_actuated_into,
+)
+
+# Gap modes of a proposal (>= 0: merge behind conflicting target k, a row of the targets).
+MODE_YIELD = -2
+MODE_FREE = -1
+
+# Packed scalar parameters of simulate_proposals.
+(S_SUBSTEP, S_NSUB, S_METHOD, S_NCTRL, S_DT, S_S0, S_T, S_A, S_B, S_EXP, S_BRAKE, S_STOP,
+ S_OVERRUN, S_CLEARX, S_LANETOL, S_TL, S_EL, S_LDMIN, S_LDGAIN, S_LDMAX, S_WB, S_REAR, S_KUS,
+ S_STEERMAX, S_MASS, S_FMIN, S_FMAX) = range(27)
+N_SIM_PARAMS = 27
+
+# Target rows: x, y, vx, vy, heading, clear time [s] (when the rear passes clear_x).
+TG_X, TG_Y, TG_VX, TG_VY, TG_H, TG_CLEAR = range(6)
+N_TG = 6
+
+STILL = 1e-6  # [m/s, rad/s] below this the car is at rest (see simulate_proposals)
+
+
+@nb.njit(cache=True)
+def idm_accel(v: float, v0: float, gap: float, v_lead: float, s0: float, headway: float,
+              a_max: float, b: float, exponent: float, brake_max: float) -> float:
+    """IDM (Treiber et al. 2000) as PDM-Closed's BatchIDMPolicy writes it, with two clips:
+    the free-road term a (1 - (v / v0)^delta) brakes at most b (PDM's clip), the
+    interaction term -a (s* / s)^2 may add braking up to ``brake_max`` (a stop line is hard
+    here). ``gap`` = inf: free road. The gap is floored at s0 as in PDM."""
+    free = a_max * (1.0 - (max(v, 0.0) / max(v0, 0.1)) ** exponent)
+    acc = max(free, -b)
+    if math.isfinite(gap):
+        s_star = s0 + v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b))
+        acc -= a_max * (s_star / max(gap, s0)) ** 2
+    return min(max(acc, -brake_max), a_max)
+
+
+@nb.njit(cache=True)
+def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarray
+           ) -> tuple[float, float]:
+    """(bumper gap [m], speed [m/s]) of the proposal's IDM leader at time ``t`` for an ego
+    centre at route coordinate ``s_ego``; (inf, 0) on a free road.
+
+    The virtual leader is the stop line, a standing obstacle whose gap puts the IDM's rest
+    point (gap s0) with the ego's centre at ``stop_s``: always in the yield mode, and in the
+    mode "merge behind k" until target k has cleared the crossing. Once the ego's centre is
+    ``stop_overrun`` past the line it is behind: the ego is committed. A sensed target leads
+    once it has cleared the crossing (its rear beyond clear_x) and is ahead along the route,
+    its route coordinate that of its x on road gamma."""
+    gap, v_lead = math.inf, 0.0
+    holds_line = mode == MODE_YIELD or (mode >= 0 and t < targets[mode, TG_CLEAR])
+    if holds_line and s_ego <= sp[S_STOP] + sp[S_OVERRUN]:
+        gap = sp[S_STOP] - s_ego + sp[S_S0]
+    for j in range(targets.shape[0]):
+        x = targets[j, TG_X] + targets[j, TG_VX] * t
+        y = targets[j, TG_Y] + targets[j, TG_VY] * t
+        if abs(y - geo.GAMMA_Y) > sp[S_LANETOL] or x - sp[S_TL] <= sp[S_CLEARX]:
+            continue
+        s_j = geo.ARC_LENGTH + (x - geo.C2[0])
+        if s_j <= s_ego:
+            continue
+        g = s_j - s_ego - sp[S_TL] - sp[S_EL]
+        if g < gap:
+            gap, v_lead = g, targets[j, TG_VX]
+    return gap, v_lead
+
+
+@nb.njit(cache=True, inline="always")
+def route_point(route: np.ndarray, s: float) -> tuple[float, float, float]:
+    """Centre-line point and heading at route coordinate ``s`` from ``route`` (4, n): rows
+    s0 and ds (in [0, 0] and [0, 1]), then x, y, heading of ``geometry.point_at_s`` sampled
+    every ds (:func:`route_table`); linear interpolation, O(1)."""
+    f = (s - route[0, 0]) / route[0, 1]
+    n = route.shape[1]
+    if f <= 0.0:
+        i, w = 0, 0.0
+    elif f >= n - 1:
+        i, w = n - 2, 1.0
+    else:
+        i = int(f)
+        w = f - i
+    return ((1.0 - w) * route[1, i] + w * route[1, i + 1],
+            (1.0 - w) * route[2, i] + w * route[2, i + 1],
+            (1.0 - w) * route[3, i] + w * route[3, i + 1])
+
+
+@nb.njit(cache=True)
+def route_coordinate(x: float, y: float, s_guess: float, route: np.ndarray
+                     ) -> tuple[float, float, int]:
+    """(s, reference heading, region) of a point: ``geometry.route_features`` on the straights;
+    in the turn (where its global closest-point search costs ~1 us) a projection on the
+    tabulated centre line warm-started at ``s_guess`` (the previous step's s), three
+    tangent steps, within 1 mm of route_features (tests/test_pdm.py)."""
+    region = geo.region_of(x, y)
+    if region != geo.REGION_TURN:
+        feat = geo.route_features(x, y)
+        return feat[4], feat[2], region
+    s = min(max(s_guess, 0.0), geo.ARC_LENGTH)
+    h = 0.0
+    for _ in range(3):
+        px, py, h = route_point(route, s)
+        s = min(max(s + (x - px) * math.cos(h) + (y - py) * math.sin(h), 0.0), geo.ARC_LENGTH)
+    px, py, h = route_point(route, s)
+    return s, h, region
+
+
+def route_table(s_min: float, s_max: float, ds: float = 0.05) -> np.ndarray:
+    """The table :func:`route_point` reads: ``geometry.point_at_s`` every ``ds`` metres."""
+    s = np.arange(s_min, s_max + ds, ds)
+    out = np.zeros((4, s.size))
+    out[0, 0], out[0, 1] = s_min, ds
+    for i, si in enumerate(s):
+        out[1, i], out[2, i], out[3, i] = geo.point_at_s(float(si))
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def preview_speed(table: np.ndarray, s: float) -> float:
+    """The desired-speed cap at ``s`` from (2, n) [[s0, ds, ...], v] sampled every ds."""
+    f = (s - table[0, 0]) / table[0, 1]
+    n = table.shape[1]
+    if f <= 0.0:
+        return table[1, 0]
+    if f >= n - 1:
+        return table[1, n - 1]
+    i = int(f)
+    w = f - i
+    return (1.0 - w) * table[1, i] + w * table[1, i + 1]
+
+
+@nb.njit(cache=True)
+def pursuit_steer(x: np.ndarray, s_ego: float, heading_ref: float, offset: float,
+                  sp: np.ndarray, route: np.ndarray) -> float:
+    """Pure pursuit of the centre line shifted ``offset`` [m] to the left, from the rear
+    axle, plus the understeer feed-forward K_us v^2 kappa; clipped to the steering range."""
+    theta = x[5]
+    speed = math.hypot(x[VL], x[VC])
+    rx, ry = x[3] - sp[S_REAR] * math.cos(theta), x[4] - sp[S_REAR] * math.sin(theta)
+    # The rear axle's route coordinate, from the centre's (saves a closest-point search).
+    s_rear = s_ego - sp[S_REAR] * math.cos(theta - heading_ref)
+    ld = min(max(sp[S_LDMIN] + sp[S_LDGAIN] * speed, sp[S_LDMIN]), sp[S_LDMAX])
+    px, py, ph = route_point(route, s_rear + ld)
+    px -= offset * math.sin(ph)
+    py += offset * math.cos(ph)
+    dx, dy = px - rx, py - ry
+    alpha = math.atan2(dy, dx) - theta
+    kappa = 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-3)
+    delta = math.atan(sp[S_WB] * kappa) + sp[S_KUS] * speed * speed * kappa
+    return min(max(delta, -sp[S_STEERMAX]), sp[S_STEERMAX])
+
+
+@nb.njit(cache=True)
+def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: np.ndarray,
+            acc: np.ndarray, route_s: np.ndarray, region: np.ndarray, i: int, pi: int,
+            s_guess: float, route: np.ndarray) -> tuple[float, float]:
+    derivatives_into(x, u, p, k)
+    for c in range(N_STATE):
+        states[pi, i, c] = x[c]
+    acc[pi, i, 0] = k[VL] - x[VC] * x[OMEGA]  # body-frame a_lon = 2 F_x / m
+    acc[pi, i, 1] = k[VC] + x[VL] * x[OMEGA]  # a_lat = 2 F_y / m
+    acc[pi, i, 2] = k[OMEGA]  # yaw acceleration
+    s, h, reg = route_coordinate(x[3], x[4], s_guess, route)
+    route_s[pi, i] = s
+    region[pi, i] = reg
+    return s, h
+
+
+@nb.njit(cache=True)
+def simulate_proposals(
+    x0: np.ndarray, applied0: np.ndarray, p: np.ndarray, offsets: np.ndarray,
+    v0s: np.ndarray, modes: np.ndarray, twins: np.ndarray, targets: np.ndarray,
+    preview: np.ndarray, route: np.ndarray, sp: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Simulate every proposal from the ego state ``x0`` and applied input ``applied0``.
+
+    Returns states (P, N+1, 6), accelerations (P, N+1, 3) [a_lon, a_lat, yaw_acc], route s
+    (P, N+1), region (P, N+1), the first command (P, 2) and the applied input after the first
+    period (P, 2). ``preview`` tabulates the desired-speed cap along the route
+    (:func:`preview_speed`), ``route`` the centre line (:func:`route_table`).
+
+    ``twins[i]`` >= 0 names an earlier proposal (the yield with the same speed and offset) that
+    proposal i, a "merge behind k", equals until target k clears: its samples up to then are
+    copied, not recomputed (the same arithmetic, so the same numbers).
+
+    A car at rest (|v_l|, |v_c|, |omega| < STILL) with the brake applied and commanded stays
+    where it is: its tyre forces vanish (braking fades out as tanh(v_l / v_brake)), so only the
+    actuators are advanced (the state's residual drift, below STILL, is dropped)."""
+    n_p = offsets.shape[0]
+    n_ctrl = int(sp[S_NCTRL])
+    n_sub = int(sp[S_NSUB])
+    method = int(sp[S_METHOD])
+    dt = sp[S_DT]
+    states = np.empty((n_p, n_ctrl + 1, N_STATE))
+    acc = np.empty((n_p, n_ctrl + 1, 3))
+    route_s = np.empty((n_p, n_ctrl + 1))
+    region = np.empty((n_p, n_ctrl + 1), dtype=np.int64)
+    first_cmd = np.empty((n_p, 2))
+    first_applied = np.empty((n_p, 2))
+    x = np.empty(N_STATE)
+    u = np.empty(2)
+    cmd = np.empty(2)
+    k = np.empty(N_STATE)
+    work = np.empty((5, N_STATE))
+    applied = np.empty((n_p, n_ctrl + 1, 2))
+    for pi in range(n_p):
+        start = 0
+        tw = twins[pi]
+        if tw >= 0 and modes[pi] >= 0:
+            # The first step at which the line is released: t = i dt >= the clear time.
+            start = min(int(math.ceil(targets[modes[pi], TG_CLEAR] / dt - 1e-9)), n_ctrl)
+            start = max(start, 0)
+        if start > 0:
+            states[pi, :start + 1] = states[tw, :start + 1]
+            acc[pi, :start + 1] = acc[tw, :start + 1]
+            route_s[pi, :start + 1] = route_s[tw, :start + 1]
+            region[pi, :start + 1] = region[tw, :start + 1]
+            applied[pi, :start + 1] = applied[tw, :start + 1]
+            first_cmd[pi] = first_cmd[tw]
+            first_applied[pi] = first_applied[tw]
+            x[:] = states[pi, start]
+            u[:] = applied[pi, start]
+            s_ego, h_ref, _ = route_coordinate(x[3], x[4], route_s[pi, start], route)
+        else:
+            x[:] = x0
+            u[:] = applied0
+            s0 = geo.route_features(x0[3], x0[4])[4]
+            s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, 0, pi, s0, route)
+            applied[pi, 0] = u
+        for i in range(start, n_ctrl):
+            t = i * dt
+            v = max(x[VL], 0.0)
+            v0 = min(v0s[pi], preview_speed(preview, s_ego))
+            gap, v_lead = leader(t, s_ego, modes[pi], targets, sp)
+            a = idm_accel(v, v0, gap, v_lead, sp[S_S0], sp[S_T], sp[S_A], sp[S_B], sp[S_EXP],
+                          sp[S_BRAKE])
+            cmd[0] = min(max(0.5 * sp[S_MASS] * a, sp[S_FMIN]), sp[S_FMAX])
+            cmd[1] = pursuit_steer(x, s_ego, h_ref, offsets[pi], sp, route)
+            if i == 0:
+                first_cmd[pi, 0], first_cmd[pi, 1] = cmd[0], cmd[1]
+            still = (abs(x[VL]) < STILL and abs(x[VC]) < STILL and abs(x[OMEGA]) < STILL
+                     and cmd[0] <= 0.0 and u[0] <= 0.0)
+            if still:
+                for _ in range(n_sub):
+                    _actuate(u, cmd, p, sp[S_SUBSTEP])
+            else:
+                integrate_actuated_into(x, u, cmd, p, sp[S_SUBSTEP], n_sub, method, work)
+            if i == 0:
+                first_applied[pi, 0], first_applied[pi, 1] = u[0], u[1]
+            s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, i + 1, pi,
+                                   s_ego + max(x[VL], 0.0) * dt, route)
+            applied[pi, i + 1] = u
+    return states, acc, route_s, region, first_cmd, first_applied

@@ -1,0 +1,58 @@
+# PDM-Closed-style proposal planner (Dauner et al., CoRL 2023, "Parting with Misconceptions
+# about Learning-based Vehicle Motion Planning") on the right-turn merge: the parameters of
+# merge_agents.pdm.PDMPolicy (`--policy pdm`). Loaded by merge_agents.pdm.load_pdm_config
+# (unknown keys and out-of-range values raise ValueError naming the field). docs/pdm.md
+# explains the adaptation. "PDM:" cites PDM-Closed's public configuration in
+# autonomousvision/tuplan_garage: pdm_closed_planner.yaml (config), batch_idm_policy.py (IDM),
+# pdm_scorer.py (scorer). Everything else is this intersection's choice.
+
+horizon: 4.0          # [s] PDM: proposal_sampling num_poses 40 x interval_length 0.1 s
+control_period: 0.1   # [s] PDM: interval_length 0.1 (the tracker's command is held 0.1 s)
+# The proposals are simulated with the env's own car (merge_env.dynamics: v1's Fiala tyres and
+# actuator rate limits), not PDM's kinematic bicycle. Euler at 0.01 s (two of the env's 0.005 s
+# substeps per step) keeps 45-75 proposals x 40 steps inside the 2 ms budget; rk4 at 0.005 s
+# is the env's plant exactly (docs/pdm.md: the two differ by centimetres over 4 s).
+substep: 0.01         # [s]
+integrator: euler     # euler | rk4
+# PDM: lateral_offsets [-1.0, 1.0] plus the centre line. Here the lane is 3 m wide and the car
+# 2 m: at +-1 m its side is 0.5 m past the lane edge. +-0.3 m keeps 0.2 m between the car and
+# the lane edge for the tracker's error and the footprint's sweep in the turn (docs/pdm.md).
+lateral_offsets: [0.0, -0.3, 0.3]   # [m], left of travel positive
+forecast: cv          # cv: constant velocity (PDM); kalman: the shared filter (hook, not wired)
+
+idm:
+  speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]  # PDM: speed_limit_fraction, of the speed limit
+  min_gap: 1.0        # [m] PDM: min_gap_to_lead_agent
+  headway: 1.5        # [s] PDM: headway_time
+  accel_max: 1.5      # [m/s^2] PDM: accel_max
+  decel_comfort: 3.0  # [m/s^2] PDM: decel_max (IDM's b, and PDM's clip of the acceleration)
+  exponent: 10.0      # PDM: acceleration_exponent = 10 (batch_idm_policy.py, hard-coded)
+  # Ours: PDM clips the IDM at -decel_max; here the free-road term still brakes at most
+  # decel_comfort, but a leader (the stop line, a target) may ask for up to brake_max, below
+  # v1's friction limit (mu g = 9.8 m/s^2): a stop line is a hard constraint at this crossing.
+  brake_max: 7.0      # [m/s^2]
+  # Ours: the IDM's desired speed is min(fraction x limit, v_cap previewed at this deceleration),
+  # v_cap of eq (17) (the turn's comfortable speed, the "speed limit" of the turn's lane).
+  curve_preview_decel: 2.0  # [m/s^2] (the rule baseline's preview_decel)
+
+gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
+  stop_s: 0.0         # [m] the ego's centre stops at C1: its front 3 m short of road gamma's lane
+  stop_overrun: 2.0   # [m] past stop_s + this the stop line is behind: committed (rule: commit_s)
+  clear_x: 2.0        # [m] a target has cleared the crossing when its rear is past x = 2 m (rule)
+  max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
+  lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
+
+tracker:              # ours: pure pursuit of the offset line (the rule baseline's tracker)
+  lookahead_min: 3.0  # [m]
+  lookahead_gain: 0.4 # [s]
+  lookahead_max: 10.0 # [m]
+
+scorer:
+  w_progress: 5.0     # PDM: WEIGHTED_METRICS_WEIGHTS[PROGRESS]
+  w_ttc: 5.0          # PDM: WEIGHTED_METRICS_WEIGHTS[TTC]
+  w_comfort: 2.0      # PDM: WEIGHTED_METRICS_WEIGHTS[COMFORTABLE]
+  progress_min: 0.1   # [m] PDM: PROGRESS_DISTANCE_THRESHOLD
+  target_half_length: 2.5  # [m] the targets' size (the env's TrafficConfig)
+  target_half_width: 1.0   # [m]
+  target_margin: 0.5  # [m] ours: added to a target's half length against forecast error
+  shoulder: 0.5       # [m] paved beyond the lane edge: the env's offroad_margin, as its score
