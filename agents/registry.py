@@ -1,8 +1,10 @@
-"""Build any policy from a short spec: ``mpc``, ``rule``, ``idle``, ``random``, a shipped RL
-model by name (``ppo``, ``sac``: ``models/NAME.zip``, found in a wheel too) or a model path.
+"""Build any policy from a short spec: ``mpc``, ``pdm``, ``rule``, ``idle``, ``random``, a
+shipped RL model by name (``ppo``, ``sac``: ``models/NAME.zip``, found in a wheel too) or a
+model path.
 
 ``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
-``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
+``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``. Likewise
+``pdm:CONFIG`` (``configs/pdm/CONFIG.yaml``); plain ``pdm`` is ``configs/pdm/default.yaml``.
 
 Heavy back ends (the MPC's solver, torch for RL) are imported only when asked for, so the
 evaluation tools start fast and work before those agents are installed.
@@ -17,7 +19,7 @@ from merge_env.dynamics import VehicleParams
 from merge_env.resources import shipped_model, shipped_model_names
 from merge_env.road_map import RoadMap
 
-POLICY_NAMES = ("mpc", "rule", "idle", "random")
+POLICY_NAMES = ("mpc", "pdm", "rule", "idle", "random")
 
 
 def is_model_path(spec: str) -> bool:
@@ -30,6 +32,11 @@ def is_model_path(spec: str) -> bool:
 def _mpc_config_of(spec: str) -> str | None:
     """The CONFIG of an ``mpc:CONFIG`` spec (None for plain ``mpc``)."""
     return spec.split(":", 1)[1] if spec.startswith("mpc:") else None
+
+
+def _pdm_config_of(spec: str) -> str | None:
+    """The CONFIG of a ``pdm:CONFIG`` spec (None for plain ``pdm``)."""
+    return spec.split(":", 1)[1] if spec.startswith("pdm:") else None
 
 
 def check_policy_spec(spec: str) -> None:
@@ -45,6 +52,11 @@ def check_policy_spec(spec: str) -> None:
         from merge_agents.mpc import load_mpc_config
 
         load_mpc_config(_mpc_config_of(spec))  # raises ValueError naming a bad config
+        return
+    if spec.startswith("pdm:"):
+        from merge_agents.pdm.config import load_pdm_config
+
+        load_pdm_config(_pdm_config_of(spec))  # raises ValueError naming a bad config
         return
     if is_model_path(spec):
         if not Path(spec).exists():
@@ -79,6 +91,10 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
         from merge_agents.mpc import MPCPolicy
 
         return MPCPolicy(road_map=road_map, config=_mpc_config_of(spec), vehicle=vehicle)
+    if spec == "pdm" or spec.startswith("pdm:"):
+        from merge_agents.pdm import PDMPolicy
+
+        return PDMPolicy(road_map=road_map, config=_pdm_config_of(spec), vehicle=vehicle)
     from merge_agents.rl import load_rl_policy
 
     shipped = shipped_model(spec)
@@ -87,6 +103,7 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
 
 def policy_label(spec: str) -> str:
     """Short name for tables and legends (a model path becomes its file stem)."""
-    if spec in POLICY_NAMES or spec.startswith("mpc:") or shipped_model(spec) is not None:
+    if (spec in POLICY_NAMES or spec.startswith(("mpc:", "pdm:"))
+            or shipped_model(spec) is not None):
         return spec
     return Path(spec).stem

@@ -425,7 +425,7 @@ def integrate_actuated_into(
 ) -> None:
     """:func:`integrate_actuated` in place: ``x`` and ``applied`` are advanced, nothing is
     allocated (``work`` is a (5, 6) scratch array). The same operations in the same order, so
-    the result equals :func:`integrate_actuated`'s (tests/test_physics_v1.py); for planners
+    the result equals :func:`integrate_actuated`'s (tests/test_pdm.py); for planners
     that simulate many candidate trajectories per control step."""
     k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
     for _ in range(n_steps):

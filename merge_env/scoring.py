@@ -216,7 +216,7 @@ def comfortable_rows(a_lon: np.ndarray, a_lat: np.ndarray, yaw_rate: np.ndarray,
     the start (what :func:`comfort_terms` takes from a Trajectory): a planner scoring P short
     predicted trajectories at once (the ``pdm`` policy). Same jerk (the Savitzky-Golay
     derivative, applied as its linear map) and the same strict bounds
-    (tests/test_scoring.py holds the two equal)."""
+    (tests/test_pdm.py holds the two equal)."""
     a_lon, a_lat = np.atleast_2d(a_lon), np.atleast_2d(a_lat)
     if a_lon.shape[1] == 0:
         return np.ones(a_lon.shape[0], dtype=bool)

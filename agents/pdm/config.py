@@ -34,6 +34,7 @@ class IdmConfig:
     decel_comfort: float = 3.0  # [m/s^2] b (PDM: decel_max, also its clip)
     exponent: float = 10.0  # delta of (v / v0)^delta (PDM's hard-coded acceleration_exponent)
     brake_max: float = 7.0  # [m/s^2] the IDM's own braking is clipped here, not at b
+    jerk_max: float = 4.0  # [m/s^3] command jerk limit inside [-b, a] (nuPlan: 4.13)
     curve_preview_decel: float = 2.0  # [m/s^2] v0 is previewed down to the turn's v_cap
 
     def __post_init__(self) -> None:
@@ -49,6 +50,7 @@ class IdmConfig:
         _finite("decel_comfort", self.decel_comfort, 0.0, 10.0, lo_open=True)
         _finite("exponent", self.exponent, 1.0, 20.0)
         _finite("brake_max", self.brake_max, self.decel_comfort, 15.0)
+        _finite("jerk_max", self.jerk_max, 0.0, 1000.0, lo_open=True)
         _finite("curve_preview_decel", self.curve_preview_decel, 0.0, 10.0, lo_open=True)
 
 
@@ -83,6 +85,23 @@ class TrackerConfig:
         _finite("lookahead_min", self.lookahead_min, 0.0, 50.0, lo_open=True)
         _finite("lookahead_gain", self.lookahead_gain, 0.0, 5.0)
         _finite("lookahead_max", self.lookahead_max, self.lookahead_min, 100.0)
+
+
+@dataclass(frozen=True)
+class EscapeConfig:
+    """The emergency manoeuvre, PDM-Closed's emergency brake turned round: considered only
+    when no proposal scores above 0. Paper targets never brake, so once the ego is in the
+    conflict zone with a target closing from behind, braking is the collision; clearing the
+    zone at the car's drive limit may not be (docs/pdm.md)."""
+
+    enabled: bool = True
+    accel_max: float = 5.0  # [m/s^2] IDM a (v1's full drive is 5.4 m/s^2)
+    lateral_accel: float = 4.5  # [m/s^2] the turn's v_cap = sqrt(this / |k|) (nuPlan: 4.89)
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.enabled, bool), "enabled", "true or false", self.enabled)
+        _finite("accel_max", self.accel_max, 0.0, 15.0, lo_open=True)
+        _finite("lateral_accel", self.lateral_accel, 0.0, 15.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -124,6 +143,7 @@ class PDMConfig:
     gaps: GapConfig = field(default_factory=GapConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     scorer: ScorerConfig = field(default_factory=ScorerConfig)
+    escape: EscapeConfig = field(default_factory=EscapeConfig)
 
     def __post_init__(self) -> None:
         _finite("horizon", self.horizon, 0.0, 10.0, lo_open=True)

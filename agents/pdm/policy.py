@@ -21,6 +21,7 @@ import numpy as np
 from merge_agents.base import Policy
 from merge_agents.pdm.config import PDMConfig, load_pdm_config
 from merge_agents.pdm.proposals import (
+    ProposalSet,
     build_proposals,
     gap_modes,
     sensed_targets,
@@ -29,6 +30,7 @@ from merge_agents.pdm.proposals import (
 )
 from merge_agents.pdm.scorer import ProposalScores, forecast_constant_velocity, score_proposals
 from merge_agents.pdm.simulate import (
+    MODE_FREE,
     N_SIM_PARAMS,
     S_A,
     S_B,
@@ -39,6 +41,7 @@ from merge_agents.pdm.simulate import (
     S_EXP,
     S_FMAX,
     S_FMIN,
+    S_JERK,
     S_KUS,
     S_LANETOL,
     S_LDGAIN,
@@ -100,11 +103,13 @@ class PDMPlan:
     scores: ProposalScores
     modes: np.ndarray
     elapsed_s: float
+    escape: bool = False  # the emergency manoeuvre was executed (EscapeConfig)
 
 
 @dataclass
 class _Slot:
     applied: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the env resets to 0
+    a_prev: float = 0.0  # [m/s^2] the acceleration commanded last period (coasting at start)
     forecast: Any = None
 
 
@@ -133,7 +138,7 @@ class PDMPolicy(Policy):
                                                cfg.control_period)
         i = cfg.idm
         sp[S_S0], sp[S_T], sp[S_A], sp[S_B] = i.min_gap, i.headway, i.accel_max, i.decel_comfort
-        sp[S_EXP], sp[S_BRAKE] = i.exponent, i.brake_max
+        sp[S_EXP], sp[S_BRAKE], sp[S_JERK] = i.exponent, i.brake_max, i.jerk_max
         g = cfg.gaps
         sp[S_STOP], sp[S_OVERRUN], sp[S_CLEARX], sp[S_LANETOL] = (
             g.stop_s, g.stop_overrun, g.clear_x, g.lane_tolerance)
@@ -144,6 +149,11 @@ class PDMPolicy(Policy):
         sp[S_STEERMAX], sp[S_MASS] = veh.steer_max, veh.mass
         sp[S_FMIN], sp[S_FMAX] = veh.force_min, veh.force_max
         self._sp = sp
+        e = cfg.escape
+        self._sp_escape = sp.copy()
+        self._sp_escape[S_A] = e.accel_max
+        self._preview_escape = speed_preview(rm.speed_limit, e.lateral_accel,
+                                             cfg.idm.curve_preview_decel, s_goal)
         self.last_plan: PDMPlan | None = None
         self._warm_up()
 
@@ -169,26 +179,51 @@ class PDMPolicy(Policy):
         s_ego = geo.route_features(x0[3], x0[4])[4]
         modes = gap_modes(table, n_conflict, s_ego, cfg)
         props = build_proposals(modes, self.road_map.speed_limit, cfg)
-        states, acc, route_s, region, cmd, applied = simulate_proposals(
-            x0, slot.applied, self._p, props.offsets, props.v0s, props.modes, props.twins, table,
-            self._preview, self._route, self._sp)
         forecast = forecast_constant_velocity(rows, cfg.n_control + 1, cfg.control_period)
-        scores = score_proposals(states, acc, route_s, region, forecast, cfg.control_period,
-                                 self.vehicle.half_length, self.vehicle.half_width, cfg.scorer)
+        states, scores, cmd, applied = self._simulate_and_score(
+            x0, slot.applied, slot.a_prev, props, table, forecast, self._sp, self._preview)
+        escaped = False
         if scores.score.max() > 0.0:
             best = int(np.argmax(scores.score))
+        elif cfg.escape.enabled:
+            # No proposal is admissible: try clearing at the drive limit (EscapeConfig).
+            esc = build_proposals([MODE_FREE], self.road_map.speed_limit, cfg, fractions=(1.0,))
+            e_states, e_scores, e_cmd, e_applied = self._simulate_and_score(
+                x0, slot.applied, slot.a_prev, esc, table, forecast, self._sp_escape,
+                self._preview_escape)
+            escaped = e_scores.score.max() > 0.0 or (
+                e_scores.first_collision.max() > scores.first_collision.max())
+            if escaped:
+                best = int(np.argmax(e_scores.score) if e_scores.score.max() > 0.0
+                           else np.argmax(e_scores.first_collision))
+                props, states, scores, cmd, applied = esc, e_states, e_scores, e_cmd, e_applied
+            else:
+                best = int(np.argmax(scores.first_collision))
         else:  # nothing is admissible: the proposal that stays clear longest (yield first)
             best = int(np.argmax(scores.first_collision))
         plan = PDMPlan(mode=int(props.modes[best]), fraction=float(props.fractions[best]),
                        offset=float(props.offsets[best]), score=float(scores.score[best]),
                        n_proposals=len(props), states=states[best], scores=scores,
-                       modes=props.modes, elapsed_s=time.perf_counter() - t0)
+                       modes=props.modes, elapsed_s=time.perf_counter() - t0, escape=escaped)
         return cmd[best], applied[best], plan
+
+    def _simulate_and_score(self, x0: np.ndarray, applied0: np.ndarray, a_prev: float,
+                            props: ProposalSet, table: np.ndarray, forecast: np.ndarray,
+                            sp: np.ndarray, preview: np.ndarray
+                            ) -> tuple[np.ndarray, ProposalScores, np.ndarray, np.ndarray]:
+        cfg = self.config
+        states, acc, route_s, region, cmd, applied = simulate_proposals(
+            x0, applied0, self._p, props.offsets, props.v0s, props.modes, props.twins, table,
+            preview, self._route, sp, a_prev)
+        scores = score_proposals(states, acc, route_s, region, forecast, cfg.control_period,
+                                 self.vehicle.half_length, self.vehicle.half_width, cfg.scorer)
+        return states, scores, cmd, applied
 
     def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
         if slot is None:
             slot = self.new_slot()
         command, applied, plan = self.plan(obs, slot)
         slot.applied = applied.copy()
+        slot.a_prev = 2.0 * float(command[0]) / self.vehicle.mass
         self.last_plan = plan
         return np.clip(self._action_map.to_normalised(command), -1.0, 1.0)

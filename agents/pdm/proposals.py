@@ -86,9 +86,12 @@ def gap_modes(table: np.ndarray, n_conflict: int, s_ego: float, cfg: PDMConfig) 
     return modes
 
 
-def build_proposals(modes: list[int], speed_limit: float, cfg: PDMConfig) -> ProposalSet:
-    """Every gap mode x speed fraction x lateral offset."""
-    fr = np.asarray(cfg.idm.speed_fractions, dtype=np.float64)
+def build_proposals(modes: list[int], speed_limit: float, cfg: PDMConfig,
+                    fractions: tuple[float, ...] | None = None) -> ProposalSet:
+    """Every gap mode x speed fraction x lateral offset (``fractions``: instead of the
+    configured ones)."""
+    fr = np.asarray(cfg.idm.speed_fractions if fractions is None else fractions,
+                    dtype=np.float64)
     off = np.asarray(cfg.lateral_offsets, dtype=np.float64)
     m = np.asarray(modes, dtype=np.int64)
     mm, ff, oo = np.meshgrid(m, fr, off, indexing="ij")

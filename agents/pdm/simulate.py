@@ -41,8 +41,8 @@ MODE_FREE = -1
 # Packed scalar parameters of simulate_proposals.
 (S_SUBSTEP, S_NSUB, S_METHOD, S_NCTRL, S_DT, S_S0, S_T, S_A, S_B, S_EXP, S_BRAKE, S_STOP,
  S_OVERRUN, S_CLEARX, S_LANETOL, S_TL, S_EL, S_LDMIN, S_LDGAIN, S_LDMAX, S_WB, S_REAR, S_KUS,
- S_STEERMAX, S_MASS, S_FMIN, S_FMAX) = range(27)
-N_SIM_PARAMS = 27
+ S_STEERMAX, S_MASS, S_FMIN, S_FMAX, S_JERK) = range(28)
+N_SIM_PARAMS = 28
 
 # Target rows: x, y, vx, vy, heading, clear time [s] (when the rear passes clear_x).
 TG_X, TG_Y, TG_VX, TG_VY, TG_H, TG_CLEAR = range(6)
@@ -54,15 +54,21 @@ STILL = 1e-6  # [m/s, rad/s] below this the car is at rest (see simulate_proposa
 @nb.njit(cache=True)
 def idm_accel(v: float, v0: float, gap: float, v_lead: float, s0: float, headway: float,
               a_max: float, b: float, exponent: float, brake_max: float) -> float:
-    """IDM (Treiber et al. 2000) as PDM-Closed's BatchIDMPolicy writes it, with two clips:
-    the free-road term a (1 - (v / v0)^delta) brakes at most b (PDM's clip), the
-    interaction term -a (s* / s)^2 may add braking up to ``brake_max`` (a stop line is hard
-    here). ``gap`` = inf: free road. The gap is floored at s0 as in PDM."""
+    """IDM (Treiber et al. 2000) as PDM-Closed's BatchIDMPolicy writes it, with three clips:
+    the free-road term a (1 - (v / v0)^delta) brakes at most b (PDM's clip); the IDM's
+    braking for a leader is limited to max(b, the kinematic deceleration that stops the
+    closing speed within the gap less s0) -- the IDM over-brakes for a standing obstacle seen
+    from afar (-6 m/s^2 at 12 m/s and 25 m, where 3 m/s^2 stops the car), the reason for the
+    constant-acceleration heuristic of Kesting, Treiber & Helbing (2010); and everything is
+    clipped at ``brake_max``. ``gap`` = inf: free road. The gap is floored at s0 as in PDM."""
     free = a_max * (1.0 - (max(v, 0.0) / max(v0, 0.1)) ** exponent)
     acc = max(free, -b)
     if math.isfinite(gap):
         s_star = s0 + v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b))
         acc -= a_max * (s_star / max(gap, s0)) ** 2
+        closing = max(v - max(v_lead, 0.0), 0.0)
+        kinematic = closing * closing / (2.0 * max(gap - s0, 0.05))
+        acc = max(acc, -max(b, kinematic))
     return min(max(acc, -brake_max), a_max)
 
 
@@ -121,7 +127,7 @@ def route_coordinate(x: float, y: float, s_guess: float, route: np.ndarray
     """(s, reference heading, region) of a point: ``geometry.route_features`` on the straights;
     in the turn (where its global closest-point search costs ~1 us) a projection on the
     tabulated centre line warm-started at ``s_guess`` (the previous step's s), three
-    tangent steps, within 1 mm of route_features (tests/test_pdm.py)."""
+    tangent steps, within 5 mm of route_features within 1 m of the line (tests/test_pdm.py)."""
     region = geo.region_of(x, y)
     if region != geo.REGION_TURN:
         feat = geo.route_features(x, y)
@@ -200,14 +206,15 @@ def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: 
 def simulate_proposals(
     x0: np.ndarray, applied0: np.ndarray, p: np.ndarray, offsets: np.ndarray,
     v0s: np.ndarray, modes: np.ndarray, twins: np.ndarray, targets: np.ndarray,
-    preview: np.ndarray, route: np.ndarray, sp: np.ndarray,
+    preview: np.ndarray, route: np.ndarray, sp: np.ndarray, a_prev0: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Simulate every proposal from the ego state ``x0`` and applied input ``applied0``.
 
     Returns states (P, N+1, 6), accelerations (P, N+1, 3) [a_lon, a_lat, yaw_acc], route s
     (P, N+1), region (P, N+1), the first command (P, 2) and the applied input after the first
     period (P, 2). ``preview`` tabulates the desired-speed cap along the route
-    (:func:`preview_speed`), ``route`` the centre line (:func:`route_table`).
+    (:func:`preview_speed`), ``route`` the centre line (:func:`route_table`). ``a_prev0`` is
+    the acceleration commanded last period: the command's jerk is limited from it.
 
     ``twins[i]`` >= 0 names an earlier proposal (the yield with the same speed and offset) that
     proposal i, a "merge behind k", equals until target k clears: its samples up to then are
@@ -233,6 +240,7 @@ def simulate_proposals(
     k = np.empty(N_STATE)
     work = np.empty((5, N_STATE))
     applied = np.empty((n_p, n_ctrl + 1, 2))
+    acc_cmd = np.empty((n_p, n_ctrl))  # the commanded acceleration of every period
     for pi in range(n_p):
         start = 0
         tw = twins[pi]
@@ -257,6 +265,7 @@ def simulate_proposals(
             s0 = geo.route_features(x0[3], x0[4])[4]
             s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, 0, pi, s0, route)
             applied[pi, 0] = u
+        a_prev = a_prev0 if start == 0 else acc_cmd[tw, start - 1]
         for i in range(start, n_ctrl):
             t = i * dt
             v = max(x[VL], 0.0)
@@ -264,8 +273,14 @@ def simulate_proposals(
             gap, v_lead = leader(t, s_ego, modes[pi], targets, sp)
             a = idm_accel(v, v0, gap, v_lead, sp[S_S0], sp[S_T], sp[S_A], sp[S_B], sp[S_EXP],
                           sp[S_BRAKE])
+            # Jerk-limited within the comfortable band; braking beyond b passes at once.
+            step = sp[S_JERK] * dt
+            a = min(a, a_prev + step) if a < -sp[S_B] else min(max(a, a_prev - step),
+                                                                 a_prev + step)
+            a_prev = a
             cmd[0] = min(max(0.5 * sp[S_MASS] * a, sp[S_FMIN]), sp[S_FMAX])
             cmd[1] = pursuit_steer(x, s_ego, h_ref, offsets[pi], sp, route)
+            acc_cmd[pi, i] = a
             if i == 0:
                 first_cmd[pi, 0], first_cmd[pi, 1] = cmd[0], cmd[1]
             still = (abs(x[VL]) < STILL and abs(x[VC]) < STILL and abs(x[OMEGA]) < STILL

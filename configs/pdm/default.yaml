@@ -31,6 +31,10 @@ idm:
   # decel_comfort, but a leader (the stop line, a target) may ask for up to brake_max, below
   # v1's friction limit (mu g = 9.8 m/s^2): a stop line is a hard constraint at this crossing.
   brake_max: 7.0      # [m/s^2]
+  # Ours: the commanded acceleration changes by at most jerk_max per second while it stays in
+  # [-decel_comfort, accel_max] (PDM's LQR tracker penalises jerk instead); harder braking
+  # passes at once. nuPlan's comfort bound on |lon jerk| is 4.13 m/s^3.
+  jerk_max: 4.0       # [m/s^3]
   # Ours: the IDM's desired speed is min(fraction x limit, v_cap previewed at this deceleration),
   # v_cap of eq (17) (the turn's comfortable speed, the "speed limit" of the turn's lane).
   curve_preview_decel: 2.0  # [m/s^2] (the rule baseline's preview_decel)
@@ -56,3 +60,8 @@ scorer:
   target_half_width: 1.0   # [m]
   target_margin: 0.5  # [m] ours: added to a target's half length against forecast error
   shoulder: 0.5       # [m] paved beyond the lane edge: the env's offroad_margin, as its score
+
+escape:               # ours: PDM-Closed's emergency brake turned round (docs/pdm.md)
+  enabled: true       # tried only when no proposal scores above 0
+  accel_max: 5.0      # [m/s^2] IDM a of the escape (v1's full drive: 5.4 m/s^2)
+  lateral_accel: 4.5  # [m/s^2] its turn cap sqrt(this / |k|) (nuPlan's comfort bound: 4.89)

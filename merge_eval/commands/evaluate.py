@@ -65,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     if single:
         p.add_argument("--policy", required=True,
-                       help="mpc, rule, idle, random, a shipped RL model (ppo, sac) or the "
+                       help="mpc, pdm, rule, idle, random, a shipped RL model (ppo, sac) or the "
                             "path of a trained RL model")
     else:
         p.add_argument("--policies", required=True,

@@ -1,0 +1,316 @@
+"""The ``pdm`` planner: its configuration, the proposal set, the stop line's virtual leader,
+a scene where only yielding is safe, the predict contract, and the shared helpers it added
+(dynamics.integrate_actuated_into, scoring.comfortable_rows, driving_direction_compliance)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from merge_agents.pdm import PDMPolicy, load_pdm_config
+from merge_agents.pdm.proposals import build_proposals, gap_modes, sensed_targets, target_table
+from merge_agents.pdm.simulate import (
+    MODE_FREE,
+    MODE_YIELD,
+    TG_CLEAR,
+    idm_accel,
+    leader,
+    route_coordinate,
+    route_table,
+)
+from merge_agents.registry import make_policy, policy_label
+from merge_env import geometry as geo
+from merge_env import scoring as sc
+from merge_env.config import EnvConfig
+from merge_env.dynamics import (
+    EULER,
+    RK4,
+    integrate_actuated,
+    integrate_actuated_into,
+    v1_vehicle,
+)
+from merge_env.observation import build_observation, observation_bounds
+from merge_env.road_map import RoadMap
+from merge_env.traffic import N_TARGET_COLS, T_HEADING, T_VMEAN, T_X, T_Y
+
+V1 = v1_vehicle()
+
+
+@pytest.fixture(scope="module")
+def policy() -> PDMPolicy:
+    return PDMPolicy(RoadMap(), vehicle=V1)
+
+
+def _obs(ego: list[float], targets: list[tuple[float, float]]) -> np.ndarray:
+    """An observation built by the env's own builder; targets (x, speed) on road gamma, all
+    sensed (a radius of 500 m)."""
+    ego = np.asarray(ego, dtype=np.float64)
+    tg = np.zeros((len(targets), N_TARGET_COLS))
+    for j, (x, v) in enumerate(targets):
+        tg[j, T_X], tg[j, T_Y], tg[j, T_HEADING], tg[j, T_VMEAN] = x, geo.GAMMA_Y, 0.0, v
+    low, high = observation_bounds(6)
+    s_goal = geo.ARC_LENGTH + (EnvConfig().x_goal - geo.C2[0])
+    return build_observation(ego, tg, 6, 500.0, s_goal, low, high,
+                             geo.route_features(ego[3], ego[4]))
+
+
+def _approach(s: float, v: float) -> list[float]:
+    return [v, 0.0, 0.0, 0.0, s, 0.5 * math.pi]
+
+
+# --------------------------------------------------------------------------- configuration
+
+
+def test_default_config_carries_pdm_closed_public_values() -> None:
+    cfg = load_pdm_config()
+    assert cfg.idm.speed_fractions == (0.2, 0.4, 0.6, 0.8, 1.0)
+    assert (cfg.idm.min_gap, cfg.idm.headway, cfg.idm.accel_max, cfg.idm.decel_comfort,
+            cfg.idm.exponent) == (1.0, 1.5, 1.5, 3.0, 10.0)
+    assert (cfg.horizon, cfg.control_period, cfg.n_control) == (4.0, 0.1, 40)
+    assert (cfg.scorer.w_progress, cfg.scorer.w_ttc, cfg.scorer.w_comfort) == (5.0, 5.0, 2.0)
+    assert cfg.lateral_offsets == (0.0, -0.3, 0.3) and cfg.forecast == "cv"
+    assert load_pdm_config("default") == cfg
+
+
+@pytest.mark.parametrize("data, pattern", [
+    ({"horizn": 4.0}, r"pdm.horizn: unknown key"),
+    ({"idm": {"headway_time": 1.5}}, r"pdm.idm.headway_time: unknown key"),
+    ({"lateral_offsets": [0.0, -1.0, 1.0]},
+     r"pdm.lateral_offsets must be a finite number in \[-0.5, 0.5\]"),
+    ({"lateral_offsets": [0.3, 0.3]}, r"pdm.lateral_offsets must be a list without duplicates"),
+    ({"idm": {"speed_fractions": []}}, r"pdm.idm.speed_fractions must be a list of 1 to 10"),
+    ({"idm": {"speed_fractions": [0.0, 1.0]}},
+     r"pdm.idm.speed_fractions must be a finite number in \(0.0, 1.5\]"),
+    ({"idm": {"brake_max": 2.0}}, r"pdm.idm.brake_max must be a finite number in \[3.0, 15.0\]"),
+    ({"substep": 0.03}, r"pdm.substep must be a divisor of control_period"),
+    ({"horizon": 4.05}, r"pdm.horizon must be a multiple of control_period"),
+    ({"integrator": "rk2"}, r"pdm.integrator must be one of \['euler', 'rk4'\]"),
+    ({"forecast": "oracle"}, r"pdm.forecast must be one of \['cv', 'kalman'\]"),
+    ({"gaps": {"max_gaps": 9}}, r"pdm.gaps.max_gaps must be an integer in \[0, 8\]"),
+    ({"scorer": {"w_progress": 0.0, "w_ttc": 0.0, "w_comfort": 0.0}},
+     r"pdm.scorer.w_progress must be weights with a positive sum"),
+    ({"escape": {"enabled": "yes"}}, r"pdm.escape.enabled: must be true or false"),
+    ({"horizon": "4 s"}, r"pdm.horizon: must be a number"),
+])
+def test_bad_config_names_the_field_and_range(data: dict, pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        load_pdm_config(data)
+
+
+def test_missing_config_file_and_the_kalman_hook() -> None:
+    with pytest.raises(ValueError, match="pdm config file not found"):
+        load_pdm_config("/nonexistent/pdm.yaml")
+    with pytest.raises(NotImplementedError, match="merge_env.perception"):
+        PDMPolicy(RoadMap(), {"forecast": "kalman"}, vehicle=V1)
+
+
+# --------------------------------------------------------------------------- proposals
+
+
+def test_proposal_set_is_gap_choice_by_speed_fraction_by_offset() -> None:
+    cfg = load_pdm_config()
+    # Two targets before the crossing (conflicting), one past it (a leader, not a gap).
+    rows = sensed_targets(_obs(_approach(-10.0, 8.0), [(-30.0, 15.0), (-12.0, 12.0),
+                                                       (20.0, 14.0)]))
+    table, n_conflict = target_table(rows, cfg)
+    assert n_conflict == 2
+    np.testing.assert_allclose(table[:2, 0], [-12.0, -30.0])  # first to arrive first
+    np.testing.assert_allclose(table[0, TG_CLEAR], (2.0 - (-12.0 - 2.5)) / 12.0)
+    assert table[2, TG_CLEAR] == 0.0  # already clear
+    modes = gap_modes(table, n_conflict, -10.0, cfg)
+    assert modes == [MODE_YIELD, 0, 1, MODE_FREE]
+    props = build_proposals(modes, 15.0, cfg)
+    assert len(props) == 4 * 5 * 3
+    combos = {(int(m), round(float(f), 6), round(float(o), 6))
+              for m, f, o in zip(props.modes, props.fractions, props.offsets, strict=True)}
+    assert len(combos) == 60
+    assert set(np.round(props.v0s, 9)) == {3.0, 6.0, 9.0, 12.0, 15.0}
+    assert set(props.offsets) == {0.0, -0.3, 0.3}
+    assert np.all(props.modes[:15] == MODE_YIELD)
+    # A merge-behind proposal shares its yield twin's speed and offset.
+    behind = np.flatnonzero(props.modes >= 0)
+    tw = props.twins[behind]
+    assert np.all(props.modes[tw] == MODE_YIELD)
+    np.testing.assert_array_equal(props.fractions[tw], props.fractions[behind])
+    np.testing.assert_array_equal(props.offsets[tw], props.offsets[behind])
+    assert np.all(props.twins[props.modes < 0] == -1)
+
+
+def test_committed_ego_and_late_gaps_leave_fewer_choices() -> None:
+    cfg = load_pdm_config()
+    rows = sensed_targets(_obs(_approach(-10.0, 8.0), [(-12.0, 12.0), (-90.0, 15.0)]))
+    table, n_conflict = target_table(rows, cfg)
+    # The second target clears only after the 4 s horizon: behind it = yield within it.
+    assert gap_modes(table, n_conflict, -10.0, cfg) == [MODE_YIELD, 0, MODE_FREE]
+    # Past the stop line by more than stop_overrun, the line is behind: go is the only choice.
+    assert gap_modes(table, n_conflict, cfg.gaps.stop_s + cfg.gaps.stop_overrun + 0.1,
+                     cfg) == [MODE_FREE]
+
+
+# --------------------------------------------------------------------------- virtual leader
+
+
+def test_stop_line_is_a_standing_virtual_leader(policy: PDMPolicy) -> None:
+    cfg, sp = policy.config, policy._sp
+    table = np.zeros((1, 6))
+    table[0, :5] = [-20.0, geo.GAMMA_Y, 10.0, 0.0, 0.0]
+    table[0, TG_CLEAR] = (cfg.gaps.clear_x - (-20.0 - 2.5)) / 10.0  # 2.45 s
+    s0 = cfg.idm.min_gap
+    # Yield: the line at every time; its gap puts the IDM's rest point at stop_s.
+    for t in (0.0, 1.0, 3.9):
+        gap, v = leader(t, -7.0, MODE_YIELD, table, sp)
+        assert gap == pytest.approx(cfg.gaps.stop_s + 7.0 + s0) and v == 0.0
+    # Merge behind the target: the line until it clears, then the target itself.
+    gap, v = leader(2.0, -7.0, 0, table, sp)
+    assert gap == pytest.approx(7.0 + s0) and v == 0.0
+    gap, v = leader(3.0, -7.0, 0, table, sp)
+    x = -20.0 + 10.0 * 3.0
+    assert gap == pytest.approx(geo.ARC_LENGTH + x - geo.C2[0] + 7.0 - 2.5 - 2.5) and v == 10.0
+    # Go: no line; the target is no leader before it has cleared the crossing.
+    assert leader(2.0, -7.0, MODE_FREE, table, sp) == (math.inf, 0.0)
+    # Committed (centre past the line by more than stop_overrun): the line is behind.
+    s = cfg.gaps.stop_s + cfg.gaps.stop_overrun + 0.5
+    assert leader(1.0, s, MODE_YIELD, table, sp)[0] == math.inf
+    # IDM at rest at the line is in equilibrium; approaching it, it brakes.
+    i = cfg.idm
+    args = (i.min_gap, i.headway, i.accel_max, i.decel_comfort, i.exponent, i.brake_max)
+    assert idm_accel(0.0, 15.0, s0, 0.0, *args) == pytest.approx(0.0)
+    assert idm_accel(8.0, 15.0, 10.0, 0.0, *args) < -i.decel_comfort
+
+
+def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy) -> None:
+    obs = _obs(_approach(-14.0, 9.0), [(-25.0, 15.0), (-35.0, 15.0)])
+    slot = policy.new_slot()
+    _, _, plan = policy.plan(obs, slot)
+    sc_ = plan.scores
+    yields = np.flatnonzero(plan.modes == MODE_YIELD)
+    assert yields.size == 15
+    # Re-simulate to read the yield trajectories: they stop with the centre at the line.
+    from merge_agents.pdm.proposals import build_proposals as bp
+
+    props = bp([MODE_YIELD], 15.0, policy.config)
+    table, _ = target_table(sensed_targets(obs), policy.config)
+    from merge_agents.pdm.simulate import simulate_proposals
+
+    states, _, route_s, _, _, _ = simulate_proposals(
+        np.asarray(obs[:6], dtype=float), np.zeros(2), policy._p, props.offsets, props.v0s,
+        props.modes, props.twins, table, policy._preview, policy._route, policy._sp, 0.0)
+    # Never past the line; by the end of the 4 s the IDM creeps the last metre (< 1.2 m/s).
+    assert np.all(route_s.max(axis=1) <= policy.config.gaps.stop_s + 0.3)
+    assert np.all(route_s[:, -1] >= policy.config.gaps.stop_s - 1.5)
+    assert np.all(states[:, -1, 0] < 1.2)
+    assert np.all(sc_.no_collision[yields] == 1.0)
+
+
+# --------------------------------------------------------------------------- decisions
+
+
+def test_only_the_yield_is_safe_in_a_dense_stream(policy: PDMPolicy) -> None:
+    # A stream of 15 m/s targets 14 m apart (9 m, 0.6 s bumper gaps) crossing now, the ego
+    # rolling up to the line at 5 m/s: going now meets the first, merging behind any of the
+    # first three meets the next within the 4 s horizon.
+    stream = [(-3.0 - 14.0 * k, 15.0) for k in range(6)]
+    obs = _obs(_approach(-4.0, 5.0), stream)
+    action, _ = policy.predict(obs, episode_start=np.array([True]))
+    plan = policy.last_plan
+    s = plan.scores
+    assert plan.mode == MODE_YIELD and plan.score > 0.0 and not plan.escape
+    others = plan.modes != MODE_YIELD
+    assert set(plan.modes[others]) == {0, 1, 2, MODE_FREE}
+    # Every other proposal collides or comes within nuPlan's TTC bound of a target.
+    assert np.all((s.no_collision[others] == 0.0) | (s.ttc[others] == 0.0))
+    yields = ~others
+    assert np.all(s.no_collision[yields] == 1.0) and np.all(s.ttc[yields] == 1.0)
+    force = policy._action_map.to_physical(action)[0]
+    assert force < 0.0  # braking for the line
+
+
+def test_empty_road_goes(policy: PDMPolicy) -> None:
+    obs = _obs(_approach(-12.0, 8.0), [])
+    policy.predict(obs, episode_start=np.array([True]))
+    plan = policy.last_plan
+    assert plan.mode == MODE_FREE and plan.score > 0.8
+    assert plan.states[-1, 4] > plan.states[0, 4] + 15.0  # it plans to drive on
+
+
+def test_predict_contract_batches_and_registry(policy: PDMPolicy) -> None:
+    obs = np.stack([_obs(_approach(-12.0, 8.0), []),
+                    _obs(_approach(-9.0, 6.0), [(-8.0, 15.0), (-18.0, 15.0)])])
+    actions, state = policy.predict(obs, episode_start=np.array([True, True]))
+    assert actions.shape == (2, 2) and state is None
+    assert np.all(np.abs(actions) <= 1.0) and np.all(np.isfinite(actions))
+    single, _ = policy.predict(obs[0])
+    assert single.shape == (2,)
+    built = make_policy("pdm", RoadMap(), vehicle=V1)
+    assert isinstance(built, PDMPolicy) and built.vehicle == V1
+    assert policy_label("pdm:default") == "pdm:default"
+
+
+# --------------------------------------------------------------------------- shared helpers
+
+
+@pytest.mark.parametrize("method", [EULER, RK4])
+def test_in_place_integration_equals_integrate_actuated(method: int) -> None:
+    rng = np.random.default_rng(3)
+    p = V1.as_array()
+    work = np.empty((5, 6))
+    for _ in range(10):
+        x = np.array([rng.uniform(0, 15), rng.normal(0, 0.3), rng.normal(0, 0.2), 0.0, -10.0,
+                      1.57])
+        a = np.array([rng.uniform(-11000, 6000), rng.uniform(-0.6, 0.6)])
+        c = np.array([rng.uniform(-11000, 6000), rng.uniform(-0.6, 0.6)])
+        xr, ar = integrate_actuated(x, a, c, p, 0.005, 20, method)
+        xi, ai = x.copy(), a.copy()
+        integrate_actuated_into(xi, ai, c, p, 0.005, 20, method, work)
+        np.testing.assert_array_equal(xi, xr)
+        np.testing.assert_array_equal(ai, ar)
+
+
+def test_comfortable_rows_equals_comfort_terms_per_row() -> None:
+    rng = np.random.default_rng(0)
+    n = 41
+    rows = []
+    for scale in (0.2, 0.8, 1.5, 3.0):
+        a_lon = np.cumsum(rng.normal(0, scale * 0.3, n))
+        a_lat = rng.normal(0, scale, n)
+        yaw_rate = rng.normal(0, 0.3 * scale, n)
+        yaw_acc = rng.normal(0, 0.6 * scale, n)
+        rows.append((a_lon, a_lat, yaw_rate, yaw_acc))
+    a_lon, a_lat, yr, ya = (np.stack(r) for r in zip(*rows, strict=True))
+    got = sc.comfortable_rows(a_lon[:, 1:], a_lat[:, 1:], yr[:, 1:], ya[:, 1:], 0.1)
+    for i in range(len(rows)):
+        ego = np.zeros((n, 6))
+        ego[:, 2] = yr[i]
+        traj = sc.Trajectory(time=np.arange(n) * 0.1, ego=ego, targets=np.zeros((n, 0, 7)),
+                             route_s=np.zeros(n), speed=np.zeros(n), region=np.ones(n),
+                             accel_lon=a_lon[i], accel_lat=a_lat[i], yaw_accel=ya[i],
+                             tyre_utilisation=np.zeros((n, 2)), collision=False, offroad=False)
+        assert got[i] == sc.is_comfortable(sc.comfort_terms(traj, 0.1))
+    assert got.any() and not got.all()
+
+
+def test_driving_direction_compliance_thresholds() -> None:
+    forward = np.linspace(0.0, 20.0, 41)
+    assert sc.driving_direction_compliance(forward) == 1.0
+    back3 = np.concatenate([forward[:20], forward[19] - np.linspace(0.0, 3.0, 21)[1:]])
+    assert sc.driving_direction_compliance(back3) == 0.5
+    back8 = np.concatenate([forward[:20], forward[19] - np.linspace(0.0, 8.0, 21)[1:]])
+    assert sc.driving_direction_compliance(back8) == 0.0
+
+
+def test_route_coordinate_in_the_turn_matches_route_features() -> None:
+    table = route_table(-150.0, 100.0)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        s_true = rng.uniform(0.2, geo.ARC_LENGTH - 0.2)
+        px, py, h = geo.point_at_s(s_true)
+        d = rng.uniform(-1.0, 1.0)
+        x, y = px - d * math.sin(h), py + d * math.cos(h)
+        if geo.region_of(x, y) != geo.REGION_TURN:
+            continue
+        feat = geo.route_features(x, y)
+        s, head, region = route_coordinate(x, y, s_true + rng.uniform(-0.8, 0.8), table)
+        assert region == feat[5]
+        assert abs(s - feat[4]) < 5e-3 and abs(head - feat[2]) < 2e-3
