@@ -160,16 +160,18 @@ def test_stop_line_is_a_standing_virtual_leader(policy: PDMPolicy) -> None:
     s0 = cfg.idm.min_gap
     # Yield: the line at every time; its gap puts the IDM's rest point at stop_s.
     for t in (0.0, 1.0, 3.9):
-        gap, v = leader(t, -7.0, MODE_YIELD, table, sp)
+        gap, v, slack = leader(t, -7.0, MODE_YIELD, table, sp)
         assert gap == pytest.approx(cfg.gaps.stop_s + 7.0 + s0) and v == 0.0
+        assert slack == cfg.gaps.stop_overrun
     # Merge behind the target: the line until it clears, then the target itself.
-    gap, v = leader(2.0, -7.0, 0, table, sp)
+    gap, v, _ = leader(2.0, -7.0, 0, table, sp)
     assert gap == pytest.approx(7.0 + s0) and v == 0.0
-    gap, v = leader(3.0, -7.0, 0, table, sp)
+    gap, v, slack = leader(3.0, -7.0, 0, table, sp)
     x = -20.0 + 10.0 * 3.0
     assert gap == pytest.approx(geo.ARC_LENGTH + x - geo.C2[0] + 7.0 - 2.5 - 2.5) and v == 10.0
+    assert slack == 0.0
     # Go: no line; the target is no leader before it has cleared the crossing.
-    assert leader(2.0, -7.0, MODE_FREE, table, sp) == (math.inf, 0.0)
+    assert leader(2.0, -7.0, MODE_FREE, table, sp) == (math.inf, 0.0, 0.0)
     # Committed (centre past the line by more than stop_overrun): the line is behind.
     s = cfg.gaps.stop_s + cfg.gaps.stop_overrun + 0.5
     assert leader(1.0, s, MODE_YIELD, table, sp)[0] == math.inf
@@ -197,9 +199,10 @@ def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy
     states, _, route_s, _, _, _ = simulate_proposals(
         np.asarray(obs[:6], dtype=float), np.zeros(2), policy._p, props.offsets, props.v0s,
         props.modes, props.twins, table, policy._preview, policy._route, policy._sp, 0.0)
-    # Never past the line; by the end of the 4 s the IDM creeps the last metre (< 1.2 m/s).
-    assert np.all(route_s.max(axis=1) <= policy.config.gaps.stop_s + 0.3)
-    assert np.all(route_s[:, -1] >= policy.config.gaps.stop_s - 1.5)
+    # Never past the overrun zone; by the end of the 4 s (nearly) at rest.
+    g = policy.config.gaps
+    assert np.all(route_s.max(axis=1) <= g.stop_s + g.stop_overrun + 0.1)
+    assert np.all(route_s[:, -1] >= g.stop_s - 1.5)
     assert np.all(states[:, -1, 0] < 1.2)
     assert np.all(sc_.no_collision[yields] == 1.0)
 
@@ -209,10 +212,10 @@ def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy
 
 def test_only_the_yield_is_safe_in_a_dense_stream(policy: PDMPolicy) -> None:
     # A stream of 15 m/s targets 14 m apart (9 m, 0.6 s bumper gaps) crossing now, the ego
-    # rolling up to the line at 5 m/s: going now meets the first, merging behind any of the
+    # rolling up to the line at 3 m/s: going now meets the first, merging behind any of the
     # first three meets the next within the 4 s horizon.
     stream = [(-3.0 - 14.0 * k, 15.0) for k in range(6)]
-    obs = _obs(_approach(-4.0, 5.0), stream)
+    obs = _obs(_approach(-4.0, 3.0), stream)
     action, _ = policy.predict(obs, episode_start=np.array([True]))
     plan = policy.last_plan
     s = plan.scores
@@ -232,7 +235,7 @@ def test_empty_road_goes(policy: PDMPolicy) -> None:
     policy.predict(obs, episode_start=np.array([True]))
     plan = policy.last_plan
     assert plan.mode == MODE_FREE and plan.score > 0.8
-    assert plan.states[-1, 4] > plan.states[0, 4] + 15.0  # it plans to drive on
+    assert plan.states[-1, 4] > plan.states[0, 4] + 12.0  # it plans to drive on
 
 
 def test_predict_contract_batches_and_registry(policy: PDMPolicy) -> None:

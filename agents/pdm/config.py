@@ -63,6 +63,8 @@ class GapConfig:
     clear_x: float = 2.0  # [m] a target whose rear is beyond this x has cleared the crossing
     max_gaps: int = 3  # merge-behind proposals for at most this many conflicting targets
     lane_tolerance: float = 2.0  # [m] |y - 7| under which a target is in road gamma's lane
+    line_speed: float = 2.0  # [m/s] the uncommitted ego crosses the stop line at most this fast
+    line_decel: float = 2.0  # [m/s^2] ... previewed at this deceleration before it
 
     def __post_init__(self) -> None:
         _finite("stop_s", self.stop_s, -20.0, 5.0)
@@ -70,6 +72,8 @@ class GapConfig:
         _finite("clear_x", self.clear_x, -5.0, 20.0)
         _integer("max_gaps", self.max_gaps, 0, 8)
         _finite("lane_tolerance", self.lane_tolerance, 0.0, 5.0, lo_open=True)
+        _finite("line_speed", self.line_speed, 0.0, 40.0, lo_open=True)
+        _finite("line_decel", self.line_decel, 0.0, 10.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -114,7 +118,7 @@ class ScorerConfig:
     progress_min: float = 0.1  # [m] below this best progress every safe proposal scores 1
     target_half_length: float = 2.5  # [m] a sensed target's footprint
     target_half_width: float = 1.0  # [m]
-    target_margin: float = 0.5  # [m] added to a target's half length in collision and TTC
+    target_margin: float = 0.5  # [m] added to a target's half length and width (forecast error)
     shoulder: float = 0.5  # [m] paved beyond the lane edge (the env's offroad_margin)
 
     def __post_init__(self) -> None:

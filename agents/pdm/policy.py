@@ -129,8 +129,10 @@ class PDMPolicy(Policy):
         self._p = veh.as_array()
         self._action_map = ActionMap.from_vehicle(veh)
         s_goal = geo.ARC_LENGTH + (rm.x_goal - geo.C2[0])
-        self._preview = speed_preview(rm.speed_limit, rm.comfort_accel,
-                                      cfg.idm.curve_preview_decel, s_goal)
+        g = cfg.gaps
+        self._preview = speed_preview(
+            rm.speed_limit, rm.comfort_accel, cfg.idm.curve_preview_decel, s_goal,
+            line=(g.stop_s, g.stop_overrun, g.line_speed, g.line_decel))
         self._route = route_table(-150.0, s_goal + 100.0)
         sp = np.zeros(N_SIM_PARAMS)
         sp[S_SUBSTEP], sp[S_NSUB] = cfg.substep, cfg.substeps

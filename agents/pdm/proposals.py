@@ -104,11 +104,17 @@ def build_proposals(modes: list[int], speed_limit: float, cfg: PDMConfig,
 
 
 def speed_preview(speed_limit: float, comfort_accel: float, decel: float, s_goal: float,
-                  ds: float = 0.25) -> np.ndarray:
+                  ds: float = 0.25, line: tuple[float, float, float, float] | None = None
+                  ) -> np.ndarray:
     """The desired-speed cap along the route: v_cap of eq (17) (the turn's comfortable speed,
     the limit on the straights), previewed backwards at ``decel`` so that the cap of the turn
     is reached braking gently: v(s) = min over s' >= s of sqrt(v_cap(s')^2 + 2 decel (s' - s)).
-    Returned as the (2, n) table of :func:`merge_agents.pdm.simulate.preview_speed`."""
+    Returned as the (2, n) table of :func:`merge_agents.pdm.simulate.preview_speed`.
+
+    ``line = (stop_s, overrun, speed, decel)`` adds the approach cap of the uncommitted ego:
+    at most ``speed`` from the stop line to ``overrun`` past it, previewed at ``decel`` before
+    it, so that a target appearing at the edge of the sensing radius can still be yielded to
+    at a comfortable deceleration (docs/pdm.md, "Approach")."""
     s = np.arange(-120.0, s_goal + 60.0, ds)
     cap = np.empty_like(s)
     for i, si in enumerate(s):
@@ -117,6 +123,10 @@ def speed_preview(speed_limit: float, comfort_accel: float, decel: float, s_goal
     v = cap.copy()
     for i in range(s.size - 2, -1, -1):
         v[i] = min(cap[i], math.sqrt(v[i + 1] ** 2 + 2.0 * decel * ds))
+    if line is not None:
+        stop_s, overrun, speed, line_decel = line
+        before = np.sqrt(speed ** 2 + 2.0 * line_decel * np.maximum(stop_s - s, 0.0))
+        v = np.where(s <= stop_s + overrun, np.minimum(v, before), v)
     table = np.zeros((2, s.size))
     table[0, 0], table[0, 1] = s[0], ds
     table[1] = v

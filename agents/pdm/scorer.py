@@ -99,8 +99,8 @@ def score_proposals(states: np.ndarray, acc: np.ndarray, route_s: np.ndarray,
                     ego_half_width: float, cfg) -> ProposalScores:
     """PDM's aggregation of the sub-scores (``cfg``: a ScorerConfig)."""
     hard = _hard_terms(states, route_s, region, forecast, ego_half_length, ego_half_width,
-                       cfg.target_half_length + cfg.target_margin, cfg.target_half_width,
-                       cfg.shoulder)
+                       cfg.target_half_length + cfg.target_margin,
+                       cfg.target_half_width + cfg.target_margin, cfg.shoulder)
     n_s = states.shape[1]
     first = hard[:, 0].astype(np.int64)
     no_col = (first >= n_s).astype(float)

@@ -53,30 +53,34 @@ STILL = 1e-6  # [m/s, rad/s] below this the car is at rest (see simulate_proposa
 
 @nb.njit(cache=True)
 def idm_accel(v: float, v0: float, gap: float, v_lead: float, s0: float, headway: float,
-              a_max: float, b: float, exponent: float, brake_max: float) -> float:
+              a_max: float, b: float, exponent: float, brake_max: float, slack: float = 0.0
+              ) -> float:
     """IDM (Treiber et al. 2000) as PDM-Closed's BatchIDMPolicy writes it, with three clips:
     the free-road term a (1 - (v / v0)^delta) brakes at most b (PDM's clip); the IDM's
     braking for a leader is limited to max(b, the kinematic deceleration that stops the
     closing speed within the gap less s0) -- the IDM over-brakes for a standing obstacle seen
     from afar (-6 m/s^2 at 12 m/s and 25 m, where 3 m/s^2 stops the car), the reason for the
     constant-acceleration heuristic of Kesting, Treiber & Helbing (2010); and everything is
-    clipped at ``brake_max``. ``gap`` = inf: free road. The gap is floored at s0 as in PDM."""
+    clipped at ``brake_max``. ``gap`` = inf: free road. The gap is floored at s0 as in PDM.
+    ``slack`` [m] lengthens the distance of the kinematic limit: the stop line's overrun zone,
+    where stopping is still safe (its front short of road gamma's lane)."""
     free = a_max * (1.0 - (max(v, 0.0) / max(v0, 0.1)) ** exponent)
     acc = max(free, -b)
     if math.isfinite(gap):
         s_star = s0 + v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b))
         acc -= a_max * (s_star / max(gap, s0)) ** 2
         closing = max(v - max(v_lead, 0.0), 0.0)
-        kinematic = closing * closing / (2.0 * max(gap - s0, 0.05))
+        kinematic = closing * closing / (2.0 * max(gap - s0 + slack, 0.05))
         acc = max(acc, -max(b, kinematic))
     return min(max(acc, -brake_max), a_max)
 
 
 @nb.njit(cache=True)
 def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarray
-           ) -> tuple[float, float]:
-    """(bumper gap [m], speed [m/s]) of the proposal's IDM leader at time ``t`` for an ego
-    centre at route coordinate ``s_ego``; (inf, 0) on a free road.
+           ) -> tuple[float, float, float]:
+    """(bumper gap [m], speed [m/s], slack [m]) of the proposal's IDM leader at time ``t`` for
+    an ego centre at route coordinate ``s_ego``; (inf, 0, 0) on a free road. The slack is the
+    stop line's overrun zone (:func:`idm_accel`), 0 behind a target.
 
     The virtual leader is the stop line, a standing obstacle whose gap puts the IDM's rest
     point (gap s0) with the ego's centre at ``stop_s``: always in the yield mode, and in the
@@ -84,10 +88,11 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarra
     ``stop_overrun`` past the line it is behind: the ego is committed. A sensed target leads
     once it has cleared the crossing (its rear beyond clear_x) and is ahead along the route,
     its route coordinate that of its x on road gamma."""
-    gap, v_lead = math.inf, 0.0
+    gap, v_lead, slack = math.inf, 0.0, 0.0
     holds_line = mode == MODE_YIELD or (mode >= 0 and t < targets[mode, TG_CLEAR])
     if holds_line and s_ego <= sp[S_STOP] + sp[S_OVERRUN]:
         gap = sp[S_STOP] - s_ego + sp[S_S0]
+        slack = sp[S_OVERRUN]
     for j in range(targets.shape[0]):
         x = targets[j, TG_X] + targets[j, TG_VX] * t
         y = targets[j, TG_Y] + targets[j, TG_VY] * t
@@ -98,8 +103,8 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarra
             continue
         g = s_j - s_ego - sp[S_TL] - sp[S_EL]
         if g < gap:
-            gap, v_lead = g, targets[j, TG_VX]
-    return gap, v_lead
+            gap, v_lead, slack = g, targets[j, TG_VX], 0.0
+    return gap, v_lead, slack
 
 
 @nb.njit(cache=True, inline="always")
@@ -270,9 +275,9 @@ def simulate_proposals(
             t = i * dt
             v = max(x[VL], 0.0)
             v0 = min(v0s[pi], preview_speed(preview, s_ego))
-            gap, v_lead = leader(t, s_ego, modes[pi], targets, sp)
+            gap, v_lead, slack = leader(t, s_ego, modes[pi], targets, sp)
             a = idm_accel(v, v0, gap, v_lead, sp[S_S0], sp[S_T], sp[S_A], sp[S_B], sp[S_EXP],
-                          sp[S_BRAKE])
+                          sp[S_BRAKE], slack)
             # Jerk-limited within the comfortable band; braking beyond b passes at once.
             step = sp[S_JERK] * dt
             a = min(a, a_prev + step) if a < -sp[S_B] else min(max(a, a_prev - step),

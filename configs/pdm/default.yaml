@@ -45,6 +45,12 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   clear_x: 2.0        # [m] a target has cleared the crossing when its rear is past x = 2 m (rule)
   max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
   lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
+  # The approach: a 35 m sensing radius shows a 15 m/s target 2.3 s before it reaches the
+  # crossing, so until it commits the ego crosses the line at most line_speed (previewed at
+  # line_decel): a target appearing then is yielded to without braking beyond nuPlan's
+  # -4.05 m/s^2 (docs/pdm.md, "Approach").
+  line_speed: 2.0     # [m/s]
+  line_decel: 2.0     # [m/s^2]
 
 tracker:              # ours: pure pursuit of the offset line (the rule baseline's tracker)
   lookahead_min: 3.0  # [m]
@@ -58,7 +64,9 @@ scorer:
   progress_min: 0.1   # [m] PDM: PROGRESS_DISTANCE_THRESHOLD
   target_half_length: 2.5  # [m] the targets' size (the env's TrafficConfig)
   target_half_width: 1.0   # [m]
-  target_margin: 0.5  # [m] ours: added to a target's half length against forecast error
+  target_margin: 0.5  # [m] ours: added to a target's half length and half width in the
+                      # collision and TTC checks: the targets' velocity noise (sigma_y^2 =
+                      # 0.707 m^2/s^2) moves them ~0.5 m off the lane centre
   shoulder: 0.5       # [m] paved beyond the lane edge: the env's offroad_margin, as its score
 
 escape:               # ours: PDM-Closed's emergency brake turned round (docs/pdm.md)

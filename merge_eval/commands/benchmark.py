@@ -1,4 +1,4 @@
-"""``merge-env benchmark {env,mpc,backends} --json FILE``: speed figures as JSON."""
+"""``merge-env benchmark {env,mpc,pdm,backends} --json FILE``: speed figures as JSON."""
 
 from __future__ import annotations
 
@@ -28,6 +28,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "(default: the configured one and bfgs; choices: "
                           "newton, bfgs, scipy-lbfgsb, scipy-slsqp)")
     mpc.set_defaults(func=_run_mpc)
+    pdm = which.add_parser("pdm", help="the pdm planner's time per step, and the MPC's on the "
+                           "same RightTurn-v1 episodes (paper-1, paper-2, random seeds)")
+    pdm.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
+    pdm.add_argument("--episodes", type=int, default=5, help="random seeds 0..N-1 (default 5)")
+    pdm.add_argument("--no-mpc", action="store_true", help="time pdm alone")
+    pdm.set_defaults(func=_run_pdm)
     be = which.add_parser("backends", help="episodes/s of --backend ray vs local, start-up "
                           "included, and the start-up cost (docs/scaling.md)")
     be.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
@@ -80,6 +86,14 @@ def _run_mpc(args: argparse.Namespace) -> int:
             raise CliError(f"--solvers must be a comma-separated list of {list(SOLVER_NAMES)}, "
                            f"got {args.solvers!r}")
     return _emit(run_mpc_benchmark(config=args.config, solvers=solvers), args.json)
+
+
+def _run_pdm(args: argparse.Namespace) -> int:
+    from merge_eval.bench_pdm import run_pdm_benchmark
+
+    check_at_least(args, episodes=0)
+    _check_json(args)
+    return _emit(run_pdm_benchmark(args.episodes, with_mpc=not args.no_mpc), args.json)
 
 
 def _run_backends(args: argparse.Namespace) -> int:
