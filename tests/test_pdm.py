@@ -317,3 +317,23 @@ def test_route_coordinate_in_the_turn_matches_route_features() -> None:
         s, head, region = route_coordinate(x, y, s_true + rng.uniform(-0.8, 0.8), table)
         assert region == feat[5]
         assert abs(s - feat[4]) < 5e-3 and abs(head - feat[2]) < 2e-3
+
+
+# --------------------------------------------------------------------------- benchmark
+
+
+def test_benchmark_times_every_step_and_reports_outcomes() -> None:
+    from merge_eval.bench_pdm import run_pdm_benchmark
+
+    out = run_pdm_benchmark(random_episodes=0, with_mpc=False)
+    pdm = out["pdm"]
+    assert set(pdm["outcomes"]) == {"paper-1:0", "paper-2:0"}
+    # paper-1 yields to both targets and arrives; no collision in either.
+    assert pdm["outcomes"]["paper-1:0"]["success"]
+    assert not any(o["collision"] for o in pdm["outcomes"].values())
+    steps = sum(round(o["time_s"] / 0.1) for o in pdm["outcomes"].values())
+    assert pdm["steps"] == steps
+    for clock in ("wall", "cpu"):
+        f = pdm[clock]
+        assert 0.0 < f["median_ms"] <= f["p95_ms"] <= f["p99_ms"] <= f["max_ms"]
+    assert "mpc" not in out and out["env_id"] == "merge_env/RightTurn-v1"
