@@ -11,7 +11,7 @@ control_period: 0.1   # [s] PDM: interval_length 0.1 (the tracker's command is h
 # The proposals are simulated with the env's own car (merge_env.dynamics: v1's Fiala tyres and
 # actuator rate limits), not PDM's kinematic bicycle. Euler at 0.01 s (two of the env's 0.005 s
 # substeps per step) keeps 45-75 proposals x 40 steps inside the 2 ms budget; rk4 at 0.005 s
-# is the env's plant exactly (docs/pdm.md: the two differ by centimetres over 4 s).
+# is the env's plant exactly (docs/pdm.md: positions differ by at most 0.18 m over 4 s).
 substep: 0.01         # [s]
 integrator: euler     # euler | rk4
 # PDM: lateral_offsets [-1.0, 1.0] plus the centre line. Here the lane is 3 m wide and the car
