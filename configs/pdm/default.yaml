@@ -10,7 +10,8 @@ horizon: 4.0          # [s] PDM: proposal_sampling num_poses 40 x interval_lengt
 control_period: 0.1   # [s] PDM: interval_length 0.1 (the tracker's command is held 0.1 s)
 # The proposals are simulated with the env's own car (merge_env.dynamics: v1's Fiala tyres and
 # actuator rate limits), not PDM's kinematic bicycle. Euler at 0.01 s (two of the env's 0.005 s
-# substeps per step) keeps 45-75 proposals x 40 steps inside the 2 ms budget; rk4 at 0.005 s
+# substeps per step) for 15-75 proposals x 40 steps near the 2 ms budget (measured: a 2.07 ms
+# CPU median, docs/pdm.md); rk4 at 0.005 s
 # is the env's plant exactly (docs/pdm.md: positions differ by at most 0.18 m over 4 s).
 substep: 0.01         # [s]
 integrator: euler     # euler | rk4
