@@ -72,10 +72,17 @@ ARC_T_TABLE, ARC_S_TABLE = _arc_length_table()
 ARC_LENGTH = float(ARC_S_TABLE[-1])  # [m] about 12.62
 
 
+@nb.njit(cache=True)
+def gamma_route_s(x: float) -> float:
+    """Route coordinate s [m] (0 at C1) of the point at ``x`` on road gamma: the turn's arc,
+    then road gamma from C2 (compiled: planners call it inside their kernels)."""
+    return ARC_LENGTH + (x - C2[0])
+
+
 def goal_route_s(x_goal: float) -> float:
     """Route coordinate s [m] (0 at C1) of the goal line x = ``x_goal`` on road gamma: the turn's
     arc, then road gamma from C2. The one owner of the goal's s (env, observation, scores)."""
-    return ARC_LENGTH + (x_goal - C2[0])
+    return float(gamma_route_s(x_goal))
 
 
 @nb.njit(cache=True)

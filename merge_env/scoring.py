@@ -288,6 +288,46 @@ def is_comfortable(terms: dict[str, float]) -> bool:
                 and terms["min_lon_accel"] > b["min_lon_accel"])
 
 
+@functools.lru_cache(maxsize=64)
+def _savgol_matrix(n: int, window: int, poly: int, deriv: int, dt: float) -> np.ndarray:
+    """(n, n) matrix D with D @ y == savgol(y, window, poly, deriv, dt): the filter is linear
+    in y (mode 'interp' fits least squares at the ends too), so P series filter as one
+    product."""
+    return np.stack([savgol(e, window, poly, deriv, dt) for e in np.eye(n)], axis=1)
+
+
+def comfortable_rows(a_lon: np.ndarray, a_lat: np.ndarray, heading: np.ndarray, dt: float
+                     ) -> np.ndarray:
+    """``is_comfortable(comfort_terms(...)[0])`` for each row of (P, N) accelerations after
+    the start and (P, N + 1) headings from the start (what :func:`comfort_terms` takes from a
+    Trajectory): a planner scoring P short predicted trajectories at once (the ``pdm``
+    policy). The same nuPlan filters, applied as their linear maps; only the 8-decimal
+    rounding is left out (tests/test_pdm.py holds the two equal)."""
+    a_lon, a_lat = np.atleast_2d(a_lon), np.atleast_2d(a_lat)
+    heading = np.atleast_2d(heading)
+    n = a_lon.shape[1]
+    if n == 0:
+        return np.ones(a_lon.shape[0], dtype=bool)
+    smooth = _savgol_matrix(n, ACCEL_WINDOW, ACCEL_POLY, 0, float(dt)).T
+    jerk_of = _savgol_matrix(n, JERK_WINDOW, JERK_POLY, 1, float(dt)).T
+    s_lon, s_lat = a_lon @ smooth, a_lat @ smooth
+    s_mag = np.hypot(a_lon, a_lat) @ smooth
+    turns = np.zeros_like(heading)
+    turns[:, 1:] = np.cumsum(np.round(np.diff(heading, axis=1) / (2.0 * math.pi)), axis=1)
+    unwrapped = heading - 2.0 * math.pi * turns  # phase_unwrap, row by row
+    m = heading.shape[1]
+    yaw_rate = unwrapped @ _savgol_matrix(m, YAW_WINDOW, YAW_RATE_POLY, 1, float(dt)).T
+    yaw_accel = unwrapped @ _savgol_matrix(m, YAW_WINDOW, YAW_ACCEL_POLY, 2, float(dt)).T
+    b = COMFORT_BOUNDS
+    return ((np.max(np.abs(s_lat), axis=1) < b["max_abs_lat_accel"])
+            & (np.min(s_lon, axis=1) > b["min_lon_accel"])
+            & (np.max(s_lon, axis=1) < b["max_lon_accel"])
+            & (np.max(np.abs(s_lon @ jerk_of), axis=1) < b["max_abs_lon_jerk"])
+            & (np.max(np.abs(s_mag @ jerk_of), axis=1) < b["max_abs_jerk"])
+            & (np.max(np.abs(yaw_rate), axis=1) < b["max_abs_yaw_rate"])
+            & (np.max(np.abs(yaw_accel), axis=1) < b["max_abs_yaw_accel"]))
+
+
 # --------------------------------------------------------------------------- speed, progress
 
 
@@ -407,6 +447,27 @@ def max_outside_depth(ego: np.ndarray, half_l: float, half_w: float, shoulder: f
                 y = ego[k, 4] + sl * half_l * s + sw * half_w * c
                 worst = max(worst, _outside_depth(x, y, shoulder))
     return worst
+
+
+# nuPlan's driving_direction_compliance thresholds, as PDM-Closed's scorer applies them to a
+# proposal (tuplan_garage pdm_scorer.py: DRIVING_DIRECTION_{COMPLIANCE,VIOLATION}_THRESHOLD).
+DRIVING_DIRECTION_COMPLIANCE_M = 2.0
+DRIVING_DIRECTION_VIOLATION_M = 6.0
+
+
+@nb.njit(cache=True)
+def driving_direction_compliance(route_s: np.ndarray) -> float:
+    """1, 0.5 or 0 as the longest stretch driven against the route (backwards along s, in
+    consecutive samples) is under 2 m, under 6 m, or longer. The route is one-way, so driving
+    against its direction is the oncoming-lane progress nuPlan's metric measures."""
+    worst, run = 0.0, 0.0
+    for k in range(1, route_s.shape[0]):
+        ds = route_s[k] - route_s[k - 1]
+        run = run - ds if ds < 0.0 else 0.0
+        worst = max(worst, run)
+    if worst < DRIVING_DIRECTION_COMPLIANCE_M:
+        return 1.0
+    return 0.5 if worst < DRIVING_DIRECTION_VIOLATION_M else 0.0
 
 
 # --------------------------------------------------------------------------- the score
