@@ -99,13 +99,13 @@ class FailSafeConfig:
     accel_efficiency: float = 0.7  # lower model: real traction accel >= this x the command
     clear_lateral_accel: float = 4.0  # [m/s^2] a_lat,clear: clear's speed cap in the turn
     clear_speed_margin: float = 0.5  # [m/s] lower model's cap below the controller's target
-    track_lateral: float = 0.3  # [m] lateral tracking error beyond the current offset
+    track_lateral: float = 0.7  # [m] lateral tracking error beyond the current offset (measured)
     track_heading: float = 0.12  # [rad] heading error beyond the current one
     track_longitudinal: float = 0.2  # [m] along-route error of the footprint
     stop_line_margin: float = 0.5  # [m] the stop line is this far before road gamma's edge
     dt_check: float = 0.05  # [s] interval of the rollouts and the overlap tests
     horizon: float = 8.0  # [s] longest rollout
-    clear_hold: float = 1.0  # [s] clear's horizon beyond the ego's full entry into the lane
+    clear_hold: float = 1.0  # [s] clear's horizon beyond: in the lane and at the targets' speed
     rss_mode: str = "in_lane"  # RSS distance checked: "in_lane" samples, "terminal", "off"
     rss_response_time: float = 0.7  # [s] rho (the env's reaction time t_r)
     rss_accel: float = RSS_A_ACCEL  # [m/s^2] a_accel,max during rho (surrogate_safety)
@@ -647,7 +647,15 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
     s_lo, v_lo, s_hi, v_hi = s0, v_along, s0, v_along
     t = 0.0
     t_end = fp[FP_HORIZON]
-    entered = False
+    entered, settled = False, False
+    # The speed at which no target can close in any more: the fastest target's upper speed,
+    # at most the lower model's allowed maximum after the turn.
+    v_need = 0.0
+    for j in range(means.shape[0]):
+        th = headings[j]
+        v_t = math.cos(th) * means[j, 2] + math.sin(th) * means[j, 3]
+        v_need = max(v_need, v_t + fp[FP_K] * occ.speed_sigma(covs[j], th))
+    v_need = min(v_need, fp[FP_SPEED_LIMIT] - fp[FP_SPEED_MARGIN])
     best, arg, reason = math.inf, -1, REASON_OK
     rss_best, rss_arg = math.inf, -1
     n_max = int(fp[FP_HORIZON] / dt) + 1
@@ -697,6 +705,10 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
         t += dt
         if not entered and s_lo >= fp[FP_S_IN_LANE]:
             entered = True
+        if entered and not settled and v_lo >= v_need - 1e-9:
+            # In the lane and as fast as any target can follow (or at the allowed maximum):
+            # gaps no longer shrink but for the occupancy's growth; hold on for clear_hold.
+            settled = True
             t_end = min(t + fp[FP_CLEAR_HOLD], fp[FP_HORIZON])
         if rss_mode == 2 and entered:
             slack, jr = _rss_slack(s_lo, s_hi, v_lo, v_hi, m_c, psi_m, means, covs, headings,
@@ -1087,6 +1099,15 @@ class FailSafeVerifier:
         return self._normalised(*clear_command(e, targets.means, targets.covs,
                                                targets.headings, float(t0),
                                                self._mu(mu_hat), self.params))
+
+    def margins(self, ego: np.ndarray, s: float) -> tuple[float, float]:
+        """(lateral [m], heading [rad]) margins the rollouts from ``ego`` assume for the car
+        where it is at route coordinate ``s`` (the tracking error the tests measure)."""
+        e, _ = self._state(ego, None)
+        _, offset, e_psi, _, _ = ego_on_route(e)
+        m_c, psi_m = tracking_margins(offset, e_psi, self.params)
+        b = self.vehicle.b
+        return curve_margins(m_c, psi_m, _max_kappa(s - b, s + b), self.params)
 
     def stop_line(self, ego: np.ndarray) -> float:
         """Route coordinate [m] of the stop line for the footprint margins at ``ego``."""
