@@ -879,6 +879,21 @@ class TargetSet:
     def __len__(self) -> int:
         return int(self.means.shape[0])
 
+    def with_phantom(self, ego_x: float, ego_y: float, sensing_radius: float, speed: float
+                     ) -> TargetSet:
+        """These targets plus a *phantom*: the worst unseen target, on road gamma's lane
+        centre where it enters the sensing radius upstream of the ego, at ``speed`` (SPEC §1:
+        the ego senses within 35 m; a target just outside is invisible)."""
+        dy = geo.GAMMA_Y - ego_y
+        if abs(dy) >= sensing_radius:
+            x_p = ego_x  # the lane is out of range here: the phantom is abeam
+        else:
+            x_p = ego_x - math.sqrt(sensing_radius * sensing_radius - dy * dy)
+        row = np.array([[x_p, geo.GAMMA_Y, speed, 0.0]])
+        return TargetSet(np.vstack([self.means, row]),
+                         np.concatenate([self.covs, np.zeros((1, 4, 4))]),
+                         np.append(self.headings, 0.0))
+
 
 @dataclass(frozen=True)
 class Verdict:
@@ -930,6 +945,9 @@ class FailSafeVerifier:
     Built from the car the env uses (:class:`VehicleParams`: v0's or v1's, for the
     one-step prediction of :meth:`check_action` and the actuator limits), the traffic noise
     model (sigma_x^2, sigma_y^2, lane keeping k_lat, target size) and :class:`FailSafeConfig`.
+    With a ``sensing_radius`` every check adds a phantom target (:meth:`TargetSet.with_phantom`)
+    at ``phantom_speed``: the worst target the ego cannot see yet. ``stop_target`` and
+    ``clear_target`` index the given targets; the phantom's index is ``len(targets)``.
     """
 
     def __init__(self, vehicle: VehicleParams | None = None,
@@ -937,9 +955,15 @@ class FailSafeVerifier:
                  sigma_y2: float = 0.707, lane_keeping_gain: float = 1.0,
                  target_half_length: float = 2.5, target_half_width: float = 1.0,
                  speed_limit: float = 15.0, dt: float = 0.1, substep: float = 0.005,
-                 integrator: str = "rk4") -> None:
+                 integrator: str = "rk4", sensing_radius: float | None = None,
+                 phantom_speed: float = 15.0) -> None:
         self.vehicle = vehicle or VehicleParams()
         self.config = config or FailSafeConfig()
+        if sensing_radius is not None:
+            finite("sensing_radius", sensing_radius, 0.0, 500.0, lo_open=True)
+        finite("phantom_speed", phantom_speed, 0.0, 40.0)
+        self.sensing_radius = sensing_radius  # None: no phantom (every target is seen)
+        self.phantom_speed = phantom_speed
         finite("sigma_x2", sigma_x2, 0.0, 100.0)
         finite("sigma_y2", sigma_y2, 0.0, 100.0)
         finite("lane_keeping_gain", lane_keeping_gain, 0.0, 10.0)
@@ -990,10 +1014,11 @@ class FailSafeVerifier:
         self.params = fp
 
     @classmethod
-    def from_env_config(cls, env_config, traffic=None, config: FailSafeConfig | None = None
-                        ) -> FailSafeVerifier:
+    def from_env_config(cls, env_config, traffic=None, config: FailSafeConfig | None = None,
+                        phantom: bool = False) -> FailSafeVerifier:
         """The verifier for an env's ``EnvConfig`` (its car, step, integrator, speed limit) and
-        a scenario's ``TrafficConfig`` (noise, lane keeping, target size; default the paper's)."""
+        a scenario's ``TrafficConfig`` (noise, lane keeping, target size; default the paper's);
+        ``phantom``: add the unseen target at the env's sensing radius, at the speed limit."""
         from merge_env.config import TrafficConfig
 
         tr = traffic or TrafficConfig()
@@ -1001,7 +1026,9 @@ class FailSafeVerifier:
                    lane_keeping_gain=tr.lane_keeping_gain, target_half_length=tr.half_length,
                    target_half_width=tr.half_width, speed_limit=env_config.speed_limit,
                    dt=env_config.dt, substep=env_config.substep,
-                   integrator=env_config.integrator)
+                   integrator=env_config.integrator,
+                   sensing_radius=env_config.sensing_radius if phantom else None,
+                   phantom_speed=env_config.speed_limit)
 
     # ------------------------------------------------------------------ helpers
 
@@ -1020,6 +1047,12 @@ class FailSafeVerifier:
     def _mu(mu_hat: float) -> float:
         finite("mu_hat", mu_hat, 0.05, 2.0)
         return float(mu_hat)
+
+    def _with_phantom(self, ego: np.ndarray, targets: TargetSet) -> TargetSet:
+        if self.sensing_radius is None:
+            return targets
+        return targets.with_phantom(float(ego[3]), float(ego[4]), self.sensing_radius,
+                                    self.phantom_speed)
 
     def _normalised(self, force: float, steer: float) -> np.ndarray:
         return np.clip(self.action_map.to_normalised(np.array([force, steer])), -1.0, 1.0)
@@ -1052,6 +1085,7 @@ class FailSafeVerifier:
         e, u = self._state(ego, applied)
         mu = self._mu(mu_hat)
         finite("t0", t0, 0.0, 10.0)
+        targets = self._with_phantom(e, targets)
         out = verify_kernel(e, u, targets.means, targets.covs, targets.headings, float(t0), mu,
                             self.params)
         return self._verdict(out)
@@ -1069,6 +1103,7 @@ class FailSafeVerifier:
         require(a.shape == (2,) and bool(np.all(np.isfinite(a))), "action",
                 "a finite array of shape (2,)", np.asarray(action).tolist())
         command = self.action_map.to_physical(np.clip(a, -1.0, 1.0))
+        targets = self._with_phantom(e, targets)
         vp = self._vp.copy()
         vp[P_MU] = mu
         x, u_next, out = step_and_verify(e, u, command, vp, self.substep, self._n_sub,
@@ -1083,6 +1118,7 @@ class FailSafeVerifier:
         rows}``, each row [t, s_lo, v_lo, s_hi, v_hi] (time after ``t0`` [s], the lower and
         upper models' route coordinate [m] and speed [m/s])."""
         e, u = self._state(ego, applied)
+        targets = self._with_phantom(e, targets)
         _, stop, clear = trace_kernel(e, u, targets.means, targets.covs, targets.headings,
                                       float(t0), self._mu(mu_hat), self.params)
         return {"stop": stop[~np.isnan(stop[:, 0])], "clear": clear[~np.isnan(clear[:, 0])]}
@@ -1096,6 +1132,7 @@ class FailSafeVerifier:
                      t0: float = 0.0) -> np.ndarray:
         """The *clear* controller's normalised action at ``ego``."""
         e, _ = self._state(ego, None)
+        targets = self._with_phantom(e, targets)
         return self._normalised(*clear_command(e, targets.means, targets.covs,
                                                targets.headings, float(t0),
                                                self._mu(mu_hat), self.params))

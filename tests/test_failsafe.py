@@ -310,3 +310,15 @@ def test_bad_inputs_name_the_field():
         FailSafeConfig(rss_mode="sometimes")
     with pytest.raises(ValueError, match="k_sigma"):
         FailSafeConfig(k_sigma=-1.0)
+
+
+def test_phantom_target_at_the_sensing_radius_blocks_a_blind_merge():
+    """With no target in sight, clear from the stop line is safe against the seen traffic; the
+    phantom (the worst target just outside the 35 m sensing radius, at 15 m/s) makes it unsafe:
+    a merge from a standstill cannot outrun a target the ego cannot see yet."""
+    ego, applied = _on_route(V1, 1.0, 0.0)
+    seen = FailSafeVerifier(V1, NO_RSS).verify(ego, applied, TargetSet.empty())
+    assert seen.clear_safe and seen.stop_safe
+    blind = FailSafeVerifier(V1, NO_RSS, sensing_radius=35.0).verify(ego, applied,
+                                                                     TargetSet.empty())
+    assert not blind.clear_safe and blind.clear_target == 0 and blind.stop_safe
