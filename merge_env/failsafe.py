@@ -572,12 +572,14 @@ def _stop_rollout(s0: float, speed: float, f0: float, m_c: float, psi_m: float,
             best, arg = sep, j
         s_hi, v_hi, s_lo, v_lo = s_hi_new, v_hi_new, s_lo_new, v_lo_new
         t += dt
+        if best <= 0.0:
+            break  # unsafe: the rest of the rollout cannot change the verdict
     out[OUT_STOP_S_FINAL] = s_hi
     out[OUT_STOP_TIME] = t
-    if v_hi > 0.0 and reason == REASON_OK:
-        reason = REASON_HORIZON
     if best <= 0.0 and reason == REASON_OK:
         reason = REASON_OVERLAP
+    if v_hi > 0.0 and reason == REASON_OK:
+        reason = REASON_HORIZON
     if s_hi > s_line and reason == REASON_OK:
         reason = REASON_STOP_LINE
     band, jb = _band_clearance(s_lo, s_hi, m_c, psi_m, means, covs, headings, fp)
@@ -703,6 +705,8 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
             best, arg = sep, j
         s_lo, v_lo, s_hi, v_hi = s_lo_new, v_lo_new, s_hi_new, v_hi_new
         t += dt
+        if best <= 0.0:
+            break  # unsafe: the rest of the rollout cannot change the verdict
         if not entered and s_lo >= fp[FP_S_IN_LANE]:
             entered = True
         if entered and not settled and v_lo >= v_need - 1e-9:
