@@ -10,6 +10,7 @@ action means different commands on different worlds; :meth:`ActionMap.table` doc
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -35,13 +36,18 @@ class ActionMap:
     def from_vehicle(cls, vehicle: VehicleParams) -> ActionMap:
         return cls(vehicle.force_min, vehicle.force_max, vehicle.steer_max)
 
-    @property
+    # Cached (read-only): the fail-safe verifier maps actions on its hot path.
+    @cached_property
     def low(self) -> np.ndarray:
-        return np.array([self.force_min, -self.steer_max])
+        low = np.array([self.force_min, -self.steer_max])
+        low.flags.writeable = False
+        return low
 
-    @property
+    @cached_property
     def high(self) -> np.ndarray:
-        return np.array([self.force_max, self.steer_max])
+        high = np.array([self.force_max, self.steer_max])
+        high.flags.writeable = False
+        return high
 
     def to_physical(self, action: np.ndarray) -> np.ndarray:
         """Physical command [N, rad] of an action in [-1, 1] (not clipped here)."""

@@ -1038,13 +1038,14 @@ class FailSafeVerifier:
 
     @staticmethod
     def _state(ego: np.ndarray, applied: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        e = np.ascontiguousarray(np.asarray(ego, dtype=np.float64).reshape(-1))
-        require(e.shape == (6,) and bool(np.all(np.isfinite(e))), "ego",
-                "a finite state [v_l, v_c, omega, x, y, theta]", np.asarray(ego).tolist())
-        u = np.zeros(2) if applied is None else np.ascontiguousarray(
-            np.asarray(applied, dtype=np.float64).reshape(-1))
-        require(u.shape == (2,) and bool(np.all(np.isfinite(u))), "applied",
-                "a finite actuator state [F_l, delta_f]", np.asarray(applied).tolist())
+        e = np.ascontiguousarray(ego, dtype=np.float64).reshape(-1)
+        u = (np.zeros(2) if applied is None
+             else np.ascontiguousarray(applied, dtype=np.float64).reshape(-1))
+        if e.shape != (6,) or u.shape != (2,) or not math.isfinite(e.sum() + u.sum()):
+            require(e.shape == (6,) and bool(np.all(np.isfinite(e))), "ego",
+                    "a finite state [v_l, v_c, omega, x, y, theta]", np.asarray(ego).tolist())
+            require(u.shape == (2,) and bool(np.all(np.isfinite(u))), "applied",
+                    "a finite actuator state [F_l, delta_f]", np.asarray(applied).tolist())
         return e, u
 
     @staticmethod
