@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from obs_helpers import observation_with_targets as _obs
 
 from merge_env import geometry as geo
 from merge_env import occupancy as occ
@@ -23,7 +24,6 @@ from merge_env.failsafe import (
 )
 from merge_env.perception import TargetTracker
 from merge_env.safety import rectangles_overlap
-from tests.test_perception import _obs
 
 V0, V1 = VehicleParams(), v1_vehicle()
 NO_RSS = FailSafeConfig(rss_mode="off")

@@ -9,30 +9,11 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from obs_helpers import observation_with_targets as _obs
 
 import merge_env  # noqa: F401  (registers the env ids)
-from merge_env.observation import N_TARGET, TARGET_INDEX, TARGETS_START, observation_size
 from merge_env.perception import CHI2_4DOF_9999, TargetTracker, TrackerConfig
 from merge_env.traffic import T_HEADING, T_VMEAN, T_X, T_Y
-
-N_SLOTS = 6
-
-
-def _obs(targets: list[tuple[float, float, float, float]]) -> np.ndarray:
-    """An observation with these (x, y, vx, vy) in its slots, in the given order (the ego at the
-    origin, its fields zero: the tracker reads the target slots only)."""
-    obs = np.zeros(observation_size(N_SLOTS), dtype=np.float32)
-    for k, (x, y, vx, vy) in enumerate(targets):
-        base = TARGETS_START + N_TARGET * k
-        obs[base + TARGET_INDEX["present"]] = 1.0
-        obs[base + TARGET_INDEX["x"]], obs[base + TARGET_INDEX["y"]] = x, y
-        obs[base + TARGET_INDEX["vx"]], obs[base + TARGET_INDEX["vy"]] = vx, vy
-        obs[base + TARGET_INDEX["heading"]] = math.atan2(vy, vx)
-    return obs
-
-
-def _by_id(tracks) -> dict[int, np.ndarray]:
-    return {t.id: t.mean for t in tracks}
 
 
 def test_process_noise_is_the_papers_q_rotated_to_the_lane():
