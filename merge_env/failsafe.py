@@ -1,4 +1,4 @@
-"""The fail-safe verifier (SPEC §9, docs/failsafe.md): does a way out exist from this state?
+"""The fail-safe verifier (docs/failsafe.md): does a way out exist from this state?
 
 Two fail-safe manoeuvres (Pek & Althoff 2020; RSS's proper response), each an executable
 controller (:func:`stop_command`, :func:`clear_command`) and a cheap, conservative rollout that
@@ -92,7 +92,7 @@ REASON_NAMES = {REASON_OK: "ok", REASON_OVERLAP: "overlap", REASON_STOP_LINE: "s
 class FailSafeConfig:
     """The verifier's constants (docs/failsafe.md gives each one's reason)."""
 
-    k_sigma: float = 3.0  # occupancy = mean ± k sigma on each lane axis (SPEC's 3-sigma)
+    k_sigma: float = 3.0  # occupancy = mean ± k sigma on each lane axis (the paper's 3-sigma)
     stop_friction_fraction: float = 0.75  # f_stop: stop brakes within f_stop mu_hat g
     clear_friction_fraction: float = 0.75  # f_clear: clear's combined acceleration budget
     traction_fraction: float = 0.5  # clear's traction command <= f_trac sqrt((mu_hat g)^2-a_lat^2)
@@ -886,8 +886,8 @@ class TargetSet:
     def with_phantom(self, ego_x: float, ego_y: float, sensing_radius: float, speed: float
                      ) -> TargetSet:
         """These targets plus a *phantom*: the worst unseen target, on road gamma's lane
-        centre where it enters the sensing radius upstream of the ego, at ``speed`` (SPEC §1:
-        the ego senses within 35 m; a target just outside is invisible)."""
+        centre where it enters the sensing radius upstream of the ego, at ``speed`` (the ego
+        senses within 35 m, docs/model.md; a target just outside is invisible)."""
         dy = geo.GAMMA_Y - ego_y
         if abs(dy) >= sensing_radius:
             x_p = ego_x  # the lane is out of range here: the phantom is abeam
@@ -944,7 +944,7 @@ class ActionCheck:
 
 
 class FailSafeVerifier:
-    """The fail-safe verifier of SPEC §9 (docs/failsafe.md): pure, shared by every policy.
+    """The fail-safe verifier (docs/failsafe.md): pure, shared by every policy.
 
     Built from the car the env uses (:class:`VehicleParams`: v0's or v1's, for the
     one-step prediction of :meth:`check_action` and the actuator limits), the traffic noise

@@ -1,5 +1,5 @@
 """Perception: a constant-velocity Kalman filter per target, on the flat observation
-(SPEC §9 "Perception", docs/failsafe.md "Perception"). Shared by every policy.
+(docs/failsafe.md, "Perception"). Shared by every policy.
 
 Per track the state is ``m = [x, y, v_x, v_y]`` (world frame, m and m/s) with covariance ``P``.
 

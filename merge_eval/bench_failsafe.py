@@ -2,7 +2,7 @@
 
     python -m merge_eval.bench_failsafe [--version 1] [--episodes 5] [--repeats 5]
 
-States come from closed-loop episodes of RightTurn-v{version} on ``random`` (seeds 0..N-1)
+States come from closed-loop episodes of RightTurn-v0 or -v1 on ``random`` (seeds 0..N-1)
 driven by the verifier's own fail-safes (clear when verified, else stop), so they cover the
 approach, the turn and road gamma with real traffic. The targets are the Kalman tracker's
 estimates (merge_env/perception.py). Every recorded state is then timed ``repeats`` times, each
@@ -43,8 +43,9 @@ def run_failsafe_benchmark(version: int = 1, episodes: int = 5, repeats: int = 5
     import merge_env  # noqa: F401  (registers the env ids)
     from merge_env import failsafe as fs
     from merge_env.perception import TargetTracker, TrackerConfig
+    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
 
-    env_id = f"merge_env/RightTurn-v{version}"
+    env_id = RIGHT_TURN_V1 if version == 1 else RIGHT_TURN_V0
     env = gym.make(env_id, scenario="random")
     inner = env.unwrapped
     ver = fs.FailSafeVerifier.from_env_config(inner.config, inner.scenario.traffic)
