@@ -1,4 +1,4 @@
-"""The fail-safe verifier (docs/model.md §9, docs/failsafe.md): is there a way out?
+"""The fail-safe verifier (docs/failsafe.md): does a way out exist from this state?
 
 Two fail-safe manoeuvres (Pek & Althoff 2020; RSS's proper response), each an executable
 controller (:func:`stop_command`, :func:`clear_command`) and a cheap, conservative rollout that
@@ -24,7 +24,7 @@ overlaps, and (stop) the upper model stops before the stop line / (clear) the eg
 the conflict zone within the horizon and keeps the RSS distances.
 
 All kernels are numba-compiled: one :meth:`FailSafeVerifier.verify` costs well under a
-millisecond (``python -m merge_eval.bench_failsafe``). Units: SI, angles in rad.
+millisecond (``merge-env benchmark failsafe``). Units: SI, angles in rad.
 """
 
 from __future__ import annotations
@@ -92,20 +92,20 @@ REASON_NAMES = {REASON_OK: "ok", REASON_OVERLAP: "overlap", REASON_STOP_LINE: "s
 class FailSafeConfig:
     """The verifier's constants (docs/failsafe.md gives each one's reason)."""
 
-    k_sigma: float = 3.0  # occupancy = mean ± k sigma on each lane axis (eqs 19-21's 3 sigma)
+    k_sigma: float = 3.0  # occupancy = mean ± k sigma on each lane axis (the paper's 3-sigma)
     stop_friction_fraction: float = 0.75  # f_stop: stop brakes within f_stop mu_hat g
     clear_friction_fraction: float = 0.75  # f_clear: clear's combined acceleration budget
     traction_fraction: float = 0.5  # clear's traction command <= f_trac sqrt((mu_hat g)^2-a_lat^2)
     accel_efficiency: float = 0.7  # lower model: real traction accel >= this x the command
     clear_lateral_accel: float = 4.0  # [m/s^2] a_lat,clear: clear's speed cap in the turn
     clear_speed_margin: float = 0.5  # [m/s] lower model's cap below the controller's target
-    track_lateral: float = 0.3  # [m] lateral tracking error beyond the current offset
+    track_lateral: float = 0.7  # [m] lateral tracking error beyond the current offset (measured)
     track_heading: float = 0.12  # [rad] heading error beyond the current one
     track_longitudinal: float = 0.2  # [m] along-route error of the footprint
     stop_line_margin: float = 0.5  # [m] the stop line is this far before road gamma's edge
     dt_check: float = 0.05  # [s] interval of the rollouts and the overlap tests
     horizon: float = 8.0  # [s] longest rollout
-    clear_hold: float = 1.0  # [s] clear's horizon beyond the ego's full entry into the lane
+    clear_hold: float = 1.0  # [s] clear's horizon beyond: in the lane and at the targets' speed
     rss_mode: str = "in_lane"  # RSS distance checked: "in_lane" samples, "terminal", "off"
     rss_response_time: float = 0.7  # [s] rho (the env's reaction time t_r)
     rss_accel: float = RSS_A_ACCEL  # [m/s^2] a_accel,max during rho (surrogate_safety)
@@ -572,12 +572,14 @@ def _stop_rollout(s0: float, speed: float, f0: float, m_c: float, psi_m: float,
             best, arg = sep, j
         s_hi, v_hi, s_lo, v_lo = s_hi_new, v_hi_new, s_lo_new, v_lo_new
         t += dt
+        if best <= 0.0:
+            break  # unsafe: the rest of the rollout cannot change the verdict
     out[OUT_STOP_S_FINAL] = s_hi
     out[OUT_STOP_TIME] = t
-    if v_hi > 0.0 and reason == REASON_OK:
-        reason = REASON_HORIZON
     if best <= 0.0 and reason == REASON_OK:
         reason = REASON_OVERLAP
+    if v_hi > 0.0 and reason == REASON_OK:
+        reason = REASON_HORIZON
     if s_hi > s_line and reason == REASON_OK:
         reason = REASON_STOP_LINE
     band, jb = _band_clearance(s_lo, s_hi, m_c, psi_m, means, covs, headings, fp)
@@ -647,7 +649,15 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
     s_lo, v_lo, s_hi, v_hi = s0, v_along, s0, v_along
     t = 0.0
     t_end = fp[FP_HORIZON]
-    entered = False
+    entered, settled = False, False
+    # The speed at which no target can close in any more: the fastest target's upper speed,
+    # at most the lower model's allowed maximum after the turn.
+    v_need = 0.0
+    for j in range(means.shape[0]):
+        th = headings[j]
+        v_t = math.cos(th) * means[j, 2] + math.sin(th) * means[j, 3]
+        v_need = max(v_need, v_t + fp[FP_K] * occ.speed_sigma(covs[j], th))
+    v_need = min(v_need, fp[FP_SPEED_LIMIT] - fp[FP_SPEED_MARGIN])
     best, arg, reason = math.inf, -1, REASON_OK
     rss_best, rss_arg = math.inf, -1
     n_max = int(fp[FP_HORIZON] / dt) + 1
@@ -695,8 +705,14 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
             best, arg = sep, j
         s_lo, v_lo, s_hi, v_hi = s_lo_new, v_lo_new, s_hi_new, v_hi_new
         t += dt
+        if best <= 0.0:
+            break  # unsafe: the rest of the rollout cannot change the verdict
         if not entered and s_lo >= fp[FP_S_IN_LANE]:
             entered = True
+        if entered and not settled and v_lo >= v_need - 1e-9:
+            # In the lane and as fast as any target can follow (or at the allowed maximum):
+            # gaps no longer shrink but for the occupancy's growth; hold on for clear_hold.
+            settled = True
             t_end = min(t + fp[FP_CLEAR_HOLD], fp[FP_HORIZON])
         if rss_mode == 2 and entered:
             slack, jr = _rss_slack(s_lo, s_hi, v_lo, v_hi, m_c, psi_m, means, covs, headings,
@@ -867,6 +883,21 @@ class TargetSet:
     def __len__(self) -> int:
         return int(self.means.shape[0])
 
+    def with_phantom(self, ego_x: float, ego_y: float, sensing_radius: float, speed: float
+                     ) -> TargetSet:
+        """These targets plus a *phantom*: the worst unseen target, on road gamma's lane
+        centre where it enters the sensing radius upstream of the ego, at ``speed`` (the ego
+        senses within 35 m, docs/model.md; a target just outside is invisible)."""
+        dy = geo.GAMMA_Y - ego_y
+        if abs(dy) >= sensing_radius:
+            x_p = ego_x  # the lane is out of range here: the phantom is abeam
+        else:
+            x_p = ego_x - math.sqrt(sensing_radius * sensing_radius - dy * dy)
+        row = np.array([[x_p, geo.GAMMA_Y, speed, 0.0]])
+        return TargetSet(np.vstack([self.means, row]),
+                         np.concatenate([self.covs, np.zeros((1, 4, 4))]),
+                         np.append(self.headings, 0.0))
+
 
 @dataclass(frozen=True)
 class Verdict:
@@ -913,11 +944,14 @@ class ActionCheck:
 
 
 class FailSafeVerifier:
-    """The fail-safe verifier of docs/model.md §9 (docs/failsafe.md): pure, shared by every policy.
+    """The fail-safe verifier (docs/failsafe.md): pure, shared by every policy.
 
     Built from the car the env uses (:class:`VehicleParams`: v0's or v1's, for the
     one-step prediction of :meth:`check_action` and the actuator limits), the traffic noise
     model (sigma_x^2, sigma_y^2, lane keeping k_lat, target size) and :class:`FailSafeConfig`.
+    With a ``sensing_radius`` every check adds a phantom target (:meth:`TargetSet.with_phantom`)
+    at ``phantom_speed``: the worst target the ego cannot see yet. ``stop_target`` and
+    ``clear_target`` index the given targets; the phantom's index is ``len(targets)``.
     """
 
     def __init__(self, vehicle: VehicleParams | None = None,
@@ -925,9 +959,15 @@ class FailSafeVerifier:
                  sigma_y2: float = 0.707, lane_keeping_gain: float = 1.0,
                  target_half_length: float = 2.5, target_half_width: float = 1.0,
                  speed_limit: float = 15.0, dt: float = 0.1, substep: float = 0.005,
-                 integrator: str = "rk4") -> None:
+                 integrator: str = "rk4", sensing_radius: float | None = None,
+                 phantom_speed: float = 15.0) -> None:
         self.vehicle = vehicle or VehicleParams()
         self.config = config or FailSafeConfig()
+        if sensing_radius is not None:
+            finite("sensing_radius", sensing_radius, 0.0, 500.0, lo_open=True)
+        finite("phantom_speed", phantom_speed, 0.0, 40.0)
+        self.sensing_radius = sensing_radius  # None: no phantom (every target is seen)
+        self.phantom_speed = phantom_speed
         finite("sigma_x2", sigma_x2, 0.0, 100.0)
         finite("sigma_y2", sigma_y2, 0.0, 100.0)
         finite("lane_keeping_gain", lane_keeping_gain, 0.0, 10.0)
@@ -978,10 +1018,11 @@ class FailSafeVerifier:
         self.params = fp
 
     @classmethod
-    def from_env_config(cls, env_config, traffic=None, config: FailSafeConfig | None = None
-                        ) -> FailSafeVerifier:
+    def from_env_config(cls, env_config, traffic=None, config: FailSafeConfig | None = None,
+                        phantom: bool = False) -> FailSafeVerifier:
         """The verifier for an env's ``EnvConfig`` (its car, step, integrator, speed limit) and
-        a scenario's ``TrafficConfig`` (noise, lane keeping, target size; default the paper's)."""
+        a scenario's ``TrafficConfig`` (noise, lane keeping, target size; default the paper's);
+        ``phantom``: add the unseen target at the env's sensing radius, at the speed limit."""
         from merge_env.config import TrafficConfig
 
         tr = traffic or TrafficConfig()
@@ -989,25 +1030,34 @@ class FailSafeVerifier:
                    lane_keeping_gain=tr.lane_keeping_gain, target_half_length=tr.half_length,
                    target_half_width=tr.half_width, speed_limit=env_config.speed_limit,
                    dt=env_config.dt, substep=env_config.substep,
-                   integrator=env_config.integrator)
+                   integrator=env_config.integrator,
+                   sensing_radius=env_config.sensing_radius if phantom else None,
+                   phantom_speed=env_config.speed_limit)
 
     # ------------------------------------------------------------------ helpers
 
     @staticmethod
     def _state(ego: np.ndarray, applied: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        e = np.ascontiguousarray(np.asarray(ego, dtype=np.float64).reshape(-1))
-        require(e.shape == (6,) and bool(np.all(np.isfinite(e))), "ego",
-                "a finite state [v_l, v_c, omega, x, y, theta]", np.asarray(ego).tolist())
-        u = np.zeros(2) if applied is None else np.ascontiguousarray(
-            np.asarray(applied, dtype=np.float64).reshape(-1))
-        require(u.shape == (2,) and bool(np.all(np.isfinite(u))), "applied",
-                "a finite actuator state [F_l, delta_f]", np.asarray(applied).tolist())
+        e = np.ascontiguousarray(ego, dtype=np.float64).reshape(-1)
+        u = (np.zeros(2) if applied is None
+             else np.ascontiguousarray(applied, dtype=np.float64).reshape(-1))
+        if e.shape != (6,) or u.shape != (2,) or not math.isfinite(e.sum() + u.sum()):
+            require(e.shape == (6,) and bool(np.all(np.isfinite(e))), "ego",
+                    "a finite state [v_l, v_c, omega, x, y, theta]", np.asarray(ego).tolist())
+            require(u.shape == (2,) and bool(np.all(np.isfinite(u))), "applied",
+                    "a finite actuator state [F_l, delta_f]", np.asarray(applied).tolist())
         return e, u
 
     @staticmethod
     def _mu(mu_hat: float) -> float:
         finite("mu_hat", mu_hat, 0.05, 2.0)
         return float(mu_hat)
+
+    def _with_phantom(self, ego: np.ndarray, targets: TargetSet) -> TargetSet:
+        if self.sensing_radius is None:
+            return targets
+        return targets.with_phantom(float(ego[3]), float(ego[4]), self.sensing_radius,
+                                    self.phantom_speed)
 
     def _normalised(self, force: float, steer: float) -> np.ndarray:
         return np.clip(self.action_map.to_normalised(np.array([force, steer])), -1.0, 1.0)
@@ -1040,6 +1090,7 @@ class FailSafeVerifier:
         e, u = self._state(ego, applied)
         mu = self._mu(mu_hat)
         finite("t0", t0, 0.0, 10.0)
+        targets = self._with_phantom(e, targets)
         out = verify_kernel(e, u, targets.means, targets.covs, targets.headings, float(t0), mu,
                             self.params)
         return self._verdict(out)
@@ -1057,6 +1108,7 @@ class FailSafeVerifier:
         require(a.shape == (2,) and bool(np.all(np.isfinite(a))), "action",
                 "a finite array of shape (2,)", np.asarray(action).tolist())
         command = self.action_map.to_physical(np.clip(a, -1.0, 1.0))
+        targets = self._with_phantom(e, targets)
         vp = self._vp.copy()
         vp[P_MU] = mu
         x, u_next, out = step_and_verify(e, u, command, vp, self.substep, self._n_sub,
@@ -1071,6 +1123,7 @@ class FailSafeVerifier:
         rows}``, each row [t, s_lo, v_lo, s_hi, v_hi] (time after ``t0`` [s], the lower and
         upper models' route coordinate [m] and speed [m/s])."""
         e, u = self._state(ego, applied)
+        targets = self._with_phantom(e, targets)
         _, stop, clear = trace_kernel(e, u, targets.means, targets.covs, targets.headings,
                                       float(t0), self._mu(mu_hat), self.params)
         return {"stop": stop[~np.isnan(stop[:, 0])], "clear": clear[~np.isnan(clear[:, 0])]}
@@ -1084,9 +1137,19 @@ class FailSafeVerifier:
                      t0: float = 0.0) -> np.ndarray:
         """The *clear* controller's normalised action at ``ego``."""
         e, _ = self._state(ego, None)
+        targets = self._with_phantom(e, targets)
         return self._normalised(*clear_command(e, targets.means, targets.covs,
                                                targets.headings, float(t0),
                                                self._mu(mu_hat), self.params))
+
+    def margins(self, ego: np.ndarray, s: float) -> tuple[float, float]:
+        """(lateral [m], heading [rad]) margins the rollouts from ``ego`` assume for the car
+        where it is at route coordinate ``s`` (the tracking error the tests measure)."""
+        e, _ = self._state(ego, None)
+        _, offset, e_psi, _, _ = ego_on_route(e)
+        m_c, psi_m = tracking_margins(offset, e_psi, self.params)
+        b = self.vehicle.b
+        return curve_margins(m_c, psi_m, _max_kappa(s - b, s + b), self.params)
 
     def stop_line(self, ego: np.ndarray) -> float:
         """Route coordinate [m] of the stop line for the footprint margins at ``ego``."""

@@ -1,4 +1,4 @@
-"""``merge-env benchmark {env,mpc,pdm,backends} --json FILE``: speed figures as JSON."""
+"""``merge-env benchmark {env,mpc,failsafe,pdm,backends} --json FILE``: speed figures as JSON."""
 
 from __future__ import annotations
 
@@ -27,7 +27,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="solvers to replay the same closed-loop problems with, side by side "
                           "(default: the configured one and bfgs; choices: "
                           "newton, bfgs, scipy-lbfgsb, scipy-slsqp)")
+    mpc.add_argument("--no-failsafe", action="store_true",
+                     help="leave out the fail-safe verifier's per-call times (its 'failsafe' "
+                          "entry, as `benchmark failsafe` measures them)")
     mpc.set_defaults(func=_run_mpc)
+    fs = which.add_parser("failsafe", help="the fail-safe verifier's and the tracker's time "
+                          "per call on RightTurn `random` states (docs/failsafe.md)")
+    fs.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
+    fs.add_argument("--version", type=int, default=1, choices=(0, 1), help="env version")
+    fs.add_argument("--episodes", type=int, default=5, help="random seeds 0..N-1 (default 5)")
+    fs.add_argument("--repeats", type=int, default=5, help="timed calls per state (default 5)")
+    fs.set_defaults(func=_run_failsafe)
     pdm = which.add_parser("pdm", help="the pdm planner's time per step, and the MPC's on the "
                            "same RightTurn-v1 episodes (paper-1, paper-2, random seeds)")
     pdm.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
@@ -85,7 +95,20 @@ def _run_mpc(args: argparse.Namespace) -> int:
         if bad or not solvers:
             raise CliError(f"--solvers must be a comma-separated list of {list(SOLVER_NAMES)}, "
                            f"got {args.solvers!r}")
-    return _emit(run_mpc_benchmark(config=args.config, solvers=solvers), args.json)
+    result = run_mpc_benchmark(config=args.config, solvers=solvers)
+    if not args.no_failsafe:
+        from merge_eval.bench.failsafe import run_failsafe_benchmark
+
+        result["failsafe"] = run_failsafe_benchmark(1, 3, 3)
+    return _emit(result, args.json)
+
+
+def _run_failsafe(args: argparse.Namespace) -> int:
+    from merge_eval.bench.failsafe import run_failsafe_benchmark
+
+    check_at_least(args, episodes=1, repeats=1)
+    _check_json(args)
+    return _emit(run_failsafe_benchmark(args.version, args.episodes, args.repeats), args.json)
 
 
 def _run_pdm(args: argparse.Namespace) -> int:
