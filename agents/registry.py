@@ -4,6 +4,10 @@ model by name (``ppo``, ``sac``: ``models/NAME.zip``, found in a wheel too) or a
 ``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
 ``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``.
 
+``<spec>+shield`` (``ppo+shield``, ``rule+shield``, ``mpc:CONFIG+shield``, ...) wraps any of
+them in the fail-safe shield (merge_agents.shield, SPEC §9). This module is the one owner of the
+spec grammar: evaluate, compare, robustness, sweep and the Python API all call it.
+
 Heavy back ends (the MPC's solver, torch for RL) are imported only when asked for, so the
 evaluation tools start fast and work before those agents are installed.
 """
@@ -11,6 +15,7 @@ evaluation tools start fast and work before those agents are installed.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from merge_agents.base import Policy
 from merge_env.dynamics import VehicleParams
@@ -32,8 +37,31 @@ def _mpc_config_of(spec: str) -> str | None:
     return spec.split(":", 1)[1] if spec.startswith("mpc:") else None
 
 
+def split_shield(spec: str) -> tuple[str, bool]:
+    """The wrapped spec and whether ``spec`` asks for the shield (``"ppo+shield"`` ->
+    ``("ppo", True)``)."""
+    from merge_agents.shield import split_shield_spec
+
+    return split_shield_spec(spec)
+
+
 def check_policy_spec(spec: str) -> None:
-    """Raise ValueError naming ``spec`` if it is neither a known policy nor an existing file."""
+    """Raise ValueError naming ``spec`` if it is neither a known policy nor an existing file
+    (optionally with the ``+shield`` suffix)."""
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"policy spec must be a non-empty string, got {spec!r}")
+    inner, shielded = split_shield(spec)
+    if shielded:
+        if not inner or inner.endswith("+shield"):
+            raise ValueError(f"policy {spec!r}: '+shield' wraps one policy spec, e.g. "
+                             "'ppo+shield'")
+        try:
+            check_policy_spec(inner)
+        except ValueError as exc:
+            raise ValueError(f"policy {spec!r}: {exc}") from None
+        return
+    if "+" in spec and not Path(spec).exists():
+        raise ValueError(f"policy {spec!r}: the only suffix is '+shield' (e.g. 'ppo+shield')")
     if spec in POLICY_NAMES:
         return
     if shipped_model(spec) is not None:
@@ -59,10 +87,24 @@ def check_policy_spec(spec: str) -> None:
 
 
 def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
-                vehicle: VehicleParams | None = None) -> Policy:
+                vehicle: VehicleParams | None = None, *, env_config: Any = None,
+                traffic: Any = None, inner: Policy | None = None) -> Policy:
     """A fresh policy for ``spec``; ``seed`` seeds stochastic policies (``random``).
-    ``vehicle`` is the env's car (its command bounds and geometry; default the paper's)."""
+    ``vehicle`` is the env's car (its command bounds and geometry; default the paper's).
+    A ``+shield`` spec needs the env's ``EnvConfig`` (``env_config``: its car, step and sensors;
+    default v1's) and the scenario's ``TrafficConfig`` (``traffic``: the noise model the
+    occupancy follows; default the paper's); ``inner`` is an already built policy to shield
+    (e.g. an MPC with overrides)."""
     check_policy_spec(spec)
+    base_spec, shielded = split_shield(spec)
+    if shielded:
+        from merge_agents.shield import ShieldedPolicy
+        from merge_env.config import load_env_config
+
+        cfg = env_config if env_config is not None else load_env_config(None, version=1)
+        wrapped = inner if inner is not None else make_policy(
+            base_spec, road_map, seed, vehicle=vehicle or cfg.vehicle)
+        return ShieldedPolicy(wrapped, cfg, traffic, road_map=road_map)
     if spec == "rule":
         from merge_agents.rule import RulePolicy
 
@@ -87,6 +129,9 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
 
 def policy_label(spec: str) -> str:
     """Short name for tables and legends (a model path becomes its file stem)."""
+    base_spec, shielded = split_shield(spec)
+    if shielded:
+        return policy_label(base_spec) + "+shield"
     if spec in POLICY_NAMES or spec.startswith("mpc:") or shipped_model(spec) is not None:
         return spec
     return Path(spec).stem

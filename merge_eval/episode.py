@@ -26,7 +26,12 @@ EPISODE_FIELDS = (
     "progress_m", "reference_progress_m",
     # Comfort extremes before nuPlan's filters; nuPlan's class of the collision's contacts.
     "comfort_raw", "collision_types", "at_fault_collision",
+    # The shield's steps that replaced the policy's action (merge_agents.shield): None for an
+    # unshielded policy.
+    "shield_interventions", "shield_intervention_fraction",
 )
+SCORE_FIELDS = EPISODE_FIELDS[EPISODE_FIELDS.index("score"):
+                              EPISODE_FIELDS.index("at_fault_collision") + 1]
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.
 TIMING_FIELDS = ("solve_time_ms", "policy_time_s", "env_step_time_s", "harness_time_s",
@@ -50,6 +55,8 @@ class Trace:
     v_cap: list[float] = field(default_factory=list)  # eq (17) at the ego's position [m/s]
     region: list[int] = field(default_factory=list)
     plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
+    # The shield's decision per step (ShieldDecision.as_dict; None for an unshielded policy).
+    shield: list[dict[str, Any] | None] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
 
 
@@ -90,6 +97,20 @@ def _plan_of(policy: Any) -> np.ndarray | None:
         return None
     plan = np.asarray(plan, dtype=float)
     return plan[:, 3:5] if plan.ndim == 2 and plan.shape[1] >= 5 else plan
+
+
+def shield_fields(policy: Any) -> dict[str, Any]:
+    """The episode's shield counts (``shield_stats`` of a shielded policy; None otherwise)."""
+    stats = getattr(policy, "shield_stats", None)
+    if stats is None:
+        return {"shield_interventions": None, "shield_intervention_fraction": None}
+    return {"shield_interventions": int(stats["shield_interventions"]),
+            "shield_intervention_fraction": float(stats["shield_intervention_fraction"])}
+
+
+def _shield_of(policy: Any) -> dict[str, Any] | None:
+    dec = getattr(policy, "last_shield", None)
+    return dec.as_dict() if dec is not None else None
 
 
 def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
@@ -143,6 +164,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         action = np.asarray(action, dtype=np.float32).reshape(-1)
         if tr is not None:
             tr.plans.append(_plan_of(policy))
+            tr.shield.append(_shield_of(policy))
             if frames:
                 # Drawn before the step, so the plan appears on the state it was computed from.
                 base.set_overlay({"plan": tr.plans[-1]} if tr.plans[-1] is not None else None)
@@ -213,7 +235,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "comfort_violation_s": float(comfort_steps * dt),
         "steps": int(steps),
         "return": float(reward_sum),
-        **{k: scores[k] for k in EPISODE_FIELDS[EPISODE_FIELDS.index("score"):]},
+        **{k: scores[k] for k in SCORE_FIELDS},
+        **shield_fields(policy),
         "solve_time_ms": _percentiles_ms(compute),
         "policy_time_s": policy_time,
         "env_step_time_s": float(env_time),

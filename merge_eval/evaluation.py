@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from merge_agents.registry import check_policy_spec, make_policy, policy_label
+from merge_agents.registry import check_policy_spec, make_policy, policy_label, split_shield
 from merge_env.config import load_scenario
 from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 from merge_env.scoring import COMFORT_TERMS, SCORE_TERMS
@@ -32,7 +32,8 @@ MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "f
                "min_distance_m", "max_collision_probability", "time_to_goal_s",
                "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s", "steps",
                "return", "score", "speeding_s", "max_overspeed_mps", "min_ttc_s", "pet_s",
-               "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation")
+               "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation",
+               "shield_interventions", "shield_intervention_fraction")
 # Dict-valued episode fields: each entry is summarised as "<field>.<key>" in summary.means.
 NESTED_MEAN_FIELDS = {"score_terms": SCORE_TERMS, "comfort_terms": COMFORT_TERMS}
 
@@ -67,15 +68,21 @@ class EpisodeRunner:
         road_map = RoadMap.from_env_config(self.env.unwrapped.config)
         t0 = time.perf_counter()
         # A caller may share one (expensive to build) policy between runners.
-        vehicle = self.env.unwrapped.config.vehicle  # the world's car: its command bounds
+        base = self.env.unwrapped
+        vehicle = base.config.vehicle  # the world's car: its command bounds
+        # A +shield spec's verifier follows the world's car, step, sensors and traffic noise.
+        world = {"env_config": base.config, "traffic": base.scenario.traffic}
         if policy is None and mpc_overrides:
             from merge_agents.mpc import MPCPolicy
             from merge_eval.sweep_spec import mpc_config_with
 
             policy = MPCPolicy(road_map=road_map, vehicle=vehicle,
                                config=mpc_config_with(policy_spec, mpc_overrides))
+            if split_shield(policy_spec)[1]:
+                policy = make_policy(policy_spec, road_map, seed, vehicle=vehicle,
+                                     inner=policy, **world)
         self.policy = (policy if policy is not None
-                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle))
+                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle, **world))
         self.policy_setup_s = time.perf_counter() - t0
 
     def run(self, seed: int, *, trace: bool = False, frames: bool = False

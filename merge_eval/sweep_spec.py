@@ -42,8 +42,10 @@ def mpc_config_with(policy_spec: str, overrides: dict[str, Any], path: str = "mp
     """The MPCConfig of ``policy_spec`` (``mpc`` or ``mpc:CONFIG``) with ``overrides`` applied,
     validated like a YAML file (unknown field, bad type or range: ValueError naming it)."""
     from merge_agents.mpc.config import MPCConfig, load_mpc_config
+    from merge_agents.registry import split_shield
     from merge_env.config import from_dict
 
+    policy_spec = split_shield(policy_spec)[0]  # mpc:CONFIG+shield sweeps the shielded MPC
     if policy_spec != "mpc" and not policy_spec.startswith("mpc:"):
         raise ValueError(f"MPC overrides need an mpc policy, got {policy_spec!r}")
     base = load_mpc_config(policy_spec.split(":", 1)[1] if ":" in policy_spec else None)
