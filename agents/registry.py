@@ -108,7 +108,7 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
     if spec == "rule":
         from merge_agents.rule import RulePolicy
 
-        return RulePolicy(road_map, vehicle=vehicle)
+        return RulePolicy(road_map, vehicle=vehicle, env_config=env_config, traffic=traffic)
     if spec == "idle":
         from merge_agents.base import IdlePolicy
 
