@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="instead of a run: measure training steps/s of the config with "
                         "DummyVecEnv and SubprocVecEnv over STEPS env steps (JSON on stdout)")
     p.add_argument("--json", metavar="FILE", help="with --benchmark: also write the JSON here")
+    p.add_argument("--shield", action="store_true",
+                   help="train (or --benchmark) with the fail-safe shield wrapper in the loop "
+                        "(the config's shield: section, enabled)")
     p.set_defaults(func=_run)
 
 
@@ -85,6 +88,8 @@ def _run(args: argparse.Namespace) -> int:
                 data = config_to_dict(cfg)
                 data.update(changes)
                 cfg = train_config_from_dict(data, "command line")
+            if args.shield:
+                cfg = _with_shield(cfg)
             run_dir = Path(args.run_dir or Path("runs") / (
                 f"{cfg.algo}-s{cfg.seed}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"))
         if args.export_only:
@@ -127,6 +132,8 @@ def _benchmark(args: argparse.Namespace) -> int:
             data = config_to_dict(cfg)
             data["n_envs"] = args.n_envs
             cfg = train_config_from_dict(data, "command line")
+        if args.shield:
+            cfg = _with_shield(cfg)
         kinds = (args.vec_env,) if args.vec_env else ("dummy", "subproc")
         result = benchmark_throughput(cfg, args.benchmark, kinds)
     except ValueError as exc:
@@ -135,3 +142,10 @@ def _benchmark(args: argparse.Namespace) -> int:
     if args.json:
         write_json_atomic(args.json, result)
     return 0
+
+
+def _with_shield(cfg):  # noqa: ANN001, ANN202  (TrainConfig; the import stays lazy)
+    """``cfg`` with the shield wrapper enabled (the --shield flag)."""
+    import dataclasses
+
+    return cfg.replace(shield=dataclasses.replace(cfg.shield, enabled=True))

@@ -245,6 +245,24 @@ class CurriculumConfig:
 
 
 @dataclass(frozen=True)
+class ShieldTrainConfig:
+    """The fail-safe shield in the training loop (merge_agents.shield.ShieldWrapper, issue 21):
+    the agent's action is replaced by the verified fail-safe when it leaves none, and each
+    replaced step costs ``penalty`` (the reward term ``shield``)."""
+
+    enabled: bool = False
+    penalty: float = 1.0  # reward per intervention (the term is -penalty)
+    track: bool = False  # targets from the shared Kalman tracker instead of the raw slots
+
+    def __post_init__(self) -> None:
+        for name in ("enabled", "track"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"shield.{name} must be true or false, got "
+                                 f"{getattr(self, name)!r}")
+        _num_in("shield.penalty", self.penalty, 0.0, 1000.0)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """One training run (rl-zoo style)."""
 
@@ -268,6 +286,7 @@ class TrainConfig:
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    shield: ShieldTrainConfig = field(default_factory=ShieldTrainConfig)
     hyperparameters: Any = None  # PPOHyperparameters | OffPolicyHyperparameters
 
     def __post_init__(self) -> None:

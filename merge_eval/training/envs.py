@@ -12,12 +12,15 @@ from typing import Any
 import gymnasium as gym
 
 from merge_env.config import EnvConfig
-from merge_eval.training.config import EnvSection, TrainConfig
+from merge_eval.training.config import EnvSection, ShieldTrainConfig, TrainConfig
 
 
-def make_env_fn(section: EnvSection, seed: int | None = None) -> Callable[[], gym.Env]:
-    """A picklable thunk building one env (for DummyVecEnv / SubprocVecEnv)."""
-    return _EnvFactory(section.id, section.scenario, section.env_config, seed)
+def make_env_fn(section: EnvSection, seed: int | None = None,
+                shield: ShieldTrainConfig | None = None) -> Callable[[], gym.Env]:
+    """A picklable thunk building one env (for DummyVecEnv / SubprocVecEnv); with an enabled
+    ``shield``, the env is wrapped in merge_agents.shield.ShieldWrapper."""
+    return _EnvFactory(section.id, section.scenario, section.env_config, seed,
+                       shield if shield is not None and shield.enabled else None)
 
 
 @dataclass
@@ -26,12 +29,18 @@ class _EnvFactory:
     scenario: str
     env_config: EnvConfig
     seed: int | None
+    shield: ShieldTrainConfig | None = None
 
     def __call__(self) -> gym.Env:
         import merge_env  # noqa: F401  (registers the id in a fresh subprocess)
 
-        env = CurriculumWrapper(gym.make(self.env_id, scenario=self.scenario,
-                                         env_config=self.env_config))
+        env = gym.make(self.env_id, scenario=self.scenario, env_config=self.env_config)
+        if self.shield is not None:
+            from merge_agents.shield import ShieldConfig, ShieldWrapper
+
+            env = ShieldWrapper(env, penalty=self.shield.penalty,
+                                config=ShieldConfig(track=self.shield.track))
+        env = CurriculumWrapper(env)
         if self.seed is not None:
             env.reset(seed=self.seed)
         return env
@@ -69,7 +78,7 @@ def make_vec_env(cfg: TrainConfig, seed: int) -> Any:
     """n_envs copies of the env in a DummyVecEnv/SubprocVecEnv, monitored (episode stats)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    fns = [make_env_fn(cfg.env) for _ in range(cfg.n_envs)]
+    fns = [make_env_fn(cfg.env, shield=cfg.shield) for _ in range(cfg.n_envs)]
     venv = SubprocVecEnv(fns) if cfg.vec_env == "subproc" else DummyVecEnv(fns)
     venv.seed(seed)
     return VecMonitor(venv, info_keywords=("success", "collision", "offroad"))

@@ -21,7 +21,8 @@ def benchmark_throughput(cfg: TrainConfig, steps: int,
     """Measured env steps/s of ``cfg``'s training (no evaluation, no checkpoints) and of the
     bare vec env under random actions, for each vec env class. Nothing is kept on disk."""
     results: dict[str, Any] = {"algo": cfg.algo, "env_id": cfg.env.id, "n_envs": cfg.n_envs,
-                               "steps": steps, "cpus": os.cpu_count(),
+                               "steps": steps, "shield": cfg.shield.enabled,
+                               "cpus": os.cpu_count(),
                                "load_avg_before": os.getloadavg()[0]}
     for kind in vec_envs:
         c = cfg.replace(vec_env=kind, n_timesteps=steps, checkpoint_freq=10**10,
