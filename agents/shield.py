@@ -95,6 +95,8 @@ class Shield:
         self.action_map: ActionMap = verifier.action_map
         self.position_noise = float(position_noise)
         self.velocity_noise = float(velocity_noise)
+        self._measurement_cov = np.diag([self.position_noise ** 2] * 2
+                                        + [self.velocity_noise ** 2] * 2)
         self._tracker = None
         if self.config.track:
             from merge_env.perception import TargetTracker
@@ -125,11 +127,21 @@ class Shield:
         self.interventions = 0
         self.last: ShieldDecision | None = None
 
-    def targets(self, obs: np.ndarray) -> TargetSet:
+    def targets(self, obs: np.ndarray, decoded: Any = None) -> TargetSet:
+        """The targets the verifier checks: the tracker's estimates, or the observation's
+        slots with the sensor's measurement covariance (``TargetSet.from_observation``'s
+        model, built from ``decoded`` if given so the observation is decoded once)."""
         if self._tracker is not None:
             self._tracker.update(obs)
             return self._tracker.target_set()
-        return TargetSet.from_observation(obs, self.position_noise, self.velocity_noise)
+        if decoded is None:
+            return TargetSet.from_observation(obs, self.position_noise, self.velocity_noise)
+        slots = decoded.targets
+        n = len(slots)
+        means = np.array([[t["x"], t["y"], t["vx"], t["vy"]] for t in slots]).reshape(n, 4)
+        headings = np.array([t["heading"] for t in slots]).reshape(n)
+        return TargetSet.from_arrays(means, np.repeat(self._measurement_cov[None], n, axis=0),
+                                     headings)
 
     def decide(self, obs: np.ndarray, proposed: np.ndarray) -> ShieldDecision:
         """The action to execute for ``proposed`` at observation ``obs``."""
@@ -137,7 +149,7 @@ class Shield:
         ego = d.ego_state
         applied = d.applied_input if d.applied_input is not None else self._last_command
         mu_hat = d.mu_hat if d.mu_hat is not None else 1.0
-        targets = self.targets(obs)
+        targets = self.targets(obs, d)
         prop = np.asarray(proposed, dtype=np.float64).reshape(-1)
         ver = self.verifier
         if prop.shape == (2,) and np.all(np.isfinite(prop)):
