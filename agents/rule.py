@@ -94,7 +94,12 @@ class RuleConfig:
     # radius at the speed limit. Off by default: with the 35 m radius and 15 m/s targets no
     # start from the stop line clears it (docs/rule-baseline.md).
     phantom: bool = False
-    failsafe: FailSafeConfig = field(default_factory=FailSafeConfig)  # the verifier's constants
+    # The verifier's constants. RSS at the end of clear only ("terminal"): with "in_lane" (the
+    # RSS distance at every in-lane sample) a 15 m/s follower needs about 47 m behind an ego
+    # entering at 6 m/s, and on `random` the rule waited out most streams (5 of seeds
+    # 100-111 succeeded; "terminal": 19 of 20 fresh seeds, docs/rule-baseline.md).
+    failsafe: FailSafeConfig = field(
+        default_factory=lambda: FailSafeConfig(rss_mode="terminal"))
 
     def __post_init__(self) -> None:
         for name in ("gap_time", "lookahead_min", "lookahead_max", "speed_margin",
