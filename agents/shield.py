@@ -49,7 +49,11 @@ class ShieldConfig:
     # Which fail-safe the shield executes when both are verified: "stop" keeps the ego behind
     # the stop line (the conservative choice); "clear" continues through the conflict zone.
     prefer: str = "stop"
-    failsafe: FailSafeConfig = field(default_factory=FailSafeConfig)
+    # The verifier's constants. RSS at the end of clear ("terminal") rather than at every
+    # in-lane sample: with "in_lane", ppo+shield succeeded in 29 of 40 fresh random seeds,
+    # with "terminal" in 37 (both without a collision; docs/shield.md).
+    failsafe: FailSafeConfig = field(
+        default_factory=lambda: FailSafeConfig(rss_mode="terminal"))
 
     def __post_init__(self) -> None:
         if self.prefer not in ("stop", "clear"):
