@@ -32,7 +32,7 @@ import numpy as np
 
 from merge_agents.base import Policy
 from merge_env.actions import ActionMap
-from merge_env.failsafe import FailSafeConfig, FailSafeVerifier, TargetSet
+from merge_env.failsafe import LANE_LOW_EDGE, FailSafeConfig, FailSafeVerifier, TargetSet
 from merge_env.observation import decode_observation
 from merge_env.road_map import RoadMap
 
@@ -172,12 +172,16 @@ class Shield:
                 dec = ShieldDecision(np.asarray(action, dtype=np.float64), prop.copy(), True,
                                      mode, why, True)
             else:
-                # No fail-safe is verified from here (a target appeared inside the margins,
-                # or the noise moved an estimate): the best remaining manoeuvre, stop while the
-                # ego can still stop before the stop line, else clear.
-                can_stop = v.stop_s_final <= v.stop_line_s
+                # No fail-safe is verified from here (a target came into the sensing range
+                # after the ego lost its verified stop, or the noise moved an estimate): the
+                # best remaining manoeuvre. The hardest braking along the path while no part
+                # of the ego is in road gamma's lane (targets never enter road zeta: a car
+                # stopped short of the lane is hit by nobody, whatever the 3-sigma occupancy
+                # says); clear once it is in the lane.
+                can_stop = self._front_edge_y(ego) < LANE_LOW_EDGE
                 mode = "stop" if can_stop else "clear"
-                action = v.stop_action if can_stop else v.clear_action
+                action = (np.array([-1.0, v.stop_action[1]]) if can_stop
+                          else v.clear_action)
                 dec = ShieldDecision(np.asarray(action, dtype=np.float64), prop.copy(), True,
                                      mode, f"{why}; no fail-safe verified (stop: "
                                      f"{v.stop_reason}, clear: {v.clear_reason})", False)
@@ -186,6 +190,13 @@ class Shield:
         self.interventions += int(dec.intervened)
         self.last = dec
         return dec
+
+    def _front_edge_y(self, ego: np.ndarray) -> float:
+        """Highest y [m] of the ego's footprint (its corner nearest road gamma)."""
+        veh = self.verifier.vehicle
+        th = float(ego[5])
+        return float(ego[4] + veh.half_length * abs(np.sin(th))
+                     + veh.half_width * abs(np.cos(th)))
 
     @property
     def stats(self) -> dict[str, Any]:
