@@ -174,6 +174,8 @@ def cell_summary(policy: str, cond: Condition, result: dict[str, Any]) -> dict[s
         "collision": s["rates"]["collision"], "comfortable": s["rates"]["comfortable"],
         "offroad": s["rates"]["offroad"], "timeout": s["rates"]["timeout"],
         "speeding_s": s["means"]["speeding_s"],
+        # Share of steps the shield replaced the action (mean None for an unshielded policy).
+        "shield_intervention_fraction": s["means"]["shield_intervention_fraction"],
         "seeds": [e["seed"] for e in result["episodes"]],
         "outcomes": [{k: e[k] for k in ("seed", "success", "collision", "score")}
                      for e in result["episodes"]],
