@@ -21,10 +21,13 @@ RUN_FIELDS = (
     "time_to_goal_s", "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s",
     "steps", "return",
 )
+# The shield's steps that replaced the policy's action (merge_agents.shield): None for an
+# unshielded policy.
+SHIELD_FIELDS = ("shield_interventions", "shield_intervention_fraction")
 # Deterministic fields of an episode record, in the order they are written: a function of the
 # policy, the scenario and the seed only (docs/evaluation.md). The closed-loop score, comfort
 # and surrogate safety are merge_env.scoring.episode_metrics' (docs/metrics.md).
-EPISODE_FIELDS = RUN_FIELDS + METRIC_FIELDS
+EPISODE_FIELDS = RUN_FIELDS + METRIC_FIELDS + SHIELD_FIELDS
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.
 TIMING_FIELDS = ("solve_time_ms", "policy_time_s", "env_step_time_s", "harness_time_s",
@@ -48,6 +51,8 @@ class Trace:
     v_cap: list[float] = field(default_factory=list)  # eq (17) at the ego's position [m/s]
     region: list[int] = field(default_factory=list)
     plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
+    # The shield's decision per step (ShieldDecision.as_dict; None for an unshielded policy).
+    shield: list[dict[str, Any] | None] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
 
 
@@ -88,6 +93,20 @@ def _plan_of(policy: Any) -> np.ndarray | None:
         return None
     plan = np.asarray(plan, dtype=float)
     return plan[:, 3:5] if plan.ndim == 2 and plan.shape[1] >= 5 else plan
+
+
+def shield_fields(policy: Any) -> dict[str, Any]:
+    """The episode's shield counts (``shield_stats`` of a shielded policy; None otherwise)."""
+    stats = getattr(policy, "shield_stats", None)
+    if stats is None:
+        return {"shield_interventions": None, "shield_intervention_fraction": None}
+    return {"shield_interventions": int(stats["shield_interventions"]),
+            "shield_intervention_fraction": float(stats["shield_intervention_fraction"])}
+
+
+def _shield_of(policy: Any) -> dict[str, Any] | None:
+    dec = getattr(policy, "last_shield", None)
+    return dec.as_dict() if dec is not None else None
 
 
 def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
@@ -133,6 +152,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         action = np.asarray(action, dtype=np.float32).reshape(-1)
         if tr is not None:
             tr.plans.append(_plan_of(policy))
+            tr.shield.append(_shield_of(policy))
             if frames:
                 # Drawn before the step, so the plan appears on the state it was computed from.
                 base.set_overlay({"plan": tr.plans[-1]} if tr.plans[-1] is not None else None)
@@ -204,6 +224,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "steps": int(steps),
         "return": float(reward_sum),
         **{k: scores[k] for k in METRIC_FIELDS},
+        **shield_fields(policy),
         "solve_time_ms": percentiles_ms(compute),
         "policy_time_s": policy_time,
         "env_step_time_s": float(env_time),

@@ -31,7 +31,8 @@ MEAN_FIELDS = ("min_eta", "targets_ahead_at_merge", "input_bound_violations", "f
                "min_distance_m", "max_collision_probability", "time_to_goal_s",
                "rms_lateral_offset_m", "max_lateral_accel_mps2", "comfort_violation_s", "steps",
                "return", "score", "speeding_s", "max_overspeed_mps", "min_ttc_s", "pet_s",
-               "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation")
+               "max_drac_mps2", "rss_violation_s", "max_tyre_utilisation",
+               "shield_interventions", "shield_intervention_fraction")
 # Dict-valued episode fields: each entry is summarised as "<field>.<key>" in summary.means.
 NESTED_MEAN_FIELDS = {"score_terms": SCORE_TERMS, "comfort_terms": COMFORT_TERMS}
 

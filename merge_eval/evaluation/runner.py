@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from merge_agents.registry import make_policy, mpc_config_name
+from merge_agents.registry import make_policy, mpc_config_name, split_shield
 from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 from merge_eval.evaluation.episode import run_episode
 
@@ -44,16 +44,23 @@ class EpisodeRunner:
         road_map = RoadMap.from_env_config(self.env.unwrapped.config)
         t0 = time.perf_counter()
         # A caller may share one (expensive to build) policy between runners.
-        vehicle = self.env.unwrapped.config.vehicle  # the world's car: its command bounds
+        base = self.env.unwrapped
+        vehicle = base.config.vehicle  # the world's car: its command bounds
+        # A +shield spec's verifier follows the world's car, step, sensors and traffic noise.
+        world = {"env_config": base.config, "traffic": base.scenario.traffic}
         if policy is None and mpc_overrides:
             from merge_agents.mpc import MPCPolicy
             from merge_agents.mpc.config import mpc_config_with
 
+            inner_spec, shielded = split_shield(policy_spec)
             policy = MPCPolicy(road_map=road_map, vehicle=vehicle,
-                               config=mpc_config_with(mpc_config_name(policy_spec),
+                               config=mpc_config_with(mpc_config_name(inner_spec),
                                                       mpc_overrides))
+            if shielded:
+                policy = make_policy(policy_spec, road_map, seed, vehicle=vehicle,
+                                     inner=policy, **world)
         self.policy = (policy if policy is not None
-                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle))
+                       else make_policy(policy_spec, road_map, seed, vehicle=vehicle, **world))
         self.policy_setup_s = time.perf_counter() - t0
 
     def run(self, seed: int, *, trace: bool = False, frames: bool = False
