@@ -283,13 +283,18 @@ def test_the_episode_record_is_the_runners_fields_then_the_scores() -> None:
     from merge_env.registration import RIGHT_TURN_V0
     from merge_env.road_map import RoadMap
     from merge_env.scoring import METRIC_FIELDS
-    from merge_eval.evaluation.episode import EPISODE_FIELDS, RUN_FIELDS, run_episode
+    from merge_eval.evaluation.episode import (
+        EPISODE_FIELDS,
+        RUN_FIELDS,
+        SHIELD_FIELDS,
+        run_episode,
+    )
 
     env = gym.make(RIGHT_TURN_V0, scenario="paper-1")
     policy = make_policy("idle", RoadMap.from_env_config(env.unwrapped.config))
     record, _ = run_episode(env, policy, 0)
     env.close()
-    assert EPISODE_FIELDS == RUN_FIELDS + METRIC_FIELDS
+    assert EPISODE_FIELDS == RUN_FIELDS + METRIC_FIELDS + SHIELD_FIELDS
     assert [k for k in record if k in EPISODE_FIELDS] == list(EPISODE_FIELDS)
     text = (ROOT / "merge_eval" / "evaluation" / "episode.py").read_text(encoding="utf-8")
     assert ".index(" not in text  # no slice of the field list glues the two halves
