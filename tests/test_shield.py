@@ -16,8 +16,8 @@ from merge_agents.shield import Shield, ShieldConfig, ShieldedPolicy, ShieldWrap
 from merge_env.observation import TARGET_INDEX, TARGETS_START, decode_observation
 from merge_env.registration import RIGHT_TURN_V1
 from merge_env.road_map import RoadMap
-from merge_eval.evaluation.fanout import evaluate
 from merge_eval.evaluation.episode import EPISODE_FIELDS, run_episode
+from merge_eval.evaluation.fanout import evaluate
 from merge_eval.training.config import ShieldTrainConfig, load_train_config
 from merge_eval.training.envs import make_env_fn
 
