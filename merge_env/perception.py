@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from merge_env.observation import N_TARGET, TARGET_INDEX, TARGETS_START
+from merge_env.observation import N_TAIL, N_TARGET, TARGET_INDEX, TARGETS_START
 from merge_env.validation import finite
 
 CHI2_4DOF_9999 = 23.513  # chi-square 99.99 % quantile, 4 degrees of freedom (gate)
@@ -147,10 +147,14 @@ class TargetTracker:
     def measurements(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The present slots of an observation: z (m, 4) = [x, y, v_x, v_y] and headings."""
         o = np.asarray(obs, dtype=np.float64).reshape(-1)
-        n_slots, rem = divmod(o.size - TARGETS_START, N_TARGET)
-        if rem or n_slots < 0:
+        # v1 appends a tail after the slots (observation.N_TAIL): the size tells which.
+        for tail in sorted(set(N_TAIL.values())):
+            n_slots, rem = divmod(o.size - TARGETS_START - tail, N_TARGET)
+            if not rem and n_slots >= 0:
+                break
+        else:
             raise ValueError(f"obs: size {o.size} does not match the observation layout")
-        slots = o[TARGETS_START:].reshape(n_slots, N_TARGET)
+        slots = o[TARGETS_START:TARGETS_START + n_slots * N_TARGET].reshape(n_slots, N_TARGET)
         present = slots[slots[:, _PRESENT] > 0.5]
         z = present[:, [_X, _Y, _VX, _VY]].copy()
         return z, present[:, _HEADING].copy()

@@ -15,6 +15,7 @@ from merge_env.validation import finite as _check
 from merge_env.validation import integer as _check_int
 
 SOLVER_NAMES = ("newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp")
+RSS_MODES = ("off", "terminal", "in_lane")  # merge_env.failsafe.FailSafeConfig.rss_mode
 PREDICTION_TYRES = ("plant", "linear", "fiala")
 
 
@@ -126,6 +127,20 @@ class MPCConfig:
     # Tyre model of the prediction: "plant" (the env's vehicle as it is), or "linear" / "fiala"
     # on the env's vehicle (its mass, geometry, brake balance, mu, input bounds).
     prediction_tyre: str = "plant"
+    # Decision layer (SPEC §9, agents/mpc/decision.py, docs/mpc-design.md "Decision layer"):
+    # explicit gap choice, commitment and the fail-safe verifier around the NMPC. False: the
+    # paper's plain NMPC (configs/mpc/paper-exact.yaml).
+    decision: bool = True
+    tracker: bool = True  # targets from the shared Kalman tracker (merge_env/perception.py)
+    failsafe_rss_mode: str = "off"  # the verifier's RSS check on *clear* (RSS_MODES)
+    decision_k_sigma: float = 1.0  # occupancy in the gap ranking: mean +- k sigma
+    decision_min_follower_gap: float = 0.0  # [m] bumper gap a gap must keep to its follower
+    decision_keep_margin: float = 1.0  # [m] hysteresis: keep the gap while slack >= -this
+    decision_switch_margin: float = 2.0  # [m] move to an earlier gap with slack >= this
+    decision_delayed_entry_speed: float = 3.0  # [m/s] entry speed behind a delaying leader
+    # The comfort box's weight (w_lon_accel) while the chosen gap is reachable within nuPlan's
+    # comfortable a_lon: comfort where physics allows it (issue 20 item 5).
+    comfort_w_lon_accel: float = 100.0
     # Failure handling.
     max_failures: int = 3  # consecutive failures before braking
     brake_force: float = -7000.0  # [N] F_lf of the braking action
@@ -186,6 +201,19 @@ class MPCConfig:
                                  f"{getattr(self, name)!r}")
         if self.time_budget is not None:
             _check("time_budget", self.time_budget, 0.0, 10.0, lo_open=True)
+        if self.failsafe_rss_mode not in RSS_MODES:
+            raise ValueError(f"failsafe_rss_mode must be one of {list(RSS_MODES)}, got "
+                             f"{self.failsafe_rss_mode!r}")
+        for name in ("decision", "tracker"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        _check("decision_k_sigma", self.decision_k_sigma, 0.0, 10.0)
+        _check("decision_min_follower_gap", self.decision_min_follower_gap, -10.0, 100.0)
+        _check("decision_keep_margin", self.decision_keep_margin, 0.0, 50.0)
+        _check("decision_switch_margin", self.decision_switch_margin, 0.0, 50.0)
+        _check("decision_delayed_entry_speed", self.decision_delayed_entry_speed, 0.0, 15.0,
+               lo_open=True)
+        _check("comfort_w_lon_accel", self.comfort_w_lon_accel, 0.0, 1.0e9)
         _check_int("max_failures", self.max_failures, 1, 1000)
         _check("brake_force", self.brake_force, -14000.0, 0.0)
 

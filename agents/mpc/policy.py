@@ -19,6 +19,7 @@ import numpy as np
 
 from merge_agents.base import Policy
 from merge_agents.mpc.config import MPCConfig, load_mpc_config
+from merge_agents.mpc.decision import Decision, DecisionConfig, GapDecision
 from merge_agents.mpc.objective import COST_TERM_NAMES, CostTerms, objective
 from merge_agents.mpc.params import CostParams
 from merge_agents.mpc.problem import MPCProblem
@@ -28,7 +29,9 @@ from merge_env import (
     interrupt,
 )
 from merge_env.dynamics import P_MU, VehicleParams
+from merge_env.failsafe import FailSafeConfig, FailSafeVerifier, TargetSet, ego_on_route
 from merge_env.observation import decode_observation, non_finite_fields
+from merge_env.perception import TargetTracker, TrackerConfig
 from merge_env.road_map import RoadMap
 from merge_env.traffic import predict_gaussian
 
@@ -56,6 +59,15 @@ class LastSolve:
     problem: MPCProblem | None = None
     warm_start: np.ndarray | None = None
     invalid_observation: tuple[str, ...] = ()  # non-finite observation entries (then: brake)
+    # Decision layer (config ``decision``; docs/mpc-design.md "Decision layer"); None / False
+    # without it.
+    gap: int | None = None  # index of the chosen gap (0: before the first target)
+    gap_follower: int | None = None  # track id of the target to stay ahead of (None: none)
+    gap_ranking: list[dict] | None = None  # every gap: GapRank.as_dict()
+    committed: bool = False  # past the last point from which *stop* is feasible
+    failsafe: bool = False  # the applied action is the verifier's fail-safe, not the plan's
+    failsafe_reason: str | None = None
+    verifier_time_s: float = 0.0  # [s] check_action / verify of this step
 
 
 @dataclass
@@ -67,6 +79,9 @@ class _Slot:
     failures: int = 0  # consecutive failed solves
     prev_delta: float = 0.0  # [rad] steering applied last period (wheels straight at start)
     prev_force: float = 0.0  # [N] force commanded last period (coasting at start)
+    tracker: TargetTracker | None = None  # decision layer: the episode's Kalman tracks
+    decision: GapDecision | None = None
+    committed: bool = False
 
 
 class SolverFailure(Exception):
@@ -104,6 +119,17 @@ class MPCPolicy(Policy):
                                1.0 - (1.0 - cfg.col_weight_floor) * (n - half) / half)
         self._states = np.zeros((cfg.n_steps + 1, 6))
         self._solver = make_solver(cfg.solver, cfg)
+        # Cost records per (mu_hat, directional, comfort box on) of the decision layer.
+        self._mode_records: dict[tuple[float, bool, bool], np.ndarray] = {}
+        self.verifier = FailSafeVerifier(
+            veh, FailSafeConfig(rss_mode=cfg.failsafe_rss_mode), sigma_x2=cfg.sigma_x2,
+            sigma_y2=cfg.sigma_y2, speed_limit=rm.speed_limit, dt=rm.dt)
+        self.decision_config = DecisionConfig(
+            k_sigma=cfg.decision_k_sigma, min_follower_gap=cfg.decision_min_follower_gap,
+            keep_margin=cfg.decision_keep_margin, switch_margin=cfg.decision_switch_margin,
+            delayed_entry_speed=cfg.decision_delayed_entry_speed)
+        self._stop_line = self.verifier.stop_line(np.array([9.3, 0.0, 0.0, 0.0, -15.5,
+                                                            0.5 * math.pi]))
         self.last_solve: LastSolve | None = None
         # Set to a list to collect every call's LastSolve (benchmarks, analysis).
         self.solve_log: list[LastSolve] | None = None
@@ -152,10 +178,32 @@ class MPCPolicy(Policy):
             self._friction = (mu, p, cp)
         return self._friction[1], self._friction[2]
 
+    def _mode_record(self, mu_hat: float | None, directional: bool, comfort: bool
+                     ) -> np.ndarray:
+        """The cost record of a decision: the region's reading (directional when merging
+        ahead of a target, the paper's symmetric one when yielding to all) and the comfort
+        box (``comfort_w_lon_accel``) when the chosen gap is comfortably reachable."""
+        mu = 1.0 if mu_hat is None or not math.isfinite(mu_hat) else \
+            min(max(float(mu_hat), 0.05), 2.0)
+        key = (mu, directional, comfort)
+        if key not in self._mode_records:
+            cfg = dataclasses.replace(
+                self.config, braking_space="directional" if directional else "symmetric",
+                w_lon_accel=self.config.comfort_w_lon_accel if comfort
+                else self.config.w_lon_accel)
+            self._mode_records[key] = CostParams.build(
+                cfg, self.road_map, self.vehicle,
+                mu_hat=None if mu_hat is None or not math.isfinite(mu_hat) else mu).record()
+        return self._mode_records[key]
+
     def _problem(self, x0: np.ndarray, targets: list[dict[str, float]], prev_delta: float,
-                 prev_force: float = 0.0, mu_hat: float | None = None) -> MPCProblem:
+                 prev_force: float = 0.0, mu_hat: float | None = None,
+                 cost_record: np.ndarray | None = None,
+                 track_covs: np.ndarray | None = None) -> MPCProblem:
         cfg = self.config
         params, cost_params = self._friction_params(mu_hat)
+        if cost_record is not None:
+            cost_params = cost_record
         k = cfg.n_samples
         nt = len(targets)
         means = np.zeros((nt, k + 1, 2))
@@ -177,6 +225,14 @@ class MPCPolicy(Policy):
             # Variances along / across the target's axes: R^T P R.
             pll[j] = c * c * cov[:, 0, 0] + 2 * c * s * cov[:, 0, 1] + s * s * cov[:, 1, 1]
             pcc[j] = s * s * cov[:, 0, 0] - 2 * c * s * cov[:, 0, 1] + c * c * cov[:, 1, 1]
+            if track_covs is not None:  # the tracker's estimate covariance widens the region
+                p0 = track_covs[j]
+                tt = np.arange(k + 1) * cfg.sample_every * cfg.dt  # [s] sample times
+                pxx = p0[0, 0] + p0[2, 2] * tt * tt
+                pyy = p0[1, 1] + p0[3, 3] * tt * tt
+                pxy = p0[0, 1] + p0[2, 3] * tt * tt
+                pll[j] += c * c * pxx + 2 * c * s * pxy + s * s * pyy
+                pcc[j] += s * s * pxx - 2 * c * s * pxy + c * c * pyy
         return MPCProblem(
             x0=np.asarray(x0, dtype=np.float64), params=params, u_low=self._u_low,
             u_high=self._u_high, dt=float(cfg.dt), n_steps=cfg.n_steps,
@@ -217,6 +273,8 @@ class MPCPolicy(Policy):
         if slot is None:
             slot = _Slot()
         cfg = self.config
+        if cfg.decision:
+            return self._act_decided(obs, slot)
         dec = decode_observation(obs, self.road_map.n_target_slots)
         x0 = dec.ego_state
         applied = dec.applied_input  # v1: what the rate-limited actuators hold, not the command
@@ -250,6 +308,131 @@ class MPCPolicy(Policy):
         action = result.z[:2].copy()
         slot.prev_force, slot.prev_delta = (float(v) for v in self._to_physical(action)[0])
         return action
+
+    # ------------------------------------------------------------------ decision layer
+
+    def _act_decided(self, obs: np.ndarray, slot: _Slot) -> np.ndarray:
+        """One step with the decision layer (docs/mpc-design.md "Decision layer"): track,
+        decide the gap, solve the NMPC inside it, and apply the plan's first action only if
+        the verifier passes it; otherwise the fail-safe of the last safe state."""
+        cfg = self.config
+        dec = decode_observation(obs, self.road_map.n_target_slots)
+        x0 = dec.ego_state
+        applied = dec.applied_input
+        if applied is not None and np.all(np.isfinite(applied)):
+            slot.prev_force, slot.prev_delta = float(applied[0]), float(applied[1])
+        u_now = np.array([slot.prev_force, slot.prev_delta])
+        mu = dec.mu_hat if dec.mu_hat is not None and math.isfinite(dec.mu_hat) else 1.0
+        mu = min(max(float(mu), 0.05), 2.0)
+        bad = non_finite_fields(obs)
+        if bad:
+            args = self._problem(x0, [], slot.prev_delta, slot.prev_force, dec.mu_hat)
+            action = self._fallback(slot, args, f"non-finite observation: {', '.join(bad)}", 0.0)
+            self.last_solve.invalid_observation = tuple(bad)
+            return action
+        if slot.tracker is None:
+            slot.tracker = TargetTracker(TrackerConfig(dt=self.road_map.dt,
+                                                       sigma_x2=cfg.sigma_x2,
+                                                       sigma_y2=cfg.sigma_y2))
+            slot.decision = GapDecision(
+                self.decision_config, speed_limit=self.road_map.speed_limit,
+                ego_half_length=self.vehicle.half_length,
+                ego_half_width=self.vehicle.half_width, sigma_x2=cfg.sigma_x2,
+                stop_line_s=self._stop_line,
+                drive_accel=min(2.0 * self.vehicle.force_max / self.vehicle.mass,
+                                0.75 * mu * 9.81))
+        if cfg.tracker:
+            tracks = slot.tracker.update(obs)
+            ids = np.array([t.id for t in tracks], dtype=np.int64)
+            tset = slot.tracker.target_set()
+            covs = tset.covs
+        else:
+            tset = TargetSet.from_observation(obs)
+            ids = np.arange(len(tset), dtype=np.int64)
+            covs = None
+        targets = [{"x": float(m[0]), "y": float(m[1]), "vx": float(m[2]), "vy": float(m[3]),
+                    "heading": float(h)} for m, h in zip(tset.means, tset.headings)]
+        s0 = float(ego_on_route(x0)[0])
+        speed = float(math.hypot(x0[0], x0[1]))
+        decision = slot.decision.update(s0, speed, ids, tset.means, tset.covs, tset.headings,
+                                        slot.committed)
+        directional = cfg.braking_space == "directional" and not decision.yield_all
+        comfort = decision.gap is None or decision.gap.comfortable
+        record = self._mode_record(dec.mu_hat, directional, comfort)
+        args = self._problem(x0, targets, slot.prev_delta, slot.prev_force, dec.mu_hat,
+                             record, None if covs is None or not len(covs) else covs[:, :, :])
+        z0 = (self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
+              if slot.plan is not None else self._initial_guess())
+        t0 = time.perf_counter()
+        reason = None
+        result = None
+        try:
+            result = self._solve(args, z0)
+            elapsed = time.perf_counter() - t0
+            self._check(result, elapsed)
+        except SolverFailure as exc:
+            reason, elapsed = str(exc), time.perf_counter() - t0
+        except Exception as exc:  # noqa: BLE001 - any solver crash must not stop the car
+            interrupt.check()
+            reason = f"solver error: {type(exc).__name__}: {exc}"
+            elapsed = time.perf_counter() - t0
+        tv = time.perf_counter()
+        if reason is None:
+            action = result.z[:2].copy()
+            chk = self.verifier.check_action(x0, u_now, action, tset, mu)
+            v = chk.verdict
+            if slot.committed:
+                ok = v.clear_safe
+            else:
+                # Passing the commitment point (stop infeasible after the step) needs a
+                # verified *clear* and a reachable chosen gap.
+                ok = v.stop_safe or (v.clear_safe and (decision.gap is None
+                                                       or decision.gap.reachable))
+            if ok:
+                slot.committed = slot.committed or not v.stop_safe
+            else:
+                reason = (f"first action fails the check (stop {v.stop_reason}, clear "
+                          f"{v.clear_reason})")
+        if reason is not None:
+            action = self._failsafe_action(x0, u_now, tset, mu, slot)
+        verifier_time = time.perf_counter() - tv
+        if result is not None and reason is None:
+            slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
+        else:
+            slot.failures += 1
+            slot.age_steps += cfg.steps_per_period
+            if slot.plan is not None and slot.age_steps + cfg.steps_per_period > cfg.n_steps:
+                slot.plan = None
+        z_rec = result.z if (result is not None and reason is None) else np.tile(
+            action, cfg.n_blocks)
+        cost, terms = evaluate(z_rec, args)
+        self._record(result.status if reason is None else "failsafe",
+                     result.iterations if result is not None else 0, elapsed, cost, terms,
+                     z_rec, reason is not None, reason,
+                     result if reason is None else None, args, z0)
+        ls = self.last_solve
+        ls.gap = None if decision.gap is None else decision.gap.index
+        ls.gap_follower = None if decision.gap is None else decision.gap.follower
+        ls.gap_ranking = [r.as_dict() for r in decision.ranking]
+        ls.committed = slot.committed
+        ls.failsafe = reason is not None
+        ls.failsafe_reason = reason
+        ls.verifier_time_s = verifier_time
+        action = np.clip(action, -1.0, 1.0)
+        slot.prev_force, slot.prev_delta = (float(v) for v in self._to_physical(action)[0])
+        return action
+
+    def _failsafe_action(self, x0: np.ndarray, u_now: np.ndarray, tset: TargetSet,
+                         mu: float, slot: _Slot) -> np.ndarray:
+        """The fail-safe of the last safe state: *clear* once committed, else *stop* (or,
+        where stop is no longer verified from here but clear is, clear, which commits)."""
+        if slot.committed:
+            return self.verifier.clear_action(x0, tset, mu)
+        v = self.verifier.verify(x0, u_now, tset, mu)
+        if not v.stop_safe and v.clear_safe:
+            slot.committed = True
+            return v.clear_action
+        return v.stop_action
 
     def _initial_guess(self) -> np.ndarray:
         """First solve of an episode: coast (F_lf = 0) with straight wheels."""

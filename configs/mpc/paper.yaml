@@ -128,3 +128,19 @@ prediction_tyre: plant   # the env's own vehicle (linear tyres on v0, Fiala on v
 # --- Failure handling ------------------------------------------------------------------------
 max_failures: 3          # consecutive failed solves before braking
 brake_force: -7000.0     # [N] F_lf of the braking action (~6.3 m/s^2), steering held
+
+# --- Decision layer (SPEC §9; agents/mpc/decision.py, docs/mpc-design.md "Decision layer") ---
+decision: true              # explicit gap choice, commitment, and every action through the
+                            # fail-safe verifier (merge_env/failsafe.py); false = the paper's
+                            # plain NMPC (configs/mpc/paper-exact.yaml)
+tracker: true               # targets from the shared Kalman tracker (merge_env/perception.py),
+                            # whose covariance widens the safe region and the occupancy
+failsafe_rss_mode: "off"    # the verifier's RSS check on clear: in_lane's 47 m behind a 6 m/s
+                            # ego rules out paper-2's 35 m gap (docs/failsafe.md)
+decision_k_sigma: 1.0       # gap ranking: target at mean + 1 sigma (the verifier keeps 3 sigma)
+decision_min_follower_gap: 0.0    # [m] bumper gap to the gap's follower in the ranking
+decision_keep_margin: 1.0   # [m] hysteresis: keep the chosen gap while slack >= -1 m
+decision_switch_margin: 2.0 # [m] move to an earlier gap only with slack >= 2 m
+decision_delayed_entry_speed: 3.0  # [m/s] entry speed behind a leader that delays the ego
+comfort_w_lon_accel: 100.0  # w_lon_accel while the chosen gap is reachable within nuPlan's
+                            # comfortable a_lon (2.4 / -4.05 m/s^2): comfort where physics allows
