@@ -12,6 +12,7 @@ import numpy as np
 from merge_env import geometry as geo
 from merge_env import interrupt
 from merge_env.scoring import ScoringParams, Trajectory, episode_metrics
+from merge_env.traffic import T_VMEAN
 
 # Deterministic fields of an episode record, in the order they are written: a function of the
 # policy, the scenario and the seed only (docs/evaluation.md).
@@ -26,6 +27,9 @@ EPISODE_FIELDS = (
     "progress_m", "reference_progress_m",
     # Comfort extremes before nuPlan's filters; nuPlan's class of the collision's contacts.
     "comfort_raw", "collision_types", "at_fault_collision",
+    # Decision layer / shield: steps whose action was the fail-safe (None: the policy does not
+    # report it); whether the start state permits a comfortable run (comfort_feasible below).
+    "failsafe_steps", "comfort_feasible",
 )
 # Measured fields: wall-clock timings, which differ from run to run. The evaluation keeps them
 # apart from the episode list so that list is byte-identical for any number of workers.
@@ -100,6 +104,40 @@ def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
             "max": float(a.max())}
 
 
+def comfort_feasible(ego0: np.ndarray, targets0: np.ndarray, ahead_at_merge: int | None,
+                     comfort_accel: float, speed_limit: float) -> bool:
+    """Whether the start state permits a comfortable run into the gap the episode took, by
+    merge_window's minimum-time bound (docs/comfort.md): the pointwise-fastest profile within
+    nuPlan's a_lon bounds and v_cap at ``comfort_accel`` exists from the start, and keeps a
+    non-negative bumper gap to the first start-time target on road gamma left behind the ego
+    (constant speed, as the bound's). paper-2's merge between fails it (-3.4 m): exempt."""
+    from merge_env.failsafe import ego_on_route
+    from merge_env.scoring import COMFORT_BOUNDS
+    from merge_eval.merge_window import earliest_profile
+
+    s0 = float(ego_on_route(ego0)[0])
+    if s0 > 0.0:
+        return True  # already in the turn: nothing to bound
+    try:
+        prof = earliest_profile(s0, float(math.hypot(ego0[0], ego0[1])), comfort_accel,
+                                COMFORT_BOUNDS["max_lon_accel"], -COMFORT_BOUNDS["min_lon_accel"],
+                                speed_limit, ds=0.05)
+    except ValueError:
+        return False
+    if ahead_at_merge is None:
+        return True
+    lane = [t for t in targets0 if abs(t[1] - geo.GAMMA_Y) < 2.5 and t[0] < geo.C2[0]]
+    lane.sort(key=lambda t: -t[0])
+    if ahead_at_merge >= len(lane):
+        return True  # no start-time target behind the ego at the merge
+    back = lane[ahead_at_merge]
+    on_gamma = prof.s >= geo.ARC_LENGTH
+    x_ego = geo.C2[0] + (prof.s[on_gamma] - geo.ARC_LENGTH)
+    speed = float(back[T_VMEAN])
+    gap = x_ego - (back[0] + speed * prof.t[on_gamma]) - 5.0  # two 2.5 m half-lengths
+    return bool(np.min(gap) >= 0.0)
+
+
 def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
                 frames: bool = False, step_times: bool = False
                 ) -> tuple[dict[str, Any], Trace | None]:
@@ -120,6 +158,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     t_env = time.perf_counter()
     obs, info = env.reset(seed=seed)
     env_time = time.perf_counter() - t_env
+    ego0, targets0 = np.array(base.ego_state), np.array(base.target_states)
+    failsafe_steps: int | None = None
     t_met = time.perf_counter()
     rec = _Recorder()
     rec.add(info, base.ego_state, base.target_states)
@@ -139,6 +179,9 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         action, _ = policy.predict(obs, state=None, episode_start=episode_start,
                                    deterministic=True)
         compute.append(time.perf_counter() - t0)
+        used = getattr(getattr(policy, "last_solve", None), "failsafe", None)
+        if used is not None:
+            failsafe_steps = (failsafe_steps or 0) + int(bool(used))
         episode_start = np.zeros(1, dtype=bool)
         action = np.asarray(action, dtype=np.float32).reshape(-1)
         if tr is not None:
@@ -213,7 +256,11 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "comfort_violation_s": float(comfort_steps * dt),
         "steps": int(steps),
         "return": float(reward_sum),
-        **{k: scores[k] for k in EPISODE_FIELDS[EPISODE_FIELDS.index("score"):]},
+        **{k: scores[k] for k in EPISODE_FIELDS[EPISODE_FIELDS.index("score"):
+                                                 EPISODE_FIELDS.index("failsafe_steps")]},
+        "failsafe_steps": failsafe_steps,
+        "comfort_feasible": comfort_feasible(ego0, targets0, ahead_at_merge, comfort,
+                                             base.config.speed_limit),
         "solve_time_ms": _percentiles_ms(compute),
         "policy_time_s": policy_time,
         "env_step_time_s": float(env_time),

@@ -19,7 +19,7 @@ import numpy as np
 
 from merge_agents.base import Policy
 from merge_agents.mpc.config import MPCConfig, load_mpc_config
-from merge_agents.mpc.decision import Decision, DecisionConfig, GapDecision
+from merge_agents.mpc.decision import DecisionConfig, GapDecision
 from merge_agents.mpc.objective import COST_TERM_NAMES, CostTerms, objective
 from merge_agents.mpc.params import CostParams
 from merge_agents.mpc.problem import MPCProblem
@@ -351,7 +351,7 @@ class MPCPolicy(Policy):
             ids = np.arange(len(tset), dtype=np.int64)
             covs = None
         targets = [{"x": float(m[0]), "y": float(m[1]), "vx": float(m[2]), "vy": float(m[3]),
-                    "heading": float(h)} for m, h in zip(tset.means, tset.headings)]
+                    "heading": float(h)} for m, h in zip(tset.means, tset.headings, strict=True)]
         s0 = float(ego_on_route(x0)[0])
         speed = float(math.hypot(x0[0], x0[1]))
         decision = slot.decision.update(s0, speed, ids, tset.means, tset.covs, tset.headings,
