@@ -136,6 +136,45 @@ def replay_solvers(records: list, config: MPCConfig, solvers: list[str],
     return {"problems": len(problems), "solvers": out}
 
 
+def verifier_call_times(policy, calls: int = 2000) -> dict:
+    """Per-call time [ms] of ``FailSafeVerifier.check_action`` and ``verify`` on paper-2's
+    start state with both targets (median and p99 of ``calls`` calls each)."""
+    from merge_env.failsafe import TargetSet
+
+    ego = np.array([9.3, 0.01, 0.0, 0.3, -15.5, 0.5 * math.pi])
+    targets = TargetSet.from_arrays(np.array([[-43.0, 7.0, 15.0, 0.0], [-78.0, 7.0, 15.0, 0.0]]),
+                                    np.repeat(np.diag([0.1, 0.1, 0.5, 0.1])[None], 2, axis=0))
+    ver = policy.verifier
+    out = {}
+    for name, call in (("check_action", lambda: ver.check_action(ego, None, np.zeros(2),
+                                                                 targets)),
+                       ("verify", lambda: ver.verify(ego, None, targets))):
+        call()
+        t = np.empty(calls)
+        for i in range(calls):
+            t0 = time.perf_counter()
+            call()
+            t[i] = time.perf_counter() - t0
+        out[f"{name}_median_ms"] = float(np.median(t) * 1e3)
+        out[f"{name}_p99_ms"] = float(np.percentile(t, 99) * 1e3)
+    return out
+
+
+def rule_step_times() -> dict:
+    """The rule policy's per-step time on paper-2 (seed 0): the machine's speed in the same
+    run, for comparing benchmarks across machines and loads."""
+    import gymnasium as gym
+
+    from merge_agents.rule import RulePolicy
+    from merge_eval.episode import run_episode
+
+    env = gym.make(RIGHT_TURN_V0, scenario="paper-2")
+    record, _ = run_episode(env, RulePolicy(None), seed=SEED, step_times=True)
+    env.close()
+    ms = np.asarray(record["step_times_s"]) * 1e3
+    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99))}
+
+
 def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = None,
                       setup: bool = True) -> dict:
     """Closed-loop solves over paper-1 and paper-2 (seed 0) with the configured solver:
@@ -170,12 +209,14 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
     names = list(dict.fromkeys(solvers or [cfg.solver, "bfgs"]))
     policy.solve_log = []
     outcomes = {}
+    step_s: list[float] = []
     t0 = time.perf_counter()
     for name in SCENARIOS:
         env = gym.make(RIGHT_TURN_V0, scenario=name)
-        record, _ = run_episode(env, policy, seed=SEED)
+        record, _ = run_episode(env, policy, seed=SEED, step_times=True)
+        step_s += record["step_times_s"]
         outcomes[name] = {k: record[k] for k in ("success", "collision", "min_eta",
-                                                 "targets_ahead_at_merge")}
+                                                 "targets_ahead_at_merge", "failsafe_steps")}
         env.close()
     wall = time.perf_counter() - t0
     log = policy.solve_log
@@ -186,9 +227,20 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
     base = replay["solvers"][names[0]]["median_ms"]
     ratios = {f"{n}_over_{names[0]}": replay["solvers"][n]["median_ms"] / base
               for n in names[1:]}
+    steps_ms = np.asarray(step_s) * 1e3
+    verifier_ms = np.asarray([r.verifier_time_s for r in log]) * 1e3
     return {
         "solver": cfg.solver,
         **closed,
+        # The whole policy step (tracker, decision, solve, verifier): what issue 20 bounds.
+        "step_median_ms": float(np.median(steps_ms)),
+        "step_p99_ms": float(np.percentile(steps_ms, 99)),
+        "step_max_ms": float(steps_ms.max()),
+        "decision_layer": bool(cfg.decision),
+        "verifier_step_median_ms": float(np.median(verifier_ms)),
+        "verifier_step_p99_ms": float(np.percentile(verifier_ms, 99)),
+        "verifier_call": verifier_call_times(policy),
+        "rule_step": rule_step_times(),
         **figures,
         "fallbacks": int(sum(r.fallback for r in log)),
         "closed_loop_wall_s": wall,
