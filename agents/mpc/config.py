@@ -133,6 +133,7 @@ class MPCConfig:
     decision: bool = True
     tracker: bool = True  # targets from the shared Kalman tracker (merge_env/perception.py)
     failsafe_rss_mode: str = "off"  # the verifier's RSS check on *clear* (RSS_MODES)
+    failsafe_k_sigma: float = 3.0  # the verifier's occupancy: mean +- k sigma (SPEC's 3 sigma)
     decision_k_sigma: float = 1.0  # occupancy in the gap ranking: mean +- k sigma
     decision_min_follower_gap: float = 0.0  # [m] bumper gap a gap must keep to its follower
     decision_keep_margin: float = 1.0  # [m] hysteresis: keep the gap while slack >= -this
@@ -207,6 +208,7 @@ class MPCConfig:
         for name in ("decision", "tracker"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        _check("failsafe_k_sigma", self.failsafe_k_sigma, 0.0, 10.0)
         _check("decision_k_sigma", self.decision_k_sigma, 0.0, 10.0)
         _check("decision_min_follower_gap", self.decision_min_follower_gap, -10.0, 100.0)
         _check("decision_keep_margin", self.decision_keep_margin, 0.0, 50.0)

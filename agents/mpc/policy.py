@@ -122,7 +122,8 @@ class MPCPolicy(Policy):
         # Cost records per (mu_hat, directional, comfort box on) of the decision layer.
         self._mode_records: dict[tuple[float, bool, bool], np.ndarray] = {}
         self.verifier = FailSafeVerifier(
-            veh, FailSafeConfig(rss_mode=cfg.failsafe_rss_mode), sigma_x2=cfg.sigma_x2,
+            veh, FailSafeConfig(rss_mode=cfg.failsafe_rss_mode,
+                                k_sigma=cfg.failsafe_k_sigma), sigma_x2=cfg.sigma_x2,
             sigma_y2=cfg.sigma_y2, speed_limit=rm.speed_limit, dt=rm.dt)
         self.decision_config = DecisionConfig(
             k_sigma=cfg.decision_k_sigma, min_follower_gap=cfg.decision_min_follower_gap,
@@ -385,9 +386,10 @@ class MPCPolicy(Policy):
                 ok = v.clear_safe
             else:
                 # Passing the commitment point (stop infeasible after the step) needs a
-                # verified *clear* and a reachable chosen gap.
-                ok = v.stop_safe or (v.clear_safe and (decision.gap is None
-                                                       or decision.gap.reachable))
+                # verified *clear* and the chosen gap to be the one in front of the ego now
+                # (index 0: every target it yields to has passed) and reachable.
+                ok = v.stop_safe or (v.clear_safe and (decision.gap is None or (
+                    decision.gap.index == 0 and decision.gap.reachable)))
             if ok:
                 slot.committed = slot.committed or not v.stop_safe
             else:

@@ -137,6 +137,8 @@ tracker: true               # targets from the shared Kalman tracker (merge_env/
                             # whose covariance widens the safe region and the occupancy
 failsafe_rss_mode: "off"    # the verifier's RSS check on clear: in_lane's 47 m behind a 6 m/s
                             # ego rules out paper-2's 35 m gap (docs/failsafe.md)
+failsafe_k_sigma: 3.0       # the verifier's occupancy: mean +- 3 sigma of eqs 19-21 plus the
+                            # track covariance (docs/failsafe.md says what it covers)
 decision_k_sigma: 1.0       # gap ranking: target at mean + 1 sigma (the verifier keeps 3 sigma)
 decision_min_follower_gap: 0.0    # [m] bumper gap to the gap's follower in the ranking
 decision_keep_margin: 1.0   # [m] hysteresis: keep the chosen gap while slack >= -1 m
