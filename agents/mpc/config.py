@@ -131,6 +131,7 @@ class MPCConfig:
     # explicit gap choice, commitment and the fail-safe verifier around the NMPC. False: the
     # paper's plain NMPC (configs/mpc/paper-exact.yaml).
     decision: bool = True
+    stop_line_obstacle: bool = True  # while yielding: the stop line as a virtual obstacle
     tracker: bool = True  # targets from the shared Kalman tracker (merge_env/perception.py)
     failsafe_rss_mode: str = "off"  # the verifier's RSS check on *clear* (RSS_MODES)
     failsafe_k_sigma: float = 3.0  # the verifier's occupancy: mean +- k sigma (SPEC's 3 sigma)
@@ -205,7 +206,7 @@ class MPCConfig:
         if self.failsafe_rss_mode not in RSS_MODES:
             raise ValueError(f"failsafe_rss_mode must be one of {list(RSS_MODES)}, got "
                              f"{self.failsafe_rss_mode!r}")
-        for name in ("decision", "tracker"):
+        for name in ("decision", "tracker", "stop_line_obstacle"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         _check("failsafe_k_sigma", self.failsafe_k_sigma, 0.0, 10.0)

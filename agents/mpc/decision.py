@@ -89,11 +89,14 @@ class GapRank:
     reachable: bool
     comfortable: bool
     entry_time_s: float  # [s] the ego's entry into the conflict zone in the test
+    leader_clear: bool = True  # the leader's rear (mean - k sigma) has passed the ego's
+    # footprint at the stop line: nothing left to yield to before entering this gap
 
     def as_dict(self) -> dict:
         return {"index": self.index, "leader": self.leader, "follower": self.follower,
                 "slack_m": self.slack_m, "reachable": self.reachable,
-                "comfortable": self.comfortable, "entry_time_s": self.entry_time_s}
+                "comfortable": self.comfortable, "entry_time_s": self.entry_time_s,
+                "leader_clear": self.leader_clear}
 
 
 @dataclass
@@ -249,14 +252,21 @@ class GapDecision:
             cslack, _ = self._test(s0, v0, leader, follower, cfg.comfort_lon_accel,
                                    cfg.comfort_lon_decel)
             reach = slack >= 0.0
-            if follower is None and committed and leader is not None:
+            clear = leader is None or self.leader_passed(leader)
+            if follower is None and committed and not clear:
                 reach = False  # it cannot wait any more: only gaps it reaches now
             ranks.append(GapRank(index=g, leader=None if leader is None else leader[0],
                                  follower=None if follower is None else follower[0],
                                  slack_m=slack, reachable=reach,
                                  comfortable=bool(reach and cslack >= 0.0),
-                                 entry_time_s=t_in))
+                                 entry_time_s=t_in, leader_clear=bool(clear)))
         return ranks
+
+    def leader_passed(self, leader: tuple) -> bool:
+        """The leader's rear (mean - k sigma) is past the ego's footprint at the stop line."""
+        _, x, _, var0, _ = leader
+        rear = x - self.target_l - self.config.k_sigma * math.sqrt(max(var0, 0.0))
+        return rear >= self.x_line_front + self.config.leader_gap
 
     # ------------------------------------------------------------------ choice
 

@@ -29,7 +29,13 @@ from merge_env import (
     interrupt,
 )
 from merge_env.dynamics import P_MU, VehicleParams
-from merge_env.failsafe import FailSafeConfig, FailSafeVerifier, TargetSet, ego_on_route
+from merge_env.failsafe import (
+    FailSafeConfig,
+    FailSafeVerifier,
+    TargetSet,
+    ego_on_route,
+    route_point,
+)
 from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.perception import TargetTracker, TrackerConfig
 from merge_env.road_map import RoadMap
@@ -65,6 +71,7 @@ class LastSolve:
     gap_follower: int | None = None  # track id of the target to stay ahead of (None: none)
     gap_ranking: list[dict] | None = None  # every gap: GapRank.as_dict()
     committed: bool = False  # past the last point from which *stop* is feasible
+    holding: bool = False  # the stop line is a virtual obstacle (yielding, not committed)
     failsafe: bool = False  # the applied action is the verifier's fail-safe, not the plan's
     failsafe_reason: str | None = None
     verifier_time_s: float = 0.0  # [s] check_action / verify of this step
@@ -131,6 +138,13 @@ class MPCPolicy(Policy):
             delayed_entry_speed=cfg.decision_delayed_entry_speed)
         self._stop_line = self.verifier.stop_line(np.array([9.3, 0.0, 0.0, 0.0, -15.5,
                                                             0.5 * math.pi]))
+        # The virtual obstacle that holds a yielding ego before the stop line: a standing car
+        # on road zeta's axis whose safe region's edge at rest (target + ego half-lengths)
+        # falls on the ego's centre at the stop line (docs/mpc-design.md).
+        px, py, _ = (float(v) for v in route_point(self._stop_line))
+        self._stop_obstacle = {"x": 0.0, "y": py + cfg.target_half_length
+                               + cfg.ego_half_length, "vx": 0.0, "vy": 0.0,
+                               "heading": 0.5 * math.pi}
         self.last_solve: LastSolve | None = None
         # Set to a list to collect every call's LastSolve (benchmarks, analysis).
         self.solve_log: list[LastSolve] | None = None
@@ -357,6 +371,12 @@ class MPCPolicy(Policy):
         speed = float(math.hypot(x0[0], x0[1]))
         decision = slot.decision.update(s0, speed, ids, tset.means, tset.covs, tset.headings,
                                         slot.committed)
+        hold = (cfg.stop_line_obstacle and not slot.committed and decision.gap is not None
+                and not decision.gap.leader_clear)
+        if hold:  # yielding: the stop line as a virtual obstacle (a standing car beyond it)
+            targets.append(self._stop_obstacle)
+            if covs is not None and len(covs):
+                covs = np.concatenate([covs, np.zeros((1, 4, 4))])
         directional = cfg.braking_space == "directional" and not decision.yield_all
         comfort = decision.gap is None or decision.gap.comfortable
         record = self._mode_record(dec.mu_hat, directional, comfort)
@@ -387,9 +407,9 @@ class MPCPolicy(Policy):
             else:
                 # Passing the commitment point (stop infeasible after the step) needs a
                 # verified *clear* and the chosen gap to be the one in front of the ego now
-                # (index 0: every target it yields to has passed) and reachable.
+                # (every target it yields to has passed the stop line) and reachable.
                 ok = v.stop_safe or (v.clear_safe and (decision.gap is None or (
-                    decision.gap.index == 0 and decision.gap.reachable)))
+                    decision.gap.leader_clear and decision.gap.reachable)))
             if ok:
                 slot.committed = slot.committed or not v.stop_safe
             else:
@@ -417,6 +437,7 @@ class MPCPolicy(Policy):
         ls.gap_follower = None if decision.gap is None else decision.gap.follower
         ls.gap_ranking = [r.as_dict() for r in decision.ranking]
         ls.committed = slot.committed
+        ls.holding = bool(hold)
         ls.failsafe = reason is not None
         ls.failsafe_reason = reason
         ls.verifier_time_s = verifier_time

@@ -133,6 +133,8 @@ brake_force: -7000.0     # [N] F_lf of the braking action (~6.3 m/s^2), steering
 decision: true              # explicit gap choice, commitment, and every action through the
                             # fail-safe verifier (merge_env/failsafe.py); false = the paper's
                             # plain NMPC (configs/mpc/paper-exact.yaml)
+stop_line_obstacle: true    # while yielding to a target that has not passed: the stop line as a
+                            # virtual obstacle in the barrier (a standing car beyond it)
 tracker: true               # targets from the shared Kalman tracker (merge_env/perception.py),
                             # whose covariance widens the safe region and the occupancy
 failsafe_rss_mode: "off"    # the verifier's RSS check on clear: in_lane's 47 m behind a 6 m/s
