@@ -132,6 +132,7 @@ class MPCConfig:
     # paper's plain NMPC (configs/mpc/paper-exact.yaml).
     decision: bool = True
     stop_line_obstacle: bool = True  # while yielding: the stop line as a virtual obstacle
+    hold_decel: float = 3.5  # [m/s^2] a_e of the braking space while holding (comfortable stop)
     tracker: bool = True  # targets from the shared Kalman tracker (merge_env/perception.py)
     failsafe_rss_mode: str = "off"  # the verifier's RSS check on *clear* (RSS_MODES)
     failsafe_k_sigma: float = 3.0  # the verifier's occupancy: mean +- k sigma (SPEC's 3 sigma)
@@ -209,6 +210,7 @@ class MPCConfig:
         for name in ("decision", "tracker", "stop_line_obstacle"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        _check("hold_decel", self.hold_decel, 0.0, 20.0, lo_open=True)
         _check("failsafe_k_sigma", self.failsafe_k_sigma, 0.0, 10.0)
         _check("decision_k_sigma", self.decision_k_sigma, 0.0, 10.0)
         _check("decision_min_follower_gap", self.decision_min_follower_gap, -10.0, 100.0)

@@ -127,7 +127,7 @@ class MPCPolicy(Policy):
         self._states = np.zeros((cfg.n_steps + 1, 6))
         self._solver = make_solver(cfg.solver, cfg)
         # Cost records per (mu_hat, directional, comfort box on) of the decision layer.
-        self._mode_records: dict[tuple[float, bool, bool], np.ndarray] = {}
+        self._mode_records: dict[tuple[float, bool, bool, bool], np.ndarray] = {}
         self.verifier = FailSafeVerifier(
             veh, FailSafeConfig(rss_mode=cfg.failsafe_rss_mode,
                                 k_sigma=cfg.failsafe_k_sigma), sigma_x2=cfg.sigma_x2,
@@ -193,19 +193,24 @@ class MPCPolicy(Policy):
             self._friction = (mu, p, cp)
         return self._friction[1], self._friction[2]
 
-    def _mode_record(self, mu_hat: float | None, directional: bool, comfort: bool
-                     ) -> np.ndarray:
+    def _mode_record(self, mu_hat: float | None, directional: bool, comfort: bool,
+                     hold: bool = False) -> np.ndarray:
         """The cost record of a decision: the region's reading (directional when merging
         ahead of a target, the paper's symmetric one when yielding to all) and the comfort
-        box (``comfort_w_lon_accel``) when the chosen gap is comfortably reachable."""
+        box (``comfort_w_lon_accel``) when the chosen gap is comfortably reachable; while
+        holding at the stop line, the braking space's a_e is ``hold_decel`` (a comfortable
+        stop instead of the car's hardest)."""
         mu = 1.0 if mu_hat is None or not math.isfinite(mu_hat) else \
             min(max(float(mu_hat), 0.05), 2.0)
-        key = (mu, directional, comfort)
+        key = (mu, directional, comfort, hold)
         if key not in self._mode_records:
             cfg = dataclasses.replace(
                 self.config, braking_space="directional" if directional else "symmetric",
                 w_lon_accel=self.config.comfort_w_lon_accel if comfort
                 else self.config.w_lon_accel)
+            if hold:
+                cfg = dataclasses.replace(cfg, ego_max_decel=min(
+                    self.config.hold_decel, self.config.friction_share * 2 * mu * 9.81))
             self._mode_records[key] = CostParams.build(
                 cfg, self.road_map, self.vehicle,
                 mu_hat=None if mu_hat is None or not math.isfinite(mu_hat) else mu).record()
@@ -379,7 +384,7 @@ class MPCPolicy(Policy):
                 covs = np.concatenate([covs, np.zeros((1, 4, 4))])
         directional = cfg.braking_space == "directional" and not decision.yield_all
         comfort = decision.gap is None or decision.gap.comfortable
-        record = self._mode_record(dec.mu_hat, directional, comfort)
+        record = self._mode_record(dec.mu_hat, directional, comfort, bool(hold))
         args = self._problem(x0, targets, slot.prev_delta, slot.prev_force, dec.mu_hat,
                              record, None if covs is None or not len(covs) else covs[:, :, :])
         z0 = (self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)

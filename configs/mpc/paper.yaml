@@ -135,6 +135,8 @@ decision: true              # explicit gap choice, commitment, and every action 
                             # plain NMPC (configs/mpc/paper-exact.yaml)
 stop_line_obstacle: true    # while yielding to a target that has not passed: the stop line as a
                             # virtual obstacle in the barrier (a standing car beyond it)
+hold_decel: 3.5             # [m/s^2] a_e of the braking space while holding: the region keeps
+                            # the ego a comfortable stop (nuPlan: -4.05) from the obstacle
 tracker: true               # targets from the shared Kalman tracker (merge_env/perception.py),
                             # whose covariance widens the safe region and the occupancy
 failsafe_rss_mode: "off"    # the verifier's RSS check on clear: in_lane's 47 m behind a 6 m/s
