@@ -408,7 +408,7 @@ class MPCPolicy(Policy):
             chk = self.verifier.check_action(x0, u_now, action, tset, mu)
             v = chk.verdict
             if slot.committed:
-                ok = v.clear_safe
+                ok = v.clear_safe or v.stop_safe
             else:
                 # Passing the commitment point (stop infeasible after the step) needs a
                 # verified *clear* and the chosen gap to be the one in front of the ego now
@@ -416,7 +416,7 @@ class MPCPolicy(Policy):
                 ok = v.stop_safe or (v.clear_safe and (decision.gap is None or (
                     decision.gap.leader_clear and decision.gap.reachable)))
             if ok:
-                slot.committed = slot.committed or not v.stop_safe
+                slot.committed = not v.stop_safe
             else:
                 reason = (f"first action fails the check (stop {v.stop_reason}, clear "
                           f"{v.clear_reason})")
@@ -454,13 +454,23 @@ class MPCPolicy(Policy):
                          mu: float, slot: _Slot) -> np.ndarray:
         """The fail-safe of the last safe state: *clear* once committed, else *stop* (or,
         where stop is no longer verified from here but clear is, clear, which commits)."""
-        if slot.committed:
-            return self.verifier.clear_action(x0, tset, mu)
         v = self.verifier.verify(x0, u_now, tset, mu)
-        if not v.stop_safe and v.clear_safe:
-            slot.committed = True
-            return v.clear_action
-        return v.stop_action
+        if slot.committed:
+            if v.clear_safe:
+                return v.clear_action
+            if v.stop_safe:  # a target sensed late: stopping is verified again
+                slot.committed = False
+                return v.stop_action
+        elif v.stop_safe or not v.clear_safe:
+            if v.stop_safe or v.stop_clearance_m >= v.clear_clearance_m:
+                return v.stop_action
+        if not v.clear_safe and not v.stop_safe:
+            # Neither is verified (a target beyond the sensing range before the commitment,
+            # now sensed): the manoeuvre that keeps the larger clearance.
+            return v.stop_action if v.stop_clearance_m >= v.clear_clearance_m \
+                else v.clear_action
+        slot.committed = True
+        return v.clear_action
 
     def _initial_guess(self) -> np.ndarray:
         """First solve of an episode: coast (F_lf = 0) with straight wheels."""
