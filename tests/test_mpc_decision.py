@@ -186,8 +186,32 @@ def test_decision_fields_in_the_solve_log_and_the_record():
     log = pol.solve_log
     assert all(r.gap_ranking is not None and r.gap is not None for r in log[1:])
     assert record["failsafe_steps"] == sum(r.failsafe for r in log)
-    assert record["comfort_feasible"] in (True, False)
-    assert not record["collision"]
+    assert record["comfort_feasible"] is True  # yields to both: a comfortable run exists
+    assert not record["collision"] and record["targets_ahead_at_merge"] == 2
+    # Yielding to every target: held at the stop line, the paper's symmetric region, so
+    # eta > 1 throughout (SPEC §9, the paper's Fig. 7b).
+    assert any(r.holding for r in log) and record["min_eta"] > 1.0
+    assert log[-1].committed
+
+
+def test_late_sensed_target_after_commitment_stops_if_stop_is_verified():
+    # A target close to the crossing that *clear* would meet, seen from far enough back to stop.
+    sc = load_scenario("paper-1")
+    sc = dataclasses.replace(sc, targets=(dataclasses.replace(sc.targets[0], x=-25.0),))
+    env, base, pol = _env_and_policy(sc)
+    obs, info = env.reset(seed=0)
+    pol.predict(obs, episode_start=np.ones(1, dtype=bool))
+    slot = pol._slots[0]  # noqa: SLF001 - the episode's memory, set as after a commitment
+    slot.committed = True
+    # The fail-safe of a committed ego whose clear fails (the target's occupancy) while stop is
+    # verified must be the stop, and it un-commits.
+    ego = base.ego_state
+    tset = TargetSet.from_observation(obs)
+    v = pol.verifier.verify(ego, np.asarray(info["input"]), tset, 1.0)
+    assert v.stop_safe and not v.clear_safe
+    action = pol._failsafe_action(ego, np.asarray(info["input"]), tset, 1.0, slot)  # noqa: SLF001
+    np.testing.assert_allclose(action, v.stop_action)
+    assert not slot.committed
 
 
 def test_paper_exact_selectable():
