@@ -108,7 +108,7 @@ def prepare_policy(policy: Any, seed: int) -> None:
 
 def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Rates with Wilson intervals and means with t intervals over the episode records."""
-    return {
+    out = {
         "episodes": len(episodes),
         "rates": {f: rate_summary([e[f] for e in episodes]) for f in RATE_FIELDS}
         | {"input_bound_violation": rate_summary(
@@ -117,6 +117,21 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         | {f"{f}.{k}": mean_summary([e[f][k] for e in episodes])
            for f, keys in NESTED_MEAN_FIELDS.items() for k in keys},
     }
+    # SPEC §9's figures: comfort among the episodes whose start permits it, and how often
+    # the fail-safe ran (policies that report it).
+    feasible = [e for e in episodes if e.get("comfort_feasible")]
+    if any("comfort_feasible" in e for e in episodes):
+        out["rates"]["comfort_feasible"] = rate_summary(
+            [bool(e.get("comfort_feasible")) for e in episodes])
+        if feasible:
+            out["rates"]["comfortable_if_feasible"] = rate_summary(
+                [bool(e["comfortable"]) for e in feasible])
+    steps = [e.get("failsafe_steps") for e in episodes]
+    if steps and all(v is not None for v in steps):
+        out["failsafe"] = {"steps": int(sum(steps)),
+                           "episodes": int(sum(v > 0 for v in steps)),
+                           "max_per_episode": int(max(steps))}
+    return out
 
 
 def _timing(records: list[dict[str, Any]], setups: list[tuple[float, float]], wall: float,
