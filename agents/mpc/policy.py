@@ -461,14 +461,14 @@ class MPCPolicy(Policy):
             if v.stop_safe:  # a target sensed late: stopping is verified again
                 slot.committed = False
                 return v.stop_action
-        elif v.stop_safe or not v.clear_safe:
-            if v.stop_safe or v.stop_clearance_m >= v.clear_clearance_m:
-                return v.stop_action
+        elif v.stop_safe:
+            return v.stop_action
         if not v.clear_safe and not v.stop_safe:
             # Neither is verified (a target beyond the sensing range before the commitment,
-            # now sensed): the manoeuvre that keeps the larger clearance.
-            return v.stop_action if v.stop_clearance_m >= v.clear_clearance_m \
-                else v.clear_action
+            # now sensed): stop if it only misses the stop line (its footprint stays clear of
+            # every occupancy and lane band), else clear out of the conflict zone.
+            stop_ok = v.stop_reason == "stop line" and v.stop_clearance_m > 0.0
+            return v.stop_action if stop_ok else v.clear_action
         slot.committed = True
         return v.clear_action
 
