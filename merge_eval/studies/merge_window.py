@@ -38,61 +38,14 @@ import numpy as np
 from merge_env import geometry as geo
 from merge_env.config import Scenario, load_scenario
 from merge_env.scoring import COMFORT_BOUNDS
-from merge_env.speed_profile import profile_passes, speed_caps
+from merge_env.speed_profile import (  # noqa: F401 (SpeedProfile: re-exported)
+    DEFAULT_DS,
+    SpeedProfile,
+    earliest_profile,
+    fastest_profile,
+    speed_caps,
+)
 from merge_env.validation import finite, integer
-
-DEFAULT_DS = 0.01  # [m] profile resolution: the C2 arrival time moves by < 1 ms at half of it
-EXTRA_ROAD_M = 120.0  # [m] of road gamma after C2 the profile covers
-
-
-@dataclass(frozen=True)
-class SpeedProfile:
-    """Route coordinate s [m] (0 at C1), speed v [m/s] and arrival time t [s] per sample."""
-
-    s: np.ndarray
-    v: np.ndarray
-    t: np.ndarray
-
-    def at(self, s: float) -> tuple[float, float]:
-        """(t, v) where the profile reaches ``s``."""
-        return float(np.interp(s, self.s, self.t)), float(np.interp(s, self.s, self.v))
-
-
-def _fastest_profile(cap: np.ndarray, h: np.ndarray, v0: float, accel_max: float,
-                     decel_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Speed and arrival time per sample of the forward-backward profile under the caps, with
-    sample spacing ``h`` [m]; ValueError (naming v0) if it cannot start at ``v0``."""
-    v = profile_passes(cap, h, v0, accel_max, decel_max)
-    if v[0] < v0 - 1e-9:
-        raise ValueError(f"v0: braking at decel_max = {decel_max} m/s^2 from {v0} m/s cannot "
-                         f"reach the turn's cap; v0 must be at most {v[0]:.3f} m/s")
-    mean = 0.5 * (v[1:] + v[:-1])
-    if np.any(mean <= 0.0):
-        raise ValueError("v0: the profile stops (v = 0) and never arrives; v0 must be > 0")
-    return v, np.concatenate([[0.0], np.cumsum(h / mean)])
-
-
-def earliest_profile(s0: float, v0: float, comfort_accel: float, accel_max: float,
-                     decel_max: float, speed_limit: float, s_end: float | None = None,
-                     ds: float = DEFAULT_DS) -> SpeedProfile:
-    """The pointwise-fastest speed profile along the centre line from (s0, v0) (module doc).
-
-    Raises ValueError naming the argument if one is out of range, or if braking at
-    ``decel_max`` from ``v0`` cannot reach the turn's speed cap in time (no such profile)."""
-    finite("s0", s0, -1000.0, 0.0)
-    finite("v0", v0, 0.0, 40.0)
-    finite("comfort_accel", comfort_accel, 0.0, 20.0, lo_open=True)
-    finite("accel_max", accel_max, 0.0, 20.0, lo_open=True)
-    finite("decel_max", decel_max, 0.0, 20.0, lo_open=True)
-    finite("speed_limit", speed_limit, 0.0, 40.0, lo_open=True)
-    finite("ds", ds, 1e-4, 1.0)
-    end = geo.ARC_LENGTH + EXTRA_ROAD_M if s_end is None else s_end
-    finite("s_end", end, geo.ARC_LENGTH, 10000.0)
-    s = np.arange(s0, end + 0.5 * ds, ds)
-    kappa = np.array([abs(geo.curvature_at_s(float(x))) for x in s])
-    v, t = _fastest_profile(speed_caps(kappa, comfort_accel, speed_limit), np.diff(s), v0,
-                            accel_max, decel_max)
-    return SpeedProfile(s=s, v=v, t=t)
 
 
 @dataclass(frozen=True)
@@ -228,7 +181,7 @@ def racing_line(scenario: Scenario, follower: int, max_offset: float, comfort_ac
     def evaluate(c: np.ndarray):
         offsets = np.concatenate([[0.0], c, [0.0, 0.0]])
         x, y, kappa, el = _offset_path(offsets, knots, s, ref, max_offset)
-        v, t = _fastest_profile(speed_caps(kappa, comfort_accel, speed_limit), np.diff(el), v0,
+        v, t = fastest_profile(speed_caps(kappa, comfort_accel, speed_limit), np.diff(el), v0,
                                 accel_max, decel_max)
         on = x >= geo.C2[0]
         gap_f = float(np.min(x[on] - (back.x + back.speed * t[on]) - reach))
