@@ -6,8 +6,12 @@ that the test modules need not import this file.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import math
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -90,3 +94,92 @@ def make_env() -> Callable[..., gym.Env]:
 @pytest.fixture(params=merge_env.ENV_IDS)
 def env_id(request: pytest.FixtureRequest) -> str:
     return request.param
+
+
+# --------------------------------------------------------------------------- numba's cache
+#
+# merge_env/numba_cache.py empties the on-disk cache whenever a source file changes, so after an
+# edit or a merge the suite starts cold. Each pytest-xdist worker would then compile the same
+# kernels on its own (measured with an empty NUMBA_CACHE_DIR, one process: env 19 s, fail-safe
+# verifier 21 s, MPC 20 s, PDM 30 s of CPU), and both workers' first tests would wait for it.
+# Instead the workers split the compilation: each takes the pieces in its own order, one lock
+# per piece, so one worker compiles a piece and writes the cache while the other compiles
+# another; whoever comes second to a piece loads it from the cache. With a warm cache this only
+# loads what the tests would load at their first call anyway.
+
+_WARM_UP_MIN_FILES = 10  # a single file's run does not pay for every piece
+
+
+def _warm_env() -> None:
+    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+
+    for env_id in (RIGHT_TURN_V0, RIGHT_TURN_V1):
+        env = gym.make(env_id, scenario="random")
+        env.reset(seed=0)
+        for _ in range(3):
+            env.step(np.zeros(2, dtype=np.float32))
+        env.close()
+
+
+def _warm_failsafe() -> None:
+    from merge_env.dynamics import v1_vehicle
+    from merge_env.failsafe import FailSafeVerifier, TargetSet
+
+    ego, applied = np.array([6.0, 0.0, 0.0, 0.0, -10.0, 0.5 * math.pi]), np.zeros(2)
+    targets = TargetSet.from_arrays([[-31.0, 7.0, 15.0, 0.0]])
+    for vehicle in (VehicleParams(), v1_vehicle()):
+        ver = FailSafeVerifier(vehicle)
+        ver.verify(ego, applied, targets)
+        ver.trace(ego, applied, targets)
+        ver.check_action(ego, applied, np.zeros(2), targets)
+        ver.stop_action(ego)
+        ver.clear_action(ego, targets)
+
+
+def _warm_mpc() -> None:
+    from merge_agents.mpc import MPCPolicy, load_mpc_config
+
+    MPCPolicy(None, load_mpc_config())  # its constructor compiles every MPC kernel
+
+
+def _warm_pdm() -> None:
+    from merge_agents.pdm import PDMPolicy
+    from merge_env.dynamics import v1_vehicle
+    from merge_env.road_map import RoadMap
+
+    PDMPolicy(RoadMap(), vehicle=v1_vehicle())  # its constructor plans once
+
+
+_WARM_UPS: dict[str, Callable[[], None]] = {
+    "env": _warm_env, "mpc": _warm_mpc, "failsafe": _warm_failsafe, "pdm": _warm_pdm}
+
+
+@contextlib.contextmanager
+def _lock(path: Path) -> Iterator[None]:
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _numba_kernels_compiled_once(request: pytest.FixtureRequest,
+                                 tmp_path_factory: pytest.TempPathFactory) -> None:
+    if len({item.path for item in request.session.items}) < _WARM_UP_MIN_FILES:
+        return
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    # the run's temporary root, shared by its workers (each has its own basetemp below it)
+    locks = tmp_path_factory.getbasetemp()
+    locks = locks.parent if worker else locks
+    names = list(_WARM_UPS)
+    index = int(worker.removeprefix("gw")) if worker else 0
+    start = (index * len(names) // max(count, 1)) % len(names)
+    for name in names[start:] + names[:start]:
+        with _lock(locks / f"numba-warm-up-{name}.lock"):
+            try:
+                _WARM_UPS[name]()
+            except Exception:  # noqa: BLE001  (the tests that use the piece report the error)
+                pass
