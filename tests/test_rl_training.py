@@ -39,10 +39,12 @@ def _params(model) -> dict[str, np.ndarray]:
 def test_smoke_training_under_vec_check_nan(algo: str, tmp_path: Path) -> None:
     from stable_baselines3.common.vec_env import VecCheckNan, VecNormalize
 
-    cfg = tiny_config(algo, n_timesteps=2048, eval={"freq": 1024, "episodes": 1})
+    # Two evaluations and a checkpoint (with SAC's replay buffer, past learning_starts) in
+    # 1024 steps: half the steps of the shipped tiny config, the same files and wrappers.
+    cfg = tiny_config(algo, n_timesteps=1024, eval={"freq": 512, "episodes": 1})
     assert cfg.check_nan
     summary = train(cfg, tmp_path / "run", quiet=True)
-    assert summary["num_timesteps"] >= 2048 and summary["complete"]
+    assert summary["num_timesteps"] >= 1024 and summary["complete"]
     assert summary["steps_per_s"] > 0
     run = tmp_path / "run"
     for name in ("config.yaml", "command-0.json", "eval.csv", "train.log", "summary.json",
@@ -51,7 +53,7 @@ def test_smoke_training_under_vec_check_nan(algo: str, tmp_path: Path) -> None:
     assert "steps_per_s" in (run / "train.log").read_text()
     rows = (run / "eval.csv").read_text().splitlines()
     assert rows[0].startswith("step,wall_s,success_rate,collision_rate")
-    assert len(rows) >= 3  # header + evaluations at 1024 and 2048
+    assert len(rows) >= 3  # header + evaluations at 512 and 1024
     progress = (run / "logs" / "session_0" / "progress.csv").read_text()
     assert "eval/success_rate" in progress and "eval/min_eta" in progress
     assert list((run / "logs" / "session_0").glob("events.out.tfevents.*"))
