@@ -90,9 +90,12 @@ def test_env_observation_gives_the_same_action_as_a_copy(policy: MPCPolicy) -> N
 
 def test_mpc_package_never_imports_the_simulator() -> None:
     """Only the pure modules (dynamics, geometry, safety, traffic prediction, observation
-    decoding, road map, config and its files, validators, Ctrl-C checks) may be used: never
-    merge_env.env or its internals."""
+    decoding, road map, config and its files, validators, Ctrl-C checks, and the shared safety
+    components of docs/model.md §9: the fail-safe verifier, occupancy, speed profiles and the
+    target tracker) may be used: never merge_env.env or its internals."""
     allowed = {"merge_env", "merge_env.dynamics", "merge_env.geometry", "merge_env.safety",
+               "merge_env.failsafe", "merge_env.occupancy", "merge_env.speed_profile",
+               "merge_env.perception",
                "merge_env.traffic", "merge_env.observation", "merge_env.road_map",
                "merge_env.config", "merge_env.numba_cache", "merge_env.validation",
                "merge_env.interrupt", "merge_env.resources"}
