@@ -78,6 +78,17 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _stop_pool(pool: Any, ours: list[Any], clean: bool) -> None:
+    """Done (``clean``): let the workers exit. Interrupted or failed: nothing more will be
+    read, so stop this pool's processes now rather than wait for their current episodes."""
+    pool.shutdown(wait=clean, cancel_futures=True)
+    if not clean:
+        for proc in ours:
+            proc.terminate()
+        for proc in ours:
+            proc.join(timeout=5.0)
+
+
 def process_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int) -> Iterator[Any]:
     """``fn(job)`` for every job, in job order, in ``workers`` processes of this backend's
     kind (``workers == 1``: here). For studies whose unit of work is not a seeded episode of
@@ -102,12 +113,7 @@ def process_map(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int) -> 
                 raise WorkerLost("a local worker process died; no result written") from None
         clean = True
     finally:
-        pool.shutdown(wait=clean, cancel_futures=True)
-        if not clean:
-            for proc in ours:
-                proc.terminate()
-            for proc in ours:
-                proc.join(timeout=5.0)
+        _stop_pool(pool, ours, clean)
 
 
 def _init_worker(task: TaskSpec) -> None:
@@ -195,12 +201,5 @@ class LocalBackend:
                     got.add(seed, rec)
             clean = True
         finally:
-            # Done: let the workers exit. Interrupted or failed: nothing more will be read, so
-            # stop them now rather than wait for their current episodes.
-            pool.shutdown(wait=clean, cancel_futures=True)
-            if not clean:
-                for proc in ours:
-                    proc.terminate()
-                for proc in ours:
-                    proc.join(timeout=5.0)
+            _stop_pool(pool, ours, clean)
         return got.result(workers)
