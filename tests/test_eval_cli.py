@@ -112,9 +112,21 @@ def test_compare_one_row_per_policy_same_seeds(tmp_path: Path, capsys) -> None:
     assert list(tmp_path.glob("overlay-*.png"))
 
 
-def test_demo_writes_table_and_figures(tmp_path: Path, capsys) -> None:
+def test_demo_writes_table_and_figures(tmp_path: Path, capsys,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:
     # The rule policy stands in for the MPC to keep the suite fast, and videos are skipped
-    # (tests/test_eval_artifacts.py covers them); `merge-env demo` itself runs the MPC.
+    # (tests/test_eval_artifacts.py covers them); `merge-env demo` itself runs the MPC. The
+    # figures are drawn but not rasterised: each PNG is a placeholder written where the figure
+    # would be saved (tests/test_eval_artifacts.py checks real images; encoding the demo's
+    # sixteen took half of this test's time).
+    from merge_eval.media import plots
+
+    def placeholder(fig, path):
+        plots.plt.close(fig)
+        Path(path).write_bytes(b"figure")
+        return Path(path)
+
+    monkeypatch.setattr(plots, "_save", placeholder)
     code = _main(["demo", "--policy", "rule", "--out", str(tmp_path), "--no-video"])
     assert code == 0
     names = {p.name for p in tmp_path.iterdir()}

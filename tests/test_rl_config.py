@@ -88,7 +88,12 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
-def test_cli_errors_are_one_line(tmp_path: Path) -> None:
+def test_cli_errors_are_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """Each bad input is one line and exit 2: the train command in this process, and train.py
+    itself once (the script is a two-line alias of ``merge-env train``)."""
+    from merge_eval.cli import main
+
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(tiny_config_dict("ppo", n_envs=-2)))
     cases = [
@@ -96,13 +101,19 @@ def test_cli_errors_are_one_line(tmp_path: Path) -> None:
         (["--config", "nope"], "config must be one of"),
         (["--config", "ppo", "--n-envs", "0"], "--n-envs must be >= 1, got 0"),
         (["--resume", str(tmp_path / "missing")], "no such run directory"),
-        ([], "one of --config NAME|YAML or --resume DIR is required"),
     ]
+    monkeypatch.chdir(tmp_path)
     for args, needle in cases:
-        out = _cli(*args, cwd=tmp_path)
-        assert out.returncode == 2, (args, out.stderr)
-        lines = out.stderr.strip().splitlines()
-        assert len(lines) == 1 and needle in lines[0], (args, out.stderr)
+        capsys.readouterr()
+        rc = main(["train", *args])
+        err = capsys.readouterr().err
+        assert rc == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], (args, err)
+    out = _cli(cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "one of --config NAME|YAML or --resume DIR is required" in lines[0]
 
 
 def test_curriculum_schedule_and_wrapper() -> None:

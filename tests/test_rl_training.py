@@ -129,7 +129,8 @@ def test_vec_check_nan_raises_on_nan_actions() -> None:
 
 
 def test_same_seed_same_result(tmp_path: Path) -> None:
-    cfg = tiny_config("ppo", n_timesteps=1024)
+    # two PPO updates (2 envs x n_steps 128 each) and an evaluation at the end
+    cfg = tiny_config("ppo", n_timesteps=512, eval={"freq": 512, "episodes": 1})
     a = train(cfg, tmp_path / "a", quiet=True)
     b = train(cfg, tmp_path / "b", quiet=True)
     assert a["last_eval"]["return_mean"] == b["last_eval"]["return_mean"]
@@ -245,14 +246,14 @@ def test_kill_9_then_resume(tmp_path: Path) -> None:
     cfg_path = tmp_path / f"{algo}.yaml"
     # no gradient steps (learning_starts beyond the run) so the test stays fast
     cfg_path.write_text(yaml.safe_dump(tiny_config_dict(
-        algo, n_timesteps=10**7, checkpoint_freq=1000, eval={"freq": 0},
+        algo, n_timesteps=10**7, checkpoint_freq=500, eval={"freq": 0},
         hyperparameters={"learning_starts": 10**6})))
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), "--config", str(cfg_path),
                              "--run-dir", str(run), "--quiet"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_for_checkpoint(run, proc, 3000)
+        _wait_for_checkpoint(run, proc, 1000)  # the second checkpoint: one to fall back on
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
     finally:
@@ -261,7 +262,7 @@ def test_kill_9_then_resume(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     ck, meta = latest_checkpoint(run)
     step = meta["num_timesteps"]
-    assert step >= 3000
+    assert step >= 1000
     summary = train(None, run, resume=True, n_timesteps=step + 1000, quiet=True)
     assert summary == json.loads((run / "summary.json").read_text())
     assert summary["session_start_step"] == step
