@@ -265,7 +265,9 @@ def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray
     return f_xf, f_yf, f_lr, f_cr  # rear: delta_r = 0
 
 
-@nb.njit(cache=True, inline="always")
+# A plain call (LLVM still inlines it): inlined at numba's IR level, the five calls in
+# integrate_actuated_into cost 10 s of compilation (typing five copies of the tyre model).
+@nb.njit(cache=True)
 def derivatives_into(x: np.ndarray, u: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """:func:`derivatives` written into ``out`` (6,): no allocation, for kernels that integrate
     many trajectories (the ``pdm`` planner's proposals)."""
