@@ -112,6 +112,28 @@ def test_compare_one_row_per_policy_same_seeds(tmp_path: Path, capsys) -> None:
     assert list(tmp_path.glob("overlay-*.png"))
 
 
+def test_compare_gives_a_shielded_row_its_intervention_share_and_cost(tmp_path: Path) -> None:
+    """Beside its unshielded row, `rule+shield` gets the share of steps the shield acted and
+    what the shield cost it (success points and score, on the same seeds)."""
+    out, md = tmp_path / "cmp.json", tmp_path / "cmp.md"
+    assert _main(["compare", "--policies", "rule,rule+shield", "--scenario", "paper-1",
+                  "--episodes", "2", "--env", "merge_env/RightTurn-v1", "--json", str(out),
+                  "--markdown", str(md)]) == 0
+    plain, shielded = json.loads(out.read_text())["results"]
+    lines = md.read_text().splitlines()
+    header = [c.strip() for c in lines[2].strip("|").split("|")]
+    rows = {r[0]: dict(zip(header, r, strict=True)) for r in
+            ([c.strip() for c in line.strip("|").split("|")] for line in lines[4:6])}
+    assert rows["rule"]["shield"] == "-" and rows["rule"]["shield cost"] == "-"
+    share = shielded["summary"]["means"]["shield_intervention_fraction"]["mean"]
+    assert rows["rule+shield"]["shield"] == f"{100 * share:.1f}%"
+    d_success = 100 * (shielded["summary"]["rates"]["success"]["rate"]
+                       - plain["summary"]["rates"]["success"]["rate"])
+    d_score = (shielded["summary"]["means"]["score"]["mean"]
+               - plain["summary"]["means"]["score"]["mean"])
+    assert rows["rule+shield"]["shield cost"] == f"{d_success:+.1f} pts, {d_score:+.3f}"
+
+
 def test_demo_writes_table_and_figures(tmp_path: Path, capsys,
                                       monkeypatch: pytest.MonkeyPatch) -> None:
     # The rule policy stands in for the MPC to keep the suite fast, and videos are skipped

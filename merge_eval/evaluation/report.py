@@ -8,7 +8,7 @@ COLUMNS = (
     "policy", "scenario", "episodes", "score", "success", "collision", "offroad", "timeout",
     "comfortable", "speeding_s", "min_ttc_s (worst)", "pet_s (worst)", "min_eta (worst)",
     "ahead_at_merge", "bound_viol", "time_to_goal_s", "max_lat_accel",
-    "compute_ms median/p95", "overhead",
+    "shield", "shield cost", "compute_ms median/p95", "overhead",
 )
 
 
@@ -51,9 +51,41 @@ def summary_row(result: dict[str, Any]) -> dict[str, str]:
         "bound_viol": _mean(means["input_bound_violations"], ".1f"),
         "time_to_goal_s": _mean(means["time_to_goal_s"], ".1f"),
         "max_lat_accel": _mean(means["max_lateral_accel_mps2"], ".2f"),
+        "shield": _share(means["shield_intervention_fraction"]),
+        "shield cost": "-",  # filled in by table_rows, which sees the unshielded row
         "compute_ms median/p95": f"{st['median']:.2f}/{st['p95']:.2f}",
         "overhead": f"{100 * t['overhead_fraction']:.0f}%",
     }
+
+
+def _share(m: dict[str, Any]) -> str:
+    """The shield's interventions as a share of steps (mean over episodes); '-' unshielded."""
+    return "-" if m["mean"] is None else f"{100 * m['mean']:.1f}%"
+
+
+def shield_cost(shielded: dict[str, Any], unshielded: dict[str, Any]) -> str:
+    """What the shield costs a policy on the same seeds: its success in percentage points and
+    its mean score, shielded minus unshielded (negative: the shield costs)."""
+    a, b = shielded["summary"], unshielded["summary"]
+    d_success = 100 * (a["rates"]["success"]["rate"] - b["rates"]["success"]["rate"])
+    d_score = a["means"]["score"]["mean"] - b["means"]["score"]["mean"]
+    return f"{d_success:+.1f} pts, {d_score:+.3f}"
+
+
+def table_rows(results: list[dict[str, Any]]) -> list[dict[str, str]]:
+    """:func:`summary_row` of each result; a ``<spec>+shield`` row whose ``<spec>`` ran in the
+    same table gets its shield cost."""
+    from merge_agents.registry import split_shield
+
+    by_spec = {r.get("policy_spec", r["policy"]): r for r in results}
+    rows = []
+    for r in results:
+        row = summary_row(r)
+        base, shielded = split_shield(r.get("policy_spec", r["policy"]))
+        if shielded and base in by_spec:
+            row["shield cost"] = shield_cost(r, by_spec[base])
+        rows.append(row)
+    return rows
 
 
 def text_table(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMNS) -> str:
@@ -71,6 +103,8 @@ def markdown_table(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMN
     note = ("\nRates: value [95 % Wilson interval]. Means: value ± half-width of the 95 % t "
             "interval. min_ttc_s, pet_s, min_eta: mean (worst episode), over the episodes where "
             "they are defined. score: nuPlan-style closed-loop score (docs/metrics.md). "
-            "compute_ms: policy time per step. overhead: wall time not spent in the policy "
-            "(docs/evaluation.md).\n")
+            "shield: share of steps where the shield replaced the action (docs/shield.md). "
+            "shield cost: success (percentage points) and score, shielded minus unshielded, "
+            "on the same seeds. compute_ms: policy time per step. overhead: wall time not "
+            "spent in the policy (docs/evaluation.md).\n")
     return "\n".join(lines) + "\n" + note

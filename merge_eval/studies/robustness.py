@@ -214,19 +214,34 @@ def _pct(rate: dict[str, Any]) -> str:
 
 
 def markdown_table(doc: dict[str, Any]) -> str:
-    """One row per (policy, condition): score, success, collision (95 % intervals)."""
+    """One row per (policy, condition): score, success, collision (95 % intervals), and for a
+    shielded policy its intervention share and what the shield costs it."""
+    from merge_agents.registry import split_shield
+
     last = doc["seed"] + doc["episodes"] - 1
     lines = [f"Robustness on {doc['env_id']}, {doc['episodes']} episodes per cell "
              f"(seeds {doc['seed']}..{last}, the same in every cell; 95 % intervals).", "",
-             "| policy | condition | score | success | collision | comfortable |",
-             "|---|---|---|---|---|---|"]
+             "| policy | condition | score | success | collision | comfortable | shield | "
+             "shield cost |",
+             "|---|---|---|---|---|---|---|---|"]
+    cells = {(c["policy_spec"], c["condition"]): c for c in doc["cells"]}
     for c in doc["cells"]:
         sc = c["score"]
         score = (f"{sc['mean']:.3f} [{sc['ci95'][0]:.3f}, {sc['ci95'][1]:.3f}]"
                  if sc["ci95"] is not None else f"{sc['mean']:.3f}")
+        share = c.get("shield_intervention_fraction") or {"mean": None}
+        shield = "-" if share["mean"] is None else f"{100 * share['mean']:.1f} %"
+        base, shielded = split_shield(c["policy_spec"])
+        cost = "-"
+        if shielded and (base, c["condition"]) in cells:
+            b = cells[(base, c["condition"])]
+            cost = (f"{100 * (c['success']['rate'] - b['success']['rate']):+.1f} pts, "
+                    f"{c['score']['mean'] - b['score']['mean']:+.3f}")
         lines.append(f"| {c['policy']} | {c['condition']} | {score} | {_pct(c['success'])} | "
-                     f"{_pct(c['collision'])} | {_pct(c['comfortable'])} |")
-    lines += ["", "Conditions:", ""]
+                     f"{_pct(c['collision'])} | {_pct(c['comfortable'])} | {shield} | {cost} |")
+    lines += ["", "shield: share of steps where the shield replaced the action. shield cost: "
+              "success (percentage points) and score, shielded minus unshielded, same cell "
+              "seeds.", "", "Conditions:", ""]
     lines += [f"- `{c['name']}`: {c['description']}" for c in doc["conditions"]]
     return "\n".join(lines) + "\n"
 

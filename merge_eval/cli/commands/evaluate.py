@@ -229,7 +229,7 @@ def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: st
 
 def _run_compare(args: argparse.Namespace) -> int:
     from merge_eval.cli.checks import policy_list
-    from merge_eval.evaluation.report import markdown_table, summary_row, text_table
+    from merge_eval.evaluation.report import markdown_table, table_rows, text_table
     from merge_eval.io import write_json_atomic, write_text_atomic
 
     policies = policy_list(args)
@@ -237,7 +237,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     with open_session(args) as backend:  # one Ray instance for every policy
         results = [_evaluate(p, args, backend) for p in policies]
         charge_startup(results[0], backend)
-    rows = [summary_row(r) for r in results]
+    rows = table_rows(results)
     out = {"env_id": args.env, "scenario": scenario, "seed": args.seed, "episodes": args.episodes,
            "policies": [r["policy"] for r in results], "results": results}
     write_json_atomic(args.json, out)
