@@ -107,6 +107,8 @@ HAND_MADE = [
 
 @pytest.mark.parametrize(("ego", "target", "expected"), HAND_MADE)
 def test_collision_exactly_when_rectangles_overlap(ego, target, expected):
+    # floats, as the env passes them: an int coordinate would compile another specialisation
+    ego, target = tuple(map(float, ego)), tuple(map(float, target))
     area = _overlap_area((*ego, EGO_L, EGO_W), (*target, T_L, T_W))
     assert (area > 0.0) == expected, "the hand-made case itself is wrong"
     assert safety.rectangles_overlap(*ego, EGO_L, EGO_W, *target, T_L, T_W) is expected
