@@ -13,8 +13,12 @@ COLUMNS = (
 
 
 def _pct(rate: dict[str, Any]) -> str:
+    """A rate in percent with its interval; one decimal when a whole percent would hide counts
+    (1 collision in 200 is 0.5 %, not "0%")."""
     lo, hi = rate["ci95"]
-    return f"{100 * rate['rate']:.0f}% [{100 * lo:.0f}-{100 * hi:.0f}]"
+    value = 100 * rate["rate"]
+    d = 0 if abs(value - round(value)) < 1e-9 else 1
+    return f"{value:.{d}f}% [{100 * lo:.{d}f}-{100 * hi:.{d}f}]"
 
 
 def _mean(m: dict[str, Any], fmt: str = ".2f") -> str:
