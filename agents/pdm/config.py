@@ -34,7 +34,9 @@ class IdmConfig:
     decel_comfort: float = 3.0  # [m/s^2] b (PDM: decel_max, also its clip)
     exponent: float = 10.0  # delta of (v / v0)^delta (PDM's hard-coded acceleration_exponent)
     brake_max: float = 7.0  # [m/s^2] the IDM's own braking is clipped here, not at b
-    jerk_max: float = 4.0  # [m/s^3] command jerk limit inside [-b, a] (nuPlan: 4.13)
+    jerk_max: float = 2.5  # [m/s^3] command jerk limit inside [-jerk_band_decel, a]
+    commit_accel: float = 2.0  # [m/s^2] the IDM's a once committed (PDM: 1.5 throughout)
+    jerk_band_decel: float = 3.8  # [m/s^2] braking beyond this passes at once (an emergency)
     curve_preview_decel: float = 2.0  # [m/s^2] v0 is previewed down to the turn's v_cap
 
     def __post_init__(self) -> None:
@@ -51,6 +53,8 @@ class IdmConfig:
         _finite("exponent", self.exponent, 1.0, 20.0)
         _finite("brake_max", self.brake_max, self.decel_comfort, 15.0)
         _finite("jerk_max", self.jerk_max, 0.0, 1000.0, lo_open=True)
+        _finite("commit_accel", self.commit_accel, 0.0, 10.0, lo_open=True)
+        _finite("jerk_band_decel", self.jerk_band_decel, 0.0, self.brake_max)
         _finite("curve_preview_decel", self.curve_preview_decel, 0.0, 10.0, lo_open=True)
 
 
@@ -63,7 +67,11 @@ class GapConfig:
     clear_x: float = 2.0  # [m] a target whose rear is beyond this x has cleared the crossing
     max_gaps: int = 3  # merge-behind proposals for at most this many conflicting targets
     lane_tolerance: float = 2.0  # [m] |y - 7| under which a target is in road gamma's lane
-    line_speed: float = 2.0  # [m/s] the uncommitted ego crosses the stop line at most this fast
+    # An ego at most this fast past the overrun zone (it stopped there) may still wait where
+    # it is, up to hold_extra beyond the zone's end (its front still short of road gamma's lane)
+    hold_speed: float = 1.0  # [m/s]
+    hold_extra: float = 0.5  # [m]
+    line_speed: float = 3.0  # [m/s] the uncommitted ego crosses the stop line at most this fast
     line_decel: float = 2.0  # [m/s^2] ... previewed at this deceleration before it
 
     def __post_init__(self) -> None:
@@ -72,6 +80,8 @@ class GapConfig:
         _finite("clear_x", self.clear_x, -5.0, 20.0)
         _integer("max_gaps", self.max_gaps, 0, 8)
         _finite("lane_tolerance", self.lane_tolerance, 0.0, 5.0, lo_open=True)
+        _finite("hold_speed", self.hold_speed, 0.0, 10.0)
+        _finite("hold_extra", self.hold_extra, 0.0, 5.0)
         _finite("line_speed", self.line_speed, 0.0, 40.0, lo_open=True)
         _finite("line_decel", self.line_decel, 0.0, 10.0, lo_open=True)
 
@@ -99,12 +109,15 @@ class EscapeConfig:
     zone at the car's drive limit may not be (docs/pdm.md)."""
 
     enabled: bool = True
-    accel_max: float = 5.0  # [m/s^2] IDM a (v1's full drive is 5.4 m/s^2)
+    # [m/s^2] IDM a of the comfortable escape, tried first (below nuPlan's 2.40 bound on a_lon)
+    comfort_accel: float = 2.0
+    accel_max: float = 5.0  # [m/s^2] IDM a of the hard escape (v1's full drive is 5.4 m/s^2)
     lateral_accel: float = 4.5  # [m/s^2] the turn's v_cap = sqrt(this / |k|) (nuPlan: 4.89)
 
     def __post_init__(self) -> None:
         _require(isinstance(self.enabled, bool), "enabled", "true or false", self.enabled)
         _finite("accel_max", self.accel_max, 0.0, 15.0, lo_open=True)
+        _finite("comfort_accel", self.comfort_accel, 0.0, self.accel_max, lo_open=True)
         _finite("lateral_accel", self.lateral_accel, 0.0, 15.0, lo_open=True)
 
 

@@ -11,6 +11,7 @@ merge_env.actions.ActionMap. It reads only the observation, the static map and i
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,9 @@ from merge_agents.pdm.config import PDMConfig, load_pdm_config
 from merge_agents.pdm.proposals import (
     ProposalSet,
     build_proposals,
+    committed,
     gap_modes,
+    rest_point,
     sensed_targets,
     speed_preview,
     target_table,
@@ -41,18 +44,21 @@ from merge_agents.pdm.simulate import (
     S_EXP,
     S_FMAX,
     S_FMIN,
+    S_JBAND,
     S_JERK,
     S_KUS,
     S_LANETOL,
     S_LDGAIN,
     S_LDMAX,
     S_LDMIN,
+    S_LINEV,
     S_MASS,
     S_METHOD,
     S_NCTRL,
     S_NSUB,
     S_OVERRUN,
     S_REAR,
+    S_REST,
     S_S0,
     S_STEERMAX,
     S_STOP,
@@ -141,9 +147,12 @@ class PDMPolicy(Policy):
         i = cfg.idm
         sp[S_S0], sp[S_T], sp[S_A], sp[S_B] = i.min_gap, i.headway, i.accel_max, i.decel_comfort
         sp[S_EXP], sp[S_BRAKE], sp[S_JERK] = i.exponent, i.brake_max, i.jerk_max
+        sp[S_JBAND] = i.jerk_band_decel
         g = cfg.gaps
         sp[S_STOP], sp[S_OVERRUN], sp[S_CLEARX], sp[S_LANETOL] = (
             g.stop_s, g.stop_overrun, g.clear_x, g.lane_tolerance)
+        sp[S_LINEV] = g.line_speed
+        sp[S_REST] = g.stop_s  # set per plan (proposals.rest_point)
         sp[S_TL], sp[S_EL] = cfg.scorer.target_half_length, veh.half_length
         t = cfg.tracker
         sp[S_LDMIN], sp[S_LDGAIN], sp[S_LDMAX] = t.lookahead_min, t.lookahead_gain, t.lookahead_max
@@ -152,10 +161,19 @@ class PDMPolicy(Policy):
         sp[S_FMIN], sp[S_FMAX] = veh.force_min, veh.force_max
         self._sp = sp
         e = cfg.escape
-        self._sp_escape = sp.copy()
-        self._sp_escape[S_A] = e.accel_max
-        self._preview_escape = speed_preview(rm.speed_limit, e.lateral_accel,
-                                             cfg.idm.curve_preview_decel, s_goal)
+        # The escapes, gentlest first: a comfortable one (a_lon within nuPlan's bound), then
+        # the hard one at the drive limit; both take the turn at lateral_accel (EscapeConfig).
+        sp_soft, sp_hard = sp.copy(), sp.copy()
+        sp_soft[S_A], sp_hard[S_A] = e.comfort_accel, e.accel_max
+        sp_soft[S_LINEV] = sp_hard[S_LINEV] = math.inf  # an escape clears: no approach cap
+        # Committed, the only way out of the conflict zone is forward: at commit_accel.
+        self._sp_commit = sp.copy()
+        self._sp_commit[S_A] = i.commit_accel
+        self._escapes = (
+            (sp_soft, speed_preview(rm.speed_limit, e.lateral_accel,
+                                    cfg.idm.curve_preview_decel, s_goal)),
+            (sp_hard, speed_preview(rm.speed_limit, e.lateral_accel,
+                                    cfg.idm.curve_preview_decel, s_goal)))
         self.last_plan: PDMPlan | None = None
         self._warm_up()
 
@@ -179,28 +197,35 @@ class PDMPolicy(Policy):
         rows = slot.forecast.targets(obs)
         table, n_conflict = target_table(rows, cfg)
         s_ego = geo.route_features(x0[3], x0[4])[4]
-        modes = gap_modes(table, n_conflict, s_ego, cfg)
+        speed = math.hypot(x0[0], x0[1])
+        modes = gap_modes(table, n_conflict, s_ego, cfg, speed)
         props = build_proposals(modes, self.road_map.speed_limit, cfg)
         forecast = forecast_constant_velocity(rows, cfg.n_control + 1, cfg.control_period)
+        go_only = committed(s_ego, speed, cfg)
+        sp = (self._sp_commit if go_only else self._sp).copy()
+        sp[S_REST] = rest_point(s_ego, cfg)
         states, scores, cmd, applied = self._simulate_and_score(
-            x0, slot.applied, slot.a_prev, props, table, forecast, self._sp, self._preview)
+            x0, slot.applied, slot.a_prev, props, table, forecast, sp, self._preview)
         escaped = False
         if scores.score.max() > 0.0:
             best = int(np.argmax(scores.score))
         elif cfg.escape.enabled:
-            # No proposal is admissible: try clearing at the drive limit (EscapeConfig).
+            # No proposal is admissible: try clearing, the comfortable escape first; the hard
+            # one is taken if it scores, or if it stays clear longer than anything else.
             esc = build_proposals([MODE_FREE], self.road_map.speed_limit, cfg, fractions=(1.0,))
-            e_states, e_scores, e_cmd, e_applied = self._simulate_and_score(
-                x0, slot.applied, slot.a_prev, esc, table, forecast, self._sp_escape,
-                self._preview_escape)
-            escaped = e_scores.score.max() > 0.0 or (
-                e_scores.first_collision.max() > scores.first_collision.max())
-            if escaped:
-                best = int(np.argmax(e_scores.score) if e_scores.score.max() > 0.0
-                           else np.argmax(e_scores.first_collision))
-                props, states, scores, cmd, applied = esc, e_states, e_scores, e_cmd, e_applied
-            else:
-                best = int(np.argmax(scores.first_collision))
+            best = int(np.argmax(scores.first_collision))
+            for sp_e, preview_e in self._escapes:
+                e_states, e_scores, e_cmd, e_applied = self._simulate_and_score(
+                    x0, slot.applied, slot.a_prev, esc, table, forecast, sp_e, preview_e)
+                if e_scores.score.max() > 0.0 or (
+                        sp_e is self._escapes[-1][0]
+                        and e_scores.first_collision.max() > scores.first_collision.max()):
+                    escaped = True
+                    best = int(np.argmax(e_scores.score) if e_scores.score.max() > 0.0
+                               else np.argmax(e_scores.first_collision))
+                    props, states, scores, cmd, applied = (esc, e_states, e_scores, e_cmd,
+                                                           e_applied)
+                    break
         else:  # nothing is admissible: the proposal that stays clear longest (yield first)
             best = int(np.argmax(scores.first_collision))
         plan = PDMPlan(mode=int(props.modes[best]), fraction=float(props.fractions[best]),

@@ -70,13 +70,30 @@ def target_table(forecast_rows: np.ndarray, cfg: PDMConfig) -> tuple[np.ndarray,
     return table[order], int(np.count_nonzero(conflict))
 
 
-def gap_modes(table: np.ndarray, n_conflict: int, s_ego: float, cfg: PDMConfig) -> list[int]:
+def committed(s_ego: float, speed: float, cfg: PDMConfig) -> bool:
+    """Whether the ego is past every point where it may still wait: its centre beyond the
+    stop line's overrun zone at more than ``hold_speed`` (it cannot stop there any more), or
+    beyond the zone's end plus ``hold_extra`` at any speed."""
+    g = cfg.gaps
+    end = g.stop_s + g.stop_overrun
+    return s_ego > end + g.hold_extra or (s_ego > end and speed > g.hold_speed)
+
+
+def rest_point(s_ego: float, cfg: PDMConfig) -> float:
+    """Where a yield stops the ego's centre: the stop line, or where the ego already is once
+    past it (it stopped, or is stopping, in the overrun zone; at most ``hold_extra`` beyond)."""
+    g = cfg.gaps
+    return min(max(g.stop_s, s_ego), g.stop_s + g.stop_overrun + g.hold_extra)
+
+
+def gap_modes(table: np.ndarray, n_conflict: int, s_ego: float, cfg: PDMConfig,
+              speed: float = math.inf) -> list[int]:
     """The gap choices worth simulating: yield, merge behind each of the first ``max_gaps``
     conflicting targets that clears within the horizon (one that does not is the yield within
-    it), and go now. Once the ego is committed (past the stop line by ``stop_overrun``) the
-    line is behind it and every choice is the same: only go."""
+    it), and go now. Once the ego is committed (:func:`committed`; ``speed`` = inf: by its
+    position alone) the line is behind it and every choice is the same: only go."""
     g = cfg.gaps
-    if s_ego > g.stop_s + g.stop_overrun:
+    if committed(s_ego, speed, cfg):
         return [MODE_FREE]
     modes = [MODE_YIELD]
     for k in range(min(n_conflict, g.max_gaps)):

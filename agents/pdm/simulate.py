@@ -41,8 +41,8 @@ MODE_FREE = -1
 # Packed scalar parameters of simulate_proposals.
 (S_SUBSTEP, S_NSUB, S_METHOD, S_NCTRL, S_DT, S_S0, S_T, S_A, S_B, S_EXP, S_BRAKE, S_STOP,
  S_OVERRUN, S_CLEARX, S_LANETOL, S_TL, S_EL, S_LDMIN, S_LDGAIN, S_LDMAX, S_WB, S_REAR, S_KUS,
- S_STEERMAX, S_MASS, S_FMIN, S_FMAX, S_JERK) = range(28)
-N_SIM_PARAMS = 28
+ S_STEERMAX, S_MASS, S_FMIN, S_FMAX, S_JERK, S_JBAND, S_LINEV, S_REST) = range(31)
+N_SIM_PARAMS = 31
 
 # Target rows: x, y, vx, vy, heading, clear time [s] (when the rear passes clear_x).
 TG_X, TG_Y, TG_VX, TG_VY, TG_H, TG_CLEAR = range(6)
@@ -90,9 +90,14 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarra
     its route coordinate that of its x on road gamma."""
     gap, v_lead, slack = math.inf, 0.0, 0.0
     holds_line = mode == MODE_YIELD or (mode >= 0 and t < targets[mode, TG_CLEAR])
-    if holds_line and s_ego <= sp[S_STOP] + sp[S_OVERRUN]:
-        gap = sp[S_STOP] - s_ego + sp[S_S0]
-        slack = sp[S_OVERRUN]
+    # The rest point: the stop line, or (an ego that stopped or is stopping past it, in the
+    # overrun zone or at its end) where the plan starts (S_REST, set per plan); the slack is
+    # what is left of the overrun zone beyond it.
+    rest = sp[S_REST]
+    end = max(sp[S_STOP] + sp[S_OVERRUN], rest)
+    if holds_line and s_ego <= end:
+        gap = rest - s_ego + sp[S_S0]
+        slack = end - rest
     for j in range(targets.shape[0]):
         x = targets[j, TG_X] + targets[j, TG_VX] * t
         y = targets[j, TG_Y] + targets[j, TG_VY] * t
@@ -278,10 +283,19 @@ def simulate_proposals(
             gap, v_lead, slack = leader(t, s_ego, modes[pi], targets, sp)
             a = idm_accel(v, v0, gap, v_lead, sp[S_S0], sp[S_T], sp[S_A], sp[S_B], sp[S_EXP],
                           sp[S_BRAKE], slack)
-            # Jerk-limited within the comfortable band; braking beyond b passes at once.
+            if s_ego < sp[S_STOP] and v > sp[S_LINEV]:
+                # The approach cap is a constraint, not a wish: where braking at b no longer
+                # reaches line_speed at the stop line (a start above the preview), brake at the
+                # kinematic deceleration that does: a target appearing at the edge of the
+                # sensing radius must still find the ego able to stop in the overrun zone.
+                need = (v * v - sp[S_LINEV] ** 2) / (2.0 * max(sp[S_STOP] - s_ego, 0.05))
+                if need > sp[S_B]:
+                    a = min(a, -min(need, sp[S_BRAKE]))
+            # Jerk-limited within the comfortable band [-jerk_band_decel, a]; braking beyond
+            # it (an emergency) passes at once.
             step = sp[S_JERK] * dt
-            a = min(a, a_prev + step) if a < -sp[S_B] else min(max(a, a_prev - step),
-                                                                 a_prev + step)
+            a = min(a, a_prev + step) if a < -sp[S_JBAND] else min(max(a, a_prev - step),
+                                                                   a_prev + step)
             a_prev = a
             cmd[0] = min(max(0.5 * sp[S_MASS] * a, sp[S_FMIN]), sp[S_FMAX])
             cmd[1] = pursuit_steer(x, s_ego, h_ref, offsets[pi], sp, route)

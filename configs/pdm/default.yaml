@@ -27,15 +27,21 @@ idm:
   headway: 1.5        # [s] PDM: headway_time
   accel_max: 1.5      # [m/s^2] PDM: accel_max
   decel_comfort: 3.0  # [m/s^2] PDM: decel_max (IDM's b, and PDM's clip of the acceleration)
+  # Ours: once committed (past the stop line's overrun zone) the only way out of the conflict
+  # zone is forward; PDM's 1.5 m/s^2 lengthens the exposure. Below nuPlan's a_lon < 2.40.
+  commit_accel: 2.0   # [m/s^2]
   exponent: 10.0      # PDM: acceleration_exponent = 10 (batch_idm_policy.py, hard-coded)
   # Ours: PDM clips the IDM at -decel_max; here the free-road term still brakes at most
   # decel_comfort, but a leader (the stop line, a target) may ask for up to brake_max, below
   # v1's friction limit (mu g = 9.8 m/s^2): a stop line is a hard constraint at this crossing.
   brake_max: 7.0      # [m/s^2]
   # Ours: the commanded acceleration changes by at most jerk_max per second while it stays in
-  # [-decel_comfort, accel_max] (PDM's LQR tracker penalises jerk instead); harder braking
-  # passes at once. nuPlan's comfort bound on |lon jerk| is 4.13 m/s^3.
-  jerk_max: 4.0       # [m/s^3]
+  # [-jerk_band_decel, accel_max] (PDM's LQR tracker penalises jerk instead); harder braking
+  # (an emergency) passes at once. nuPlan's comfort bounds: |lon jerk| < 4.13 m/s^3 through a
+  # 1.4 s Savitzky-Golay window whose edge fit reads a 4 m/s^3 ramp from rest into a 3 m/s^2
+  # plateau as 5.5 m/s^3, a 2.5 m/s^3 one as 3.7 (docs/pdm.md, "Comfort"); a_lon > -4.05.
+  jerk_max: 2.5       # [m/s^3]
+  jerk_band_decel: 3.8  # [m/s^2]
   # Ours: the IDM's desired speed is min(fraction x limit, v_cap previewed at this deceleration),
   # v_cap of eq (17) (the turn's comfortable speed, the "speed limit" of the turn's lane).
   curve_preview_decel: 2.0  # [m/s^2] (the rule baseline's preview_decel)
@@ -44,13 +50,18 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   stop_s: 0.0         # [m] the ego's centre stops at C1: its front 3 m short of road gamma's lane
   stop_overrun: 2.0   # [m] past stop_s + this the stop line is behind: committed (rule: commit_s)
   clear_x: 2.0        # [m] a target has cleared the crossing when its rear is past x = 2 m (rule)
+  # An ego that stopped (at most hold_speed) in or just past the overrun zone may still wait
+  # where it is, up to hold_extra beyond the zone (its front 0.4 m short of road gamma's lane
+  # edge at 2.5 m): committed only beyond, or when moving faster.
+  hold_speed: 0.0     # [m/s]
+  hold_extra: 0.0     # [m]
   max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
   lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
   # The approach: a 35 m sensing radius shows a 15 m/s target 2.3 s before it reaches the
   # crossing, so until it commits the ego crosses the line at most line_speed (previewed at
   # line_decel): a target appearing then is yielded to without braking beyond nuPlan's
   # -4.05 m/s^2 (docs/pdm.md, "Approach").
-  line_speed: 2.0     # [m/s]
+  line_speed: 3.0     # [m/s] (stopping from it within stop_overrun takes 2.25 m/s^2)
   line_decel: 2.0     # [m/s^2]
 
 tracker:              # ours: pure pursuit of the offset line (the rule baseline's tracker)
@@ -72,5 +83,6 @@ scorer:
 
 escape:               # ours: PDM-Closed's emergency brake turned round (docs/pdm.md)
   enabled: true       # tried only when no proposal scores above 0
+  comfort_accel: 2.2  # [m/s^2] IDM a of the comfortable escape, tried first (nuPlan: a_lon < 2.40)
   accel_max: 5.0      # [m/s^2] IDM a of the escape (v1's full drive: 5.4 m/s^2)
   lateral_accel: 4.5  # [m/s^2] its turn cap sqrt(this / |k|) (nuPlan's comfort bound: 4.89)
