@@ -85,12 +85,30 @@ class ConstantVelocityForecast:
         return sensed_targets(obs)
 
 
-def make_forecast(name: str) -> ConstantVelocityForecast:
+class LaneForecast(ConstantVelocityForecast):
+    """Targets in road gamma's lane keep their sensed speed along it and their lateral
+    position: the sensed lateral velocity is the traffic model's noise (sigma_y = 0.84 m/s
+    redrawn every 0.1 s around the lane-keeping pull, merge_env.traffic), which held for 4 s
+    would move a target 3.4 m across its lane into a waiting ego."""
+
+    def __init__(self, lane_tolerance: float) -> None:
+        self.lane_tolerance = lane_tolerance
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        rows = sensed_targets(obs)
+        in_lane = np.abs(rows[:, 1] - geo.GAMMA_Y) <= self.lane_tolerance
+        rows[in_lane, 3] = 0.0
+        return rows
+
+
+def make_forecast(name: str, lane_tolerance: float = 2.0) -> ConstantVelocityForecast:
     """The forecast of ``PDMConfig.forecast``. ``kalman`` is the hook for the shared
     constant-velocity Kalman filter (docs/model.md §9, merge_env.perception): its ``targets(obs)``
     must return the filtered rows [x, y, vx, vy, heading] like the constant-velocity one."""
     if name == "cv":
         return ConstantVelocityForecast()
+    if name == "lane":
+        return LaneForecast(lane_tolerance)
     raise NotImplementedError(
         "pdm.forecast: 'kalman' is not wired yet: it needs the shared Kalman filter of "
         "merge_env.perception (docs/model.md §9); use forecast: cv")
@@ -129,7 +147,7 @@ class PDMPolicy(Policy):
                  vehicle: VehicleParams | None = None) -> None:
         super().__init__(road_map)
         self.config = cfg = load_pdm_config(config)
-        make_forecast(cfg.forecast)  # a bad forecast fails here, not at the first step
+        make_forecast(cfg.forecast, cfg.gaps.lane_tolerance)  # a bad forecast fails here, not at the first step
         self.vehicle = veh = vehicle or VehicleParams()
         rm = self.road_map
         self._p = veh.as_array()
@@ -183,10 +201,11 @@ class PDMPolicy(Policy):
 
         obs = np.zeros(observation_size(self.road_map.n_target_slots))
         obs[_EGO] = [9.3, 0.0, 0.0, 0.3, -15.5, 0.5 * np.pi]
-        self.plan(obs, _Slot(forecast=make_forecast(self.config.forecast)))
+        self.plan(obs, self.new_slot())
 
     def new_slot(self) -> _Slot:
-        return _Slot(forecast=make_forecast(self.config.forecast))
+        return _Slot(forecast=make_forecast(self.config.forecast,
+                                            self.config.gaps.lane_tolerance))
 
     def plan(self, obs: np.ndarray, slot: _Slot) -> tuple[np.ndarray, np.ndarray, PDMPlan]:
         """The best proposal's first command [N, rad], the applied input it leaves after one

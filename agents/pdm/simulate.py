@@ -90,14 +90,15 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarra
     its route coordinate that of its x on road gamma."""
     gap, v_lead, slack = math.inf, 0.0, 0.0
     holds_line = mode == MODE_YIELD or (mode >= 0 and t < targets[mode, TG_CLEAR])
-    # The rest point: the stop line, or (an ego that stopped or is stopping past it, in the
-    # overrun zone or at its end) where the plan starts (S_REST, set per plan); the slack is
-    # what is left of the overrun zone beyond it.
-    rest = sp[S_REST]
-    end = max(sp[S_STOP] + sp[S_OVERRUN], rest)
-    if holds_line and s_ego <= end:
+    if holds_line:
+        # The rest point: the stop line, or (an ego that stopped or is stopping past it) where
+        # the plan starts (S_REST, set per plan: proposals.rest_point); the slack is what is
+        # left of the overrun zone beyond it. The line stands for the whole proposal: a yield
+        # that creeps past the zone's end brakes (the kinematic limit), it does not drive on.
+        # Whether the ego is still uncommitted is decided once per plan (proposals.gap_modes).
+        rest = sp[S_REST]
         gap = rest - s_ego + sp[S_S0]
-        slack = end - rest
+        slack = max(sp[S_STOP] + sp[S_OVERRUN], rest) - rest
     for j in range(targets.shape[0]):
         x = targets[j, TG_X] + targets[j, TG_VX] * t
         y = targets[j, TG_Y] + targets[j, TG_VY] * t
