@@ -56,8 +56,8 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   # An ego that stopped (at most hold_speed) in or just past the overrun zone may still wait
   # where it is, up to hold_extra beyond the zone (its front 0.4 m short of road gamma's lane
   # edge at 2.5 m): committed only beyond, or when moving faster.
-  hold_speed: 0.0     # [m/s]
-  hold_extra: 0.0     # [m]
+  hold_speed: 1.0     # [m/s]
+  hold_extra: 0.3     # [m]
   max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
   lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
   # The approach: a 35 m sensing radius shows a 15 m/s target 2.3 s before it reaches the
