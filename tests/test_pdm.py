@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from merge_agents.pdm import PDMPolicy, load_pdm_config
-from merge_agents.pdm.proposals import build_proposals, gap_modes, sensed_targets, target_table
+from merge_agents.pdm.proposals import (
+    build_proposals,
+    committed,
+    gap_modes,
+    rest_point,
+    sensed_targets,
+    target_table,
+)
 from merge_agents.pdm.simulate import (
     MODE_FREE,
     MODE_YIELD,
@@ -171,9 +178,12 @@ def test_stop_line_is_a_standing_virtual_leader(policy: PDMPolicy) -> None:
     assert slack == 0.0
     # Go: no line; the target is no leader before it has cleared the crossing.
     assert leader(2.0, -7.0, MODE_FREE, table, sp) == (math.inf, 0.0, 0.0)
-    # Committed (centre past the line by more than stop_overrun): the line is behind.
+    # The line stands for the whole yield proposal: a simulated ego that creeps past the
+    # overrun zone meets a negative gap (it brakes) instead of a free road. (Whether the ego
+    # is committed, and so has no yield at all, is decided once per plan: gap_modes.)
     s = cfg.gaps.stop_s + cfg.gaps.stop_overrun + 0.5
-    assert leader(1.0, s, MODE_YIELD, table, sp)[0] == math.inf
+    gap, v, slack = leader(1.0, s, MODE_YIELD, table, sp)
+    assert gap == pytest.approx(cfg.gaps.stop_s - s + s0) and gap < s0 and v == 0.0
     # IDM at rest at the line is in equilibrium; approaching it, it brakes.
     i = cfg.idm
     args = (i.min_gap, i.headway, i.accel_max, i.decel_comfort, i.exponent, i.brake_max)
@@ -211,10 +221,10 @@ def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy
 
 def test_only_the_yield_is_safe_in_a_dense_stream(policy: PDMPolicy) -> None:
     # A stream of 15 m/s targets 14 m apart (9 m, 0.6 s bumper gaps) crossing now, the ego
-    # rolling up to the line at 3 m/s: going now meets the first, merging behind any of the
-    # first three meets the next within the 4 s horizon.
+    # rolling up to the line at 2 m/s, 2 m before it: going now meets the first, merging
+    # behind any of the first three meets the next within the 4 s horizon.
     stream = [(-3.0 - 14.0 * k, 15.0) for k in range(6)]
-    obs = _obs(_approach(-4.0, 3.0), stream)
+    obs = _obs(_approach(-2.0, 2.0), stream)
     action, _ = policy.predict(obs, episode_start=np.array([True]))
     plan = policy.last_plan
     s = plan.scores
@@ -235,6 +245,88 @@ def test_empty_road_goes(policy: PDMPolicy) -> None:
     plan = policy.last_plan
     assert plan.mode == MODE_FREE and plan.score > 0.8
     assert plan.states[-1, 4] > plan.states[0, 4] + 12.0  # it plans to drive on
+
+
+def test_an_ego_stopped_at_the_end_of_the_overrun_zone_may_still_wait() -> None:
+    cfg = load_pdm_config()
+    g = cfg.gaps
+    rows = sensed_targets(_obs(_approach(-10.0, 8.0), [(-12.0, 12.0)]))
+    table, n_conflict = target_table(rows, cfg)
+    end = g.stop_s + g.stop_overrun
+    s = end + 0.5 * g.hold_extra
+    # Stopped (or nearly) just past the zone: the yield is still a choice, resting where it is.
+    assert not committed(s, 0.5 * g.hold_speed, cfg)
+    assert gap_modes(table, n_conflict, s, cfg, 0.5 * g.hold_speed)[0] == MODE_YIELD
+    assert rest_point(s, cfg) == pytest.approx(s)
+    # Moving faster there, or beyond hold_extra at any speed: committed, only go.
+    assert committed(s, 2.0 * g.hold_speed, cfg)
+    assert gap_modes(table, n_conflict, end + g.hold_extra + 0.1, cfg, 0.0) == [MODE_FREE]
+    # Before the line the rest point is the line.
+    assert rest_point(-5.0, cfg) == g.stop_s
+
+
+def test_a_stopped_ego_in_the_zone_waits_for_a_crossing_target(policy: PDMPolicy) -> None:
+    # The ego creeping at the end of the overrun zone (its front 1 m short of road gamma's
+    # lane), a 12.5 m/s target 10 m before the crossing and an 11.3 m/s one 33 m back (seed
+    # 10 of `random`, t = 4.2 s). Before the fix the yield proposals crept past the zone's
+    # end, lost the line and drove into the targets: nothing scored, and the hard escape
+    # launched the ego from rest.
+    g = policy.config.gaps
+    x, y, h = geo.point_at_s(g.stop_s + g.stop_overrun - 0.1)
+    obs = _obs([0.3, 0.0, 0.0, x, y, h], [(-10.0, 12.5), (-33.0, 11.3)])
+    slot = policy.new_slot()
+    slot.a_prev = -0.5  # it was braking gently to its stop
+    cmd, _, plan = policy.plan(obs, slot)
+    assert not plan.escape and plan.mode != MODE_FREE and plan.score > 0.0
+    yields = plan.modes == MODE_YIELD
+    assert np.all(plan.scores.score[yields] > 0.0) and np.all(plan.scores.no_collision[yields])
+    assert cmd[0] <= 0.0  # holding (it waits for the first target, or both)
+
+
+def test_commands_are_jerk_limited_and_the_line_speed_holds(policy: PDMPolicy) -> None:
+    cfg = policy.config
+    # From coasting, the first command moves at most jerk_max * dt (no target: no emergency).
+    obs = _obs(_approach(-18.0, 10.5), [])
+    slot = policy.new_slot()
+    cmd, _, plan = policy.plan(obs, slot)
+    a0 = 2.0 * cmd[0] / policy.vehicle.mass
+    assert abs(a0) <= cfg.idm.jerk_max * cfg.control_period + 1e-9
+    # Closed loop on the policy's own vehicle model (the env's car): the approach above the
+    # preview still crosses the stop line at about line_speed, and within the band every
+    # command step is jerk-limited.
+    from merge_env.dynamics import integrate_actuated
+
+    x = np.asarray(obs[:6], dtype=float)
+    applied = np.zeros(2)
+    accels, s_line_speed = [0.0], None
+    for _ in range(40):
+        o = _obs(list(x), [])
+        cmd, applied_next, _ = policy.plan(o, slot)
+        a = 2.0 * cmd[0] / policy.vehicle.mass
+        slot.applied, slot.a_prev = applied_next.copy(), a
+        accels.append(a)
+        x, applied = integrate_actuated(x, applied, cmd, policy._p, 0.005, 20, 1)
+        s = geo.route_features(x[3], x[4])[4]
+        if s_line_speed is None and s >= cfg.gaps.stop_s:
+            s_line_speed = math.hypot(x[0], x[1])
+    assert s_line_speed is not None and s_line_speed <= cfg.gaps.line_speed + 0.3
+    steps = np.diff(accels)
+    inside = np.array(accels[1:]) >= -cfg.idm.jerk_band_decel
+    assert np.all(np.abs(steps[inside]) <= cfg.idm.jerk_max * cfg.control_period + 1e-6)
+
+
+def test_the_comfortable_escape_is_tried_before_the_hard_one(policy: PDMPolicy) -> None:
+    e = policy.config.escape
+    x, y, h = geo.point_at_s(3.0)  # committed, in the turn
+    # A 15 m/s target 40 m back: going at the committed IDM does not clear it within the
+    # horizon, the comfortable escape does.
+    obs = _obs([3.5, 0.0, 0.0, x, y, h], [(-40.0, 15.0)])
+    _, _, plan = policy.plan(obs, policy.new_slot())
+    assert plan.escape and plan.escape_accel == e.comfort_accel and plan.score > 0.0
+    # 35 m back at 2.5 m/s, nothing scores: the hard escape, which stays clear longest.
+    obs = _obs([2.5, 0.0, 0.0, x, y, h], [(-35.0, 15.0)])
+    _, _, plan = policy.plan(obs, policy.new_slot())
+    assert plan.escape and plan.escape_accel == e.accel_max
 
 
 def test_predict_contract_batches_and_registry(policy: PDMPolicy) -> None:

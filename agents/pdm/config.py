@@ -19,7 +19,7 @@ from merge_env.validation import integer as _integer
 from merge_env.validation import one_of as _one_of
 from merge_env.validation import require as _require
 
-FORECASTS = ("cv", "lane", "kalman")
+FORECASTS = ("cv", "kalman")
 INTEGRATORS = ("euler", "rk4")
 
 
@@ -155,9 +155,7 @@ class PDMConfig:
     substep: float = 0.01  # [s] integration step of the vehicle model in the simulation
     integrator: str = "euler"  # "euler" or "rk4" (the env's default plant integrator)
     lateral_offsets: tuple[float, ...] = (0.0, -0.3, 0.3)  # [m] from the centre line, left +
-    # "cv" (constant velocity), "lane" (constant speed along road gamma's lane, lateral
-    # position held) or "kalman" (the shared filter)
-    forecast: str = "lane"
+    forecast: str = "cv"  # "cv" (constant velocity) or "kalman" (the shared filter)
     idm: IdmConfig = field(default_factory=IdmConfig)
     gaps: GapConfig = field(default_factory=GapConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

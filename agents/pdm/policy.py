@@ -85,30 +85,12 @@ class ConstantVelocityForecast:
         return sensed_targets(obs)
 
 
-class LaneForecast(ConstantVelocityForecast):
-    """Targets in road gamma's lane keep their sensed speed along it and their lateral
-    position: the sensed lateral velocity is the traffic model's noise (sigma_y = 0.84 m/s
-    redrawn every 0.1 s around the lane-keeping pull, merge_env.traffic), which held for 4 s
-    would move a target 3.4 m across its lane into a waiting ego."""
-
-    def __init__(self, lane_tolerance: float) -> None:
-        self.lane_tolerance = lane_tolerance
-
-    def targets(self, obs: np.ndarray) -> np.ndarray:
-        rows = sensed_targets(obs)
-        in_lane = np.abs(rows[:, 1] - geo.GAMMA_Y) <= self.lane_tolerance
-        rows[in_lane, 3] = 0.0
-        return rows
-
-
-def make_forecast(name: str, lane_tolerance: float = 2.0) -> ConstantVelocityForecast:
+def make_forecast(name: str) -> ConstantVelocityForecast:
     """The forecast of ``PDMConfig.forecast``. ``kalman`` is the hook for the shared
     constant-velocity Kalman filter (docs/model.md §9, merge_env.perception): its ``targets(obs)``
     must return the filtered rows [x, y, vx, vy, heading] like the constant-velocity one."""
     if name == "cv":
         return ConstantVelocityForecast()
-    if name == "lane":
-        return LaneForecast(lane_tolerance)
     raise NotImplementedError(
         "pdm.forecast: 'kalman' is not wired yet: it needs the shared Kalman filter of "
         "merge_env.perception (docs/model.md §9); use forecast: cv")
@@ -128,6 +110,7 @@ class PDMPlan:
     modes: np.ndarray
     elapsed_s: float
     escape: bool = False  # the emergency manoeuvre was executed (EscapeConfig)
+    escape_accel: float = 0.0  # [m/s^2] its IDM a: comfort_accel or accel_max (0: none)
 
 
 @dataclass
@@ -147,7 +130,7 @@ class PDMPolicy(Policy):
                  vehicle: VehicleParams | None = None) -> None:
         super().__init__(road_map)
         self.config = cfg = load_pdm_config(config)
-        make_forecast(cfg.forecast, cfg.gaps.lane_tolerance)  # a bad forecast fails here, not at the first step
+        make_forecast(cfg.forecast)  # a bad forecast fails here, not at the first step
         self.vehicle = veh = vehicle or VehicleParams()
         rm = self.road_map
         self._p = veh.as_array()
@@ -204,8 +187,7 @@ class PDMPolicy(Policy):
         self.plan(obs, self.new_slot())
 
     def new_slot(self) -> _Slot:
-        return _Slot(forecast=make_forecast(self.config.forecast,
-                                            self.config.gaps.lane_tolerance))
+        return _Slot(forecast=make_forecast(self.config.forecast))
 
     def plan(self, obs: np.ndarray, slot: _Slot) -> tuple[np.ndarray, np.ndarray, PDMPlan]:
         """The best proposal's first command [N, rad], the applied input it leaves after one
@@ -225,7 +207,7 @@ class PDMPolicy(Policy):
         sp[S_REST] = rest_point(s_ego, cfg)
         states, scores, cmd, applied = self._simulate_and_score(
             x0, slot.applied, slot.a_prev, props, table, forecast, sp, self._preview)
-        escaped = False
+        escaped, escape_accel = False, 0.0
         if scores.score.max() > 0.0:
             best = int(np.argmax(scores.score))
         elif cfg.escape.enabled:
@@ -239,7 +221,7 @@ class PDMPolicy(Policy):
                 if e_scores.score.max() > 0.0 or (
                         sp_e is self._escapes[-1][0]
                         and e_scores.first_collision.max() > scores.first_collision.max()):
-                    escaped = True
+                    escaped, escape_accel = True, float(sp_e[S_A])
                     best = int(np.argmax(e_scores.score) if e_scores.score.max() > 0.0
                                else np.argmax(e_scores.first_collision))
                     props, states, scores, cmd, applied = (esc, e_states, e_scores, e_cmd,
@@ -250,7 +232,8 @@ class PDMPolicy(Policy):
         plan = PDMPlan(mode=int(props.modes[best]), fraction=float(props.fractions[best]),
                        offset=float(props.offsets[best]), score=float(scores.score[best]),
                        n_proposals=len(props), states=states[best], scores=scores,
-                       modes=props.modes, elapsed_s=time.perf_counter() - t0, escape=escaped)
+                       modes=props.modes, elapsed_s=time.perf_counter() - t0, escape=escaped,
+                       escape_accel=escape_accel)
         return cmd[best], applied[best], plan
 
     def _simulate_and_score(self, x0: np.ndarray, applied0: np.ndarray, a_prev: float,

@@ -19,10 +19,7 @@ integrator: euler     # euler | rk4
 # 2 m: at +-1 m its side is 0.5 m past the lane edge. +-0.3 m keeps 0.2 m between the car and
 # the lane edge for the tracker's error and the footprint's sweep in the turn (docs/pdm.md).
 lateral_offsets: [0.0, -0.3, 0.3]   # [m], left of travel positive
-# cv: constant velocity (PDM); lane: constant speed along road gamma's lane, lateral position
-# held (the sensed lateral velocity is the traffic model's noise, sigma_y = 0.84 m/s redrawn every
-# 0.1 s: held 4 s it moves a target 3.4 m across its lane); kalman: the shared filter (hook).
-forecast: cv
+forecast: cv          # cv: constant velocity (PDM); kalman: the shared filter (hook, not wired)
 
 idm:
   speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]  # PDM: speed_limit_fraction, of the speed limit
