@@ -268,9 +268,9 @@ def test_an_ego_stopped_at_the_end_of_the_overrun_zone_may_still_wait() -> None:
 def test_a_stopped_ego_in_the_zone_waits_for_a_crossing_target(policy: PDMPolicy) -> None:
     # The ego creeping at the end of the overrun zone (its front 1 m short of road gamma's
     # lane), a 12.5 m/s target 10 m before the crossing and an 11.3 m/s one 33 m back (seed
-    # 10 of `random`, t = 4.2 s). Before the fix the yield proposals crept past the zone's
-    # end, lost the line and drove into the targets: nothing scored, and the hard escape
-    # launched the ego from rest.
+    # 10 of `random`, t = 4.2 s, where the episode escaped from rest at 5 m/s^2): the yield
+    # proposals stay behind their line (test_stop_line_is_a_standing_virtual_leader) and are
+    # safe, so the ego waits.
     g = policy.config.gaps
     x, y, h = geo.point_at_s(g.stop_s + g.stop_overrun - 0.1)
     obs = _obs([0.3, 0.0, 0.0, x, y, h], [(-10.0, 12.5), (-33.0, 11.3)])
