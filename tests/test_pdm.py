@@ -258,9 +258,14 @@ def test_an_ego_stopped_at_the_end_of_the_overrun_zone_may_still_wait() -> None:
     assert not committed(s, 0.5 * g.hold_speed, cfg)
     assert gap_modes(table, n_conflict, s, cfg, 0.5 * g.hold_speed)[0] == MODE_YIELD
     assert rest_point(s, cfg) == pytest.approx(s)
-    # Moving faster there, or beyond hold_extra at any speed: committed, only go.
+    # Stopped a little beyond the rest point's limit (a late yield): it still waits, resting
+    # at the limit.
+    s2 = end + 0.5 * (g.hold_extra + g.hold_limit)
+    assert not committed(s2, 0.0, cfg)
+    assert rest_point(s2, cfg) == pytest.approx(end + g.hold_extra)
+    # Moving faster there, or beyond hold_limit at any speed: committed, only go.
     assert committed(s, 2.0 * g.hold_speed, cfg)
-    assert gap_modes(table, n_conflict, end + g.hold_extra + 0.1, cfg, 0.0) == [MODE_FREE]
+    assert gap_modes(table, n_conflict, end + g.hold_limit + 0.1, cfg, 0.0) == [MODE_FREE]
     # Before the line the rest point is the line.
     assert rest_point(-5.0, cfg) == g.stop_s
 

@@ -70,7 +70,8 @@ class GapConfig:
     # An ego at most this fast past the overrun zone (it stopped there) may still wait where
     # it is, up to hold_extra beyond the zone's end (its front still short of road gamma's lane)
     hold_speed: float = 1.0  # [m/s]
-    hold_extra: float = 0.5  # [m]
+    hold_extra: float = 0.3  # [m] the rest point of a yield at most this far past the zone
+    hold_limit: float = 3.0  # [m] committed at any speed beyond the zone's end plus this
     line_speed: float = 3.0  # [m/s] the uncommitted ego crosses the stop line at most this fast
     line_decel: float = 2.0  # [m/s^2] ... previewed at this deceleration before it
 
@@ -82,6 +83,7 @@ class GapConfig:
         _finite("lane_tolerance", self.lane_tolerance, 0.0, 5.0, lo_open=True)
         _finite("hold_speed", self.hold_speed, 0.0, 10.0)
         _finite("hold_extra", self.hold_extra, 0.0, 5.0)
+        _finite("hold_limit", self.hold_limit, self.hold_extra, 5.0)
         _finite("line_speed", self.line_speed, 0.0, 40.0, lo_open=True)
         _finite("line_decel", self.line_decel, 0.0, 10.0, lo_open=True)
 

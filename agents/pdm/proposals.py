@@ -73,15 +73,17 @@ def target_table(forecast_rows: np.ndarray, cfg: PDMConfig) -> tuple[np.ndarray,
 def committed(s_ego: float, speed: float, cfg: PDMConfig) -> bool:
     """Whether the ego is past every point where it may still wait: its centre beyond the
     stop line's overrun zone at more than ``hold_speed`` (it cannot stop there any more), or
-    beyond the zone's end plus ``hold_extra`` at any speed."""
+    beyond the zone's end plus ``hold_limit`` at any speed (its front at road gamma's lane)."""
     g = cfg.gaps
     end = g.stop_s + g.stop_overrun
-    return s_ego > end + g.hold_extra or (s_ego > end and speed > g.hold_speed)
+    return s_ego > end + g.hold_limit or (s_ego > end and speed > g.hold_speed)
 
 
 def rest_point(s_ego: float, cfg: PDMConfig) -> float:
     """Where a yield stops the ego's centre: the stop line, or where the ego already is once
-    past it (it stopped, or is stopping, in the overrun zone; at most ``hold_extra`` beyond)."""
+    past it (it stopped, or is stopping, in the overrun zone; at most ``hold_extra`` beyond).
+    ``hold_limit`` > ``hold_extra``: an ego that a late yield stops a little beyond the rest
+    point keeps its yield (the first pass committed it there, and it drove into the target)."""
     g = cfg.gaps
     return min(max(g.stop_s, s_ego), g.stop_s + g.stop_overrun + g.hold_extra)
 

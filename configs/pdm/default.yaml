@@ -50,11 +50,15 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   stop_s: 0.0         # [m] the ego's centre stops at C1: its front 3 m short of road gamma's lane
   stop_overrun: 2.0   # [m] past stop_s + this the stop line is behind: committed (rule: commit_s)
   clear_x: 2.0        # [m] a target has cleared the crossing when its rear is past x = 2 m (rule)
-  # An ego that stopped (at most hold_speed) in or just past the overrun zone may still wait
-  # where it is, up to hold_extra beyond the zone (its front 0.4 m short of road gamma's lane
-  # edge at 2.5 m): committed only beyond, or when moving faster.
+  # An ego that stopped (at most hold_speed) in or past the overrun zone may still wait where
+  # it is: a yield's rest point is at most hold_extra past the zone (s = 2.3 m, its front 0.6 m
+  # short of road gamma's lane edge), and at rest the ego is committed only beyond hold_limit
+  # past it (s = 5 m: its front in the lane). With hold_limit = hold_extra, an ego that a late
+  # yield stopped, or that crept, just past the rest point was committed and drove into the
+  # target (8 of 12 collisions in random seeds 0-999, docs/pdm.md).
   hold_speed: 1.0     # [m/s]
   hold_extra: 0.3     # [m]
+  hold_limit: 3.0     # [m]
   max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
   lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
   # The approach: a 35 m sensing radius shows a 15 m/s target 2.3 s before it reaches the
