@@ -67,8 +67,9 @@ class GapConfig:
     clear_x: float = 2.0  # [m] a target whose rear is beyond this x has cleared the crossing
     max_gaps: int = 3  # merge-behind proposals for at most this many conflicting targets
     lane_tolerance: float = 2.0  # [m] |y - 7| under which a target is in road gamma's lane
-    # An ego at most this fast past the overrun zone (it stopped there) may still wait where
-    # it is, up to hold_extra beyond the zone's end (its front still short of road gamma's lane)
+    # An ego at most hold_speed fast past the overrun zone (it stopped there) may still wait:
+    # its yield rests where it is, at most hold_extra past the zone, and it is committed at
+    # any speed only beyond hold_limit past it (its front in road gamma's lane).
     hold_speed: float = 1.0  # [m/s]
     hold_extra: float = 0.3  # [m] the rest point of a yield at most this far past the zone
     hold_limit: float = 3.0  # [m] committed at any speed beyond the zone's end plus this

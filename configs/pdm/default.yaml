@@ -39,7 +39,7 @@ idm:
   # [-jerk_band_decel, accel_max] (PDM's LQR tracker penalises jerk instead); harder braking
   # (an emergency) passes at once. nuPlan's comfort bounds: |lon jerk| < 4.13 m/s^3 through a
   # 1.4 s Savitzky-Golay window whose edge fit reads a 4 m/s^3 ramp from rest into a 3 m/s^2
-  # plateau as 5.5 m/s^3, a 2.5 m/s^3 one as 3.7 (docs/pdm.md, "Comfort"); a_lon > -4.05.
+  # plateau as 5.5 m/s^3, a 2.5 m/s^3 one as 3.7 (docs/pdm.md, "Jerk"); a_lon > -4.05.
   jerk_max: 2.5       # [m/s^3]
   jerk_band_decel: 3.8  # [m/s^2]
   # Ours: the IDM's desired speed is min(fraction x limit, v_cap previewed at this deceleration),
@@ -55,7 +55,7 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   # short of road gamma's lane edge), and at rest the ego is committed only beyond hold_limit
   # past it (s = 5 m: its front in the lane). With hold_limit = hold_extra, an ego that a late
   # yield stopped, or that crept, just past the rest point was committed and drove into the
-  # target (8 of 12 collisions in random seeds 0-999, docs/pdm.md).
+  # target (the 5 traced of 12 collisions in random seeds 0-999, docs/pdm.md).
   hold_speed: 1.0     # [m/s]
   hold_extra: 0.3     # [m]
   hold_limit: 3.0     # [m]
