@@ -100,8 +100,9 @@ def env_id(request: pytest.FixtureRequest) -> str:
 #
 # merge_env/numba_cache.py empties the on-disk cache whenever a source file changes, so after an
 # edit or a merge the suite starts cold. Each pytest-xdist worker would then compile the same
-# kernels on its own (measured with an empty NUMBA_CACHE_DIR, one process: env 19 s, fail-safe
-# verifier 21 s, MPC 20 s, PDM 30 s of CPU), and both workers' first tests would wait for it.
+# kernels on its own (measured with an empty NUMBA_CACHE_DIR, one process: env 20 s, fail-safe
+# verifier 21 s, MPC 25 s, PDM 23 s, an episode's record 4 s of CPU), and both workers' first
+# tests would wait for it.
 # Instead the workers split the compilation: each takes the pieces in its own order, one lock
 # per piece, so one worker compiles a piece and writes the cache while the other compiles
 # another; whoever comes second to a piece loads it from the cache. With a warm cache this only
@@ -150,8 +151,21 @@ def _warm_pdm() -> None:
     PDMPolicy(RoadMap(), vehicle=v1_vehicle())  # its constructor plans once
 
 
+def _warm_episode_record() -> None:
+    from merge_eval.evaluation.runner import EpisodeRunner
+
+    # The record's metrics (scoring, surrogate safety, the merge-window bound): compiled at an
+    # episode's end, by every process that evaluates (xdist workers, Ray actors, CLI runs).
+    runner = EpisodeRunner("rule", "random", 0, env_id="merge_env/RightTurn-v1")
+    try:
+        runner.run(0)
+    finally:
+        runner.close()
+
+
 _WARM_UPS: dict[str, Callable[[], None]] = {
-    "env": _warm_env, "mpc": _warm_mpc, "failsafe": _warm_failsafe, "pdm": _warm_pdm}
+    "env": _warm_env, "mpc": _warm_mpc, "failsafe": _warm_failsafe, "pdm": _warm_pdm,
+    "record": _warm_episode_record}
 
 
 @contextlib.contextmanager
