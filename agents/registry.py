@@ -149,7 +149,13 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
     if spec == "pdm" or spec.startswith("pdm:"):
         from merge_agents.pdm import PDMPolicy
 
-        return PDMPolicy(road_map=road_map, config=_pdm_config_of(spec), vehicle=vehicle)
+        tracker = None
+        if env_config is not None:  # forecast: kalman filters with this env's sensor noise
+            from merge_env.perception import TrackerConfig
+
+            tracker = TrackerConfig.from_env(env_config, traffic)
+        return PDMPolicy(road_map=road_map, config=_pdm_config_of(spec), vehicle=vehicle,
+                         tracker=tracker)
     from merge_agents.rl import load_rl_policy
 
     shipped = shipped_model(spec)

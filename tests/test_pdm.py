@@ -105,11 +105,49 @@ def test_bad_config_names_the_field_and_range(data: dict, pattern: str) -> None:
         load_pdm_config(data)
 
 
-def test_missing_config_file_and_the_kalman_hook() -> None:
+def test_missing_config_file_is_an_error() -> None:
     with pytest.raises(ValueError, match="pdm config not found"):
         load_pdm_config("/nonexistent/pdm.yaml")
-    with pytest.raises(NotImplementedError, match="merge_env.perception"):
-        PDMPolicy(RoadMap(), {"forecast": "kalman"}, vehicle=V1)
+
+
+def test_the_kalman_forecast_bridges_a_dropout_that_the_sensed_one_loses() -> None:
+    """forecast: kalman plans on the shared filter's tracks: on a noise-free observation they
+    are the sensed targets; when a target drops out for a step, its track is predicted on at
+    its velocity, while the constant-velocity forecast of the sensed targets loses it."""
+    from merge_agents.pdm.policy import make_forecast
+    from merge_env.perception import TrackerConfig
+
+    kalman, sensed = make_forecast("kalman", TrackerConfig(dt=0.1)), make_forecast("cv")
+    ego = _approach(-8.0, 4.0)
+    seen = _obs(ego, [(-30.0, 12.0), (-55.0, 14.0)])
+    first = kalman.targets(seen)
+    np.testing.assert_allclose(np.sort(first[:, 0]), np.sort(sensed.targets(seen)[:, 0]),
+                               atol=1e-5)
+    dropped = _obs(ego, [(-55.0 + 1.4, 14.0)])  # 0.1 s later, the first target unseen
+    assert sensed.targets(dropped).shape[0] == 1
+    bridged = kalman.targets(dropped)
+    assert bridged.shape[0] == 2
+    near = bridged[np.argmax(bridged[:, 0])]
+    assert near[0] == pytest.approx(-30.0 + 1.2, abs=1e-3)  # predicted 0.1 s at 12 m/s
+    assert near[2] == pytest.approx(12.0, abs=1e-3)
+    with pytest.raises(ValueError, match="pdm.forecast must be one of"):
+        make_forecast("oracle")
+
+
+def test_pdm_with_the_kalman_forecast_still_waits_for_a_target_it_lost_for_a_step() -> None:
+    """A 15 m/s target 30 m upstream, the ego rolling up to the line: both forecasts merge
+    behind it. One step later it drops out: on the sensed targets the road looks free and the
+    plan goes ahead of it; on the filter's tracks the plan still merges behind it."""
+    ego = _approach(-2.0, 2.0)
+    modes = {}
+    for forecast in ("cv", "kalman"):
+        pol = PDMPolicy(RoadMap(), {"forecast": forecast}, vehicle=V1)
+        slot = pol.new_slot()
+        _, _, seen = pol.plan(_obs(ego, [(-30.0, 15.0)]), slot)
+        _, _, lost = pol.plan(_obs(ego, []), slot)
+        modes[forecast] = (seen.mode, lost.mode)
+    assert modes["cv"] == (0, MODE_FREE)
+    assert modes["kalman"] == (0, 0)
 
 
 # --------------------------------------------------------------------------- proposals

@@ -1,11 +1,12 @@
 """PDMPolicy: a PDM-Closed-style proposal planner (Dauner et al., CoRL 2023) as an SB3-style
 policy (merge_agents.base.Policy).
 
-Every control step: forecast the sensed targets (constant velocity; the ``kalman`` hook is
-for the shared filter), build the proposals (gap choice x speed fraction x lateral offset,
-merge_agents.pdm.proposals), simulate each for the horizon with the env's vehicle model and
-a path-tracking controller (merge_agents.pdm.simulate), score them with the project's
-metrics (merge_agents.pdm.scorer) and execute the best proposal's first command through
+Every control step: forecast the targets (constant velocity, from the sensed targets or,
+with ``forecast: kalman``, from the shared Kalman filter's estimates), build the proposals
+(gap choice x speed fraction x lateral offset, merge_agents.pdm.proposals), simulate each for
+the horizon with the env's vehicle model and a path-tracking controller
+(merge_agents.pdm.simulate), score them with the project's metrics (merge_agents.pdm.scorer)
+and execute the best proposal's first command through
 merge_env.actions.ActionMap. It reads only the observation, the static map and its own car.
 """
 
@@ -73,6 +74,7 @@ from merge_env import geometry as geo
 from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams, integrator_code
 from merge_env.observation import EGO_INDEX
+from merge_env.perception import TargetTracker, TrackerConfig
 from merge_env.road_map import RoadMap
 
 _EGO = [EGO_INDEX[k] for k in ("v_l", "v_c", "omega", "x", "y", "theta")]
@@ -85,15 +87,32 @@ class ConstantVelocityForecast:
         return sensed_targets(obs)
 
 
-def make_forecast(name: str) -> ConstantVelocityForecast:
-    """The forecast of ``PDMConfig.forecast``. ``kalman`` is the hook for the shared
-    constant-velocity Kalman filter (docs/model.md §9, merge_env.perception): its ``targets(obs)``
-    must return the filtered rows [x, y, vx, vy, heading] like the constant-velocity one."""
+class KalmanForecast:
+    """Targets as the shared constant-velocity Kalman filter estimates them
+    (merge_env.perception, docs/model.md §9): gated, dropouts bridged by prediction, the
+    sensor noise filtered. Each then keeps its estimated velocity, as in the constant-velocity
+    forecast. One filter per episode (a new slot starts a new one)."""
+
+    def __init__(self, config: TrackerConfig) -> None:
+        self.tracker = TargetTracker(config)
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        self.tracker.update(obs)
+        tracks = self.tracker.tracks
+        rows = [[*t.mean, t.heading] for t in tracks]
+        return np.array(rows, dtype=np.float64).reshape(-1, 5)
+
+
+def make_forecast(name: str, tracker: TrackerConfig | None = None
+                  ) -> ConstantVelocityForecast | KalmanForecast:
+    """The forecast of ``PDMConfig.forecast``: ``cv`` the sensed targets, ``kalman`` the shared
+    filter's tracks (``tracker``: the env's step and sensor noise, TrackerConfig.from_env;
+    default the noise-free sensor at 0.1 s)."""
     if name == "cv":
         return ConstantVelocityForecast()
-    raise NotImplementedError(
-        "pdm.forecast: 'kalman' is not wired yet: it needs the shared Kalman filter of "
-        "merge_env.perception (docs/model.md §9); use forecast: cv")
+    if name == "kalman":
+        return KalmanForecast(tracker or TrackerConfig())
+    raise ValueError(f"pdm.forecast must be one of cv, kalman; got {name!r}")
 
 
 @dataclass
@@ -127,10 +146,13 @@ class PDMPolicy(Policy):
 
     def __init__(self, road_map: RoadMap | None = None,
                  config: PDMConfig | dict | str | Path | None = None,
-                 vehicle: VehicleParams | None = None) -> None:
+                 vehicle: VehicleParams | None = None,
+                 tracker: TrackerConfig | None = None) -> None:
         super().__init__(road_map)
         self.config = cfg = load_pdm_config(config)
-        make_forecast(cfg.forecast)  # a bad forecast fails here, not at the first step
+        # forecast: kalman filters with the env's sensor noise (TrackerConfig.from_env)
+        self.tracker_config = tracker or TrackerConfig(dt=self.road_map.dt)
+        make_forecast(cfg.forecast, self.tracker_config)  # a bad forecast fails here
         self.vehicle = veh = vehicle or VehicleParams()
         rm = self.road_map
         self._p = veh.as_array()
@@ -187,7 +209,7 @@ class PDMPolicy(Policy):
         self.plan(obs, self.new_slot())
 
     def new_slot(self) -> _Slot:
-        return _Slot(forecast=make_forecast(self.config.forecast))
+        return _Slot(forecast=make_forecast(self.config.forecast, self.tracker_config))
 
     def plan(self, obs: np.ndarray, slot: _Slot) -> tuple[np.ndarray, np.ndarray, PDMPlan]:
         """The best proposal's first command [N, rad], the applied input it leaves after one

@@ -19,7 +19,7 @@ integrator: euler     # euler | rk4
 # 2 m: at +-1 m its side is 0.5 m past the lane edge. +-0.3 m keeps 0.2 m between the car and
 # the lane edge for the tracker's error and the footprint's sweep in the turn (docs/pdm.md).
 lateral_offsets: [0.0, -0.3, 0.3]   # [m], left of travel positive
-forecast: cv          # cv: constant velocity (PDM); kalman: the shared filter (hook, not wired)
+forecast: cv          # cv: constant velocity (PDM) on the sensed targets; kalman: on the shared filter's tracks
 
 idm:
   speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]  # PDM: speed_limit_fraction, of the speed limit
