@@ -20,6 +20,18 @@ from merge_env.observation import non_finite_fields
 from merge_env.road_map import RoadMap
 
 
+def as_batch(observation: np.ndarray, episode_start: np.ndarray | None
+             ) -> tuple[np.ndarray, bool, np.ndarray]:
+    """SB3's ``predict`` inputs as a batch: the observations (n, obs_dim) as float64, whether a
+    single observation was given, and each row's episode-start flag (all False if None)."""
+    obs = np.asarray(observation, dtype=np.float64)
+    single = obs.ndim == 1
+    batch = obs[None, :] if single else obs
+    starts = (np.zeros(len(batch), dtype=bool) if episode_start is None
+              else np.atleast_1d(np.asarray(episode_start, dtype=bool)))
+    return batch, single, starts
+
+
 class Policy(ABC):
     """Base class: batching, episode starts and the SB3 signature."""
 
@@ -65,11 +77,7 @@ class Policy(ABC):
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        batch = obs[None, :] if single else obs
-        starts = (np.zeros(len(batch), dtype=bool) if episode_start is None
-                  else np.atleast_1d(np.asarray(episode_start, dtype=bool)))
+        batch, single, starts = as_batch(observation, episode_start)
         actions = np.empty((len(batch), 2), dtype=np.float32)
         for i, o in enumerate(batch):
             if starts[i] or i not in self._slots:

@@ -30,7 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from merge_agents.base import Policy
+from merge_agents.base import Policy, as_batch
 from merge_env.actions import ActionMap
 from merge_env.failsafe import LANE_LOW_EDGE, FailSafeConfig, FailSafeVerifier, TargetSet
 from merge_env.observation import decode_observation
@@ -276,11 +276,7 @@ class ShieldedPolicy(Policy):
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None, deterministic: bool = True
                 ) -> tuple[np.ndarray, Any]:
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        batch = obs[None, :] if single else obs
-        starts = (np.zeros(len(batch), dtype=bool) if episode_start is None
-                  else np.atleast_1d(np.asarray(episode_start, dtype=bool)))
+        batch, single, starts = as_batch(observation, episode_start)
         proposed, state = self.inner.predict(observation, state=state,
                                              episode_start=episode_start,
                                              deterministic=deterministic)
