@@ -67,13 +67,13 @@ def _share(m: dict[str, Any]) -> str:
     return "-" if m["mean"] is None else f"{100 * m['mean']:.1f}%"
 
 
-def shield_cost(shielded: dict[str, Any], unshielded: dict[str, Any]) -> str:
+def shield_cost(success: dict[str, Any], score: dict[str, Any], base_success: dict[str, Any],
+                base_score: dict[str, Any]) -> str:
     """What the shield costs a policy on the same seeds: its success in percentage points and
-    its mean score, shielded minus unshielded (negative: the shield costs)."""
-    a, b = shielded["summary"], unshielded["summary"]
-    d_success = 100 * (a["rates"]["success"]["rate"] - b["rates"]["success"]["rate"])
-    d_score = a["means"]["score"]["mean"] - b["means"]["score"]["mean"]
-    return f"{d_success:+.1f} pts, {d_score:+.3f}"
+    its mean score, shielded minus unshielded (negative: the shield costs). The arguments are
+    the summaries' rate and mean entries (an evaluation's or a robustness cell's)."""
+    d_success = 100 * (success["rate"] - base_success["rate"])
+    return f"{d_success:+.1f} pts, {score['mean'] - base_score['mean']:+.3f}"
 
 
 def table_rows(results: list[dict[str, Any]]) -> list[dict[str, str]]:
@@ -87,7 +87,9 @@ def table_rows(results: list[dict[str, Any]]) -> list[dict[str, str]]:
         row = summary_row(r)
         base, shielded = split_shield(r.get("policy_spec", r["policy"]))
         if shielded and base in by_spec:
-            row["shield cost"] = shield_cost(r, by_spec[base])
+            a, b = r["summary"], by_spec[base]["summary"]
+            row["shield cost"] = shield_cost(a["rates"]["success"], a["means"]["score"],
+                                             b["rates"]["success"], b["means"]["score"])
         rows.append(row)
     return rows
 

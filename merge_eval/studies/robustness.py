@@ -217,6 +217,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
     """One row per (policy, condition): score, success, collision (95 % intervals), and for a
     shielded policy its intervention share and what the shield costs it."""
     from merge_agents.registry import split_shield
+    from merge_eval.evaluation.report import shield_cost
 
     last = doc["seed"] + doc["episodes"] - 1
     lines = [f"Robustness on {doc['env_id']}, {doc['episodes']} episodes per cell "
@@ -235,8 +236,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
         cost = "-"
         if shielded and (base, c["condition"]) in cells:
             b = cells[(base, c["condition"])]
-            cost = (f"{100 * (c['success']['rate'] - b['success']['rate']):+.1f} pts, "
-                    f"{c['score']['mean'] - b['score']['mean']:+.3f}")
+            cost = shield_cost(c["success"], c["score"], b["success"], b["score"])
         lines.append(f"| {c['policy']} | {c['condition']} | {score} | {_pct(c['success'])} | "
                      f"{_pct(c['collision'])} | {_pct(c['comfortable'])} | {shield} | {cost} |")
     lines += ["", "shield: share of steps where the shield replaced the action. shield cost: "
