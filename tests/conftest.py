@@ -101,7 +101,7 @@ def env_id(request: pytest.FixtureRequest) -> str:
 # merge_env/numba_cache.py empties the on-disk cache whenever a source file changes, so after an
 # edit or a merge the suite starts cold. Each pytest-xdist worker would then compile the same
 # kernels on its own (measured with an empty NUMBA_CACHE_DIR, one process: env 20 s, fail-safe
-# verifier 21 s, MPC 25 s, PDM 23 s, an episode's record 4 s of CPU), and both workers' first
+# verifier 21 s, MPC 25 s, PDM 23 s, an episode's record 4 s of wall time), and both workers' first
 # tests would wait for it.
 # Instead the workers split the compilation: each takes the pieces in its own order, one lock
 # per piece, so one worker compiles a piece and writes the cache while the other compiles
