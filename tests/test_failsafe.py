@@ -322,3 +322,24 @@ def test_phantom_target_at_the_sensing_radius_blocks_a_blind_merge():
     blind = FailSafeVerifier(V1, NO_RSS, sensing_radius=35.0).verify(ego, applied,
                                                                      TargetSet.empty())
     assert not blind.clear_safe and blind.clear_target == 0 and blind.stop_safe
+
+
+def test_sensing_range_a_verified_merge_from_the_stop_line_needs():
+    """docs/sensing-limit.md: from a standstill at the stop line, clear in front of a 15 m/s
+    target (its occupancy, RSS at clear's end, the shield's constants) is verified only when
+    the target is beyond about 106 m up road gamma. At the 35 m sensing radius's edge it is
+    not, so against non-yielding traffic no policy can verify a merge against a target it
+    cannot see yet; with a 110 m radius the phantom no longer blocks it."""
+    terminal = FailSafeConfig(rss_mode="terminal")
+    ego, applied = _on_route(V1, 0.0, 0.0)
+    ver = FailSafeVerifier(V1, terminal)
+
+    def clear(d: float) -> bool:
+        target = TargetSet.from_arrays([[float(ego[3]) - d, geo.GAMMA_Y, 15.0, 0.0]])
+        return ver.verify(ego, applied, target).clear_safe
+
+    assert not clear(35.0) and not clear(100.0)
+    assert clear(110.0)
+    for radius, merges in ((35.0, False), (70.0, False), (110.0, True)):
+        blind = FailSafeVerifier(V1, terminal, sensing_radius=radius, phantom_speed=15.0)
+        assert blind.verify(ego, applied, TargetSet.empty()).clear_safe is merges, radius

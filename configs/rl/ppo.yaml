@@ -24,7 +24,7 @@ env:
       safety: 0.2
       effort: 0.0
       time: 0.01
-      collision: 30.0
+      collision: 40.0          # (30 for the first v1 agents; raised with the non-yielding mix)
       offroad: 15.0            # (5 in the first v1 runs: a third of the episodes left the road, docs/reward.md)
       success: 20.0
       # rule terms: what the score checks (docs/reward.md, "Rule terms")
@@ -44,6 +44,13 @@ eval:
   freq: 250000
   episodes: 30
   seed_start: 100000
+  nonreactive: true       # the same seeds with nobody yielding; best/ by the mean score of both
+traffic_mix:              # each training episode's stream (issue 21; docs/rl-training.md)
+  idm: 0.4                # random as it is: IDM targets that yield
+  nonreactive: 0.3        # the same stream, behaviour paper: nobody yields
+  paper_pattern: 0.2      # two targets at randomised gaps (12-80 m) and speeds, nobody yields
+  wet: 0.1                # random on mu = 0.5 (v1's observation carries mu_hat)
+  sensor_noise: 0.25      # per episode: the robustness suite's sensor-noise (0.5 m, 0.5 m/s, 5 %)
 hyperparameters:
   learning_rate: 3.0e-4
   lr_schedule: constant

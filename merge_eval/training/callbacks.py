@@ -25,7 +25,7 @@ from merge_eval.training.rundir import (
     vec_normalize_of,
     write_eval_csv,
 )
-from merge_eval.training.validation import evaluate_suite, selection_score
+from merge_eval.training.validation import evaluate_with_nonreactive, selection_score
 
 RATE_KEYS = ("success", "collision", "offroad", "timeout")
 EPISODE_WINDOW = 100  # rollout rates are over the last this many finished training episodes
@@ -161,8 +161,8 @@ class TrainingCallback(BaseCallback):
         vn = vec_normalize_of(self.model)
         policy = RLPolicy(self.model, normalize_stats(vn), name=cfg.algo)
         seeds = range(cfg.eval.seed_start, cfg.eval.seed_start + cfg.eval.episodes)
-        res = evaluate_suite(policy, cfg.eval.scenario or cfg.env.scenario, seeds,
-                             cfg.env.env_config, cfg.env.id)["headline"]
+        res = evaluate_with_nonreactive(policy, cfg.eval.scenario or cfg.env.scenario, seeds,
+                                        cfg.env.env_config, cfg.env.id, cfg.eval.nonreactive)
         dt = time.perf_counter() - t
         self.eval_time += dt
         n = self.num_timesteps
@@ -173,7 +173,13 @@ class TrainingCallback(BaseCallback):
                "time_to_goal_s_mean": res["time_to_goal_s_mean"],
                "return_mean": res["return_mean"], "score_mean": res["score_mean"],
                "comfortable_rate": res["comfortable_rate"],
-               "speeding_s_mean": res["speeding_s_mean"], "eval_s": round(dt, 2)}
+               "speeding_s_mean": res["speeding_s_mean"]}
+        for k in ("nonreactive_success_rate", "nonreactive_collision_rate",
+                  "nonreactive_score_mean"):
+            if k in res:
+                row[k] = res[k]
+        row["selection_score"] = selection_score(res)
+        row["eval_s"] = round(dt, 2)
         self.eval_rows.append(row)
         write_eval_csv(self.run_dir / "eval.csv", self.eval_rows)
         for k in ("success_rate", "collision_rate", "offroad_rate", "timeout_rate",
@@ -193,6 +199,10 @@ class TrainingCallback(BaseCallback):
                  f"{res['timeout_rate']:.3f} min_eta {res['min_eta_mean']} return "
                  f"{res['return_mean']:.2f} comfortable {res['comfortable_rate']:.3f} "
                  f"speeding_s {res['speeding_s_mean']:.2f}"
+                 + (f" nonreactive success {res['nonreactive_success_rate']:.3f} collision "
+                    f"{res['nonreactive_collision_rate']:.3f}" if "nonreactive_score_mean" in res
+                    else "")
+                 + f" score {row['selection_score']:.3f}"
                  f"{' (new best)' if best else ''} [{dt:.1f}s]")
         self.logger.dump(n)
 

@@ -177,8 +177,13 @@ class EvalConfig:
     episodes: int = 40
     seed_start: int = 100_000
     scenario: str | None = None  # default: the training scenario
+    # also run the same seeds with behaviour: paper (nobody yields, the robustness suite's
+    # nonreactive); best/ is then chosen by the mean score over both sets of episodes
+    nonreactive: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.nonreactive, bool):
+            raise ValueError(f"eval.nonreactive must be true or false, got {self.nonreactive!r}")
         _int_in("freq", self.freq, 0, 10**10)
         _int_in("episodes", self.episodes, 1, 10_000)
         _int_in("seed_start", self.seed_start, 0, 2**31 - 1)
@@ -264,6 +269,79 @@ class ShieldTrainConfig:
 
 
 @dataclass(frozen=True)
+class PaperPatternConfig:
+    """The paper's two-target pattern (its scenarios 1 and 2, docs/model.md) with randomised
+    gaps and speeds: target 1 at x ~ U(first_x), target 2 a further U(gap) upstream, both at speeds
+    ~ U(speed), constant mean speed (``behaviour: paper``, nobody yields). The ego starts as in
+    the paper, randomised like the ``random`` scenario's ego. The paper's two scenes lie inside
+    (43 m and 60 / 78 m, 15 m/s), the gap sweep's 45-120 m too."""
+
+    first_x: tuple[float, float] = (-55.0, -30.0)  # [m] target 1's start
+    gap: tuple[float, float] = (12.0, 80.0)  # [m] target 2 behind target 1
+    speed: tuple[float, float] = (12.0, 15.5)  # [m/s]
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("first_x", -300.0, -10.0), ("gap", 6.0, 300.0),
+                             ("speed", 0.0, 30.0)):
+            pair = getattr(self, name)
+            _check(isinstance(pair, (tuple, list)) and len(pair) == 2
+                   and all(isinstance(v, (int, float)) for v in pair)
+                   and lo <= pair[0] <= pair[1] <= hi,
+                   f"traffic_mix.paper_pattern.{name}", f"[low, high] with {lo} <= low <= "
+                   f"high <= {hi}", pair)
+
+
+@dataclass(frozen=True)
+class TrafficMixConfig:
+    """The training traffic (issue 21): each episode draws one stream with these weights, so
+    the agent cannot learn that every target brakes for it.
+
+    * ``idm``: the training scenario as it is (``random``: IDM targets, they yield);
+    * ``nonreactive``: the same stream with ``behaviour: paper`` (the robustness suite's
+      ``nonreactive``: nobody yields);
+    * ``paper_pattern``: :class:`PaperPatternConfig`'s two targets;
+    * ``wet``: the training scenario on a wet road (``mu``), so μ̂ in v1's observation matters.
+
+    Independently, with probability ``sensor_noise`` an episode's target sensor is the
+    robustness suite's ``sensor-noise`` (``position_noise``, ``velocity_noise``, ``dropout``).
+    The draws come from the wrapper's own generator, seeded by the seed given to ``reset``, so
+    a seed fixes its stream. All weights 0 (the default) and ``sensor_noise`` 0 = no mix."""
+
+    idm: float = 0.0
+    nonreactive: float = 0.0
+    paper_pattern: float = 0.0
+    wet: float = 0.0
+    wet_mu: float = 0.5
+    sensor_noise: float = 0.0  # probability per episode
+    position_noise: float = 0.5  # [m]
+    velocity_noise: float = 0.5  # [m/s]
+    dropout: float = 0.05
+    pattern: PaperPatternConfig = field(default_factory=PaperPatternConfig)
+
+    STREAMS = ("idm", "nonreactive", "paper_pattern", "wet")
+
+    def __post_init__(self) -> None:
+        for name in self.STREAMS:
+            _num_in(f"traffic_mix.{name}", getattr(self, name), 0.0, 1000.0)
+        _num_in("traffic_mix.wet_mu", self.wet_mu, 0.05, 2.0)
+        _num_in("traffic_mix.sensor_noise", self.sensor_noise, 0.0, 1.0)
+        _num_in("traffic_mix.position_noise", self.position_noise, 0.0, 10.0)
+        _num_in("traffic_mix.velocity_noise", self.velocity_noise, 0.0, 10.0)
+        _num_in("traffic_mix.dropout", self.dropout, 0.0, 1.0)
+
+    @property
+    def active(self) -> bool:
+        return self.sensor_noise > 0 or any(getattr(self, n) > 0 for n in self.STREAMS)
+
+    @property
+    def weights(self) -> tuple[float, ...]:
+        """Normalised stream probabilities in STREAMS order (idm alone when all are 0)."""
+        w = [float(getattr(self, n)) for n in self.STREAMS]
+        total = sum(w)
+        return (1.0, 0.0, 0.0, 0.0) if total == 0 else tuple(v / total for v in w)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """One training run (rl-zoo style)."""
 
@@ -288,6 +366,7 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     shield: ShieldTrainConfig = field(default_factory=ShieldTrainConfig)
+    traffic_mix: TrafficMixConfig = field(default_factory=TrafficMixConfig)
     hyperparameters: Any = None  # PPOHyperparameters | OffPolicyHyperparameters
 
     def __post_init__(self) -> None:

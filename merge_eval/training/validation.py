@@ -73,8 +73,38 @@ def headline(summary: dict[str, Any], records: list[dict[str, Any]]) -> dict[str
 
 
 def selection_score(head: dict[str, Any]) -> float:
-    """What best/ and the export's choice maximise: success - 2 * collision."""
-    return head["success_rate"] - 2.0 * head["collision_rate"]
+    """What best/ and the export's choice maximise: the benchmark's mean episode score
+    (docs/metrics.md; issue 21: by the score, not by success - 2 * collision). With a
+    ``nonreactive`` suite beside it, the mean over both sets of episodes."""
+    nr = head.get("nonreactive_score_mean")
+    return head["score_mean"] if nr is None else 0.5 * (head["score_mean"] + nr)
+
+
+def nonreactive_scenario(scenario: str | Any) -> Any:
+    """``scenario`` with ``behaviour: paper``: its targets keep their speed, nobody yields (the
+    robustness suite's ``nonreactive`` condition)."""
+    import dataclasses
+
+    from merge_env.config import load_scenario
+
+    sc = load_scenario(scenario)
+    return sc.replace(traffic=dataclasses.replace(sc.traffic, behaviour="paper"))
+
+
+def evaluate_with_nonreactive(policy: Any, scenario: str, seeds: list[int] | range,
+                              env_config: EnvConfig | None, env_id: str,
+                              nonreactive: bool) -> dict[str, Any]:
+    """:func:`evaluate_suite`'s headline, plus (``nonreactive``) the same seeds without
+    yielding targets as ``nonreactive_{success,collision}_rate`` and
+    ``nonreactive_score_mean``."""
+    head = evaluate_suite(policy, scenario, seeds, env_config, env_id)["headline"]
+    if nonreactive:
+        nr = evaluate_suite(policy, nonreactive_scenario(scenario), seeds, env_config,
+                            env_id)["headline"]
+        head.update(nonreactive_success_rate=nr["success_rate"],
+                    nonreactive_collision_rate=nr["collision_rate"],
+                    nonreactive_score_mean=nr["score_mean"])
+    return head
 
 
 def validate_candidates(run_dir: str | Path, episodes: int = 200,
@@ -91,8 +121,8 @@ def validate_candidates(run_dir: str | Path, episodes: int = 200,
     for which in ("best", "final"):
         path = run_dir / which / "model.zip"
         if path.exists():
-            res = evaluate_suite(load_rl_policy(str(path)), cfg.env.scenario, seeds,
-                                 env_id=cfg.env.id)["headline"]
+            res = evaluate_with_nonreactive(load_rl_policy(str(path)), cfg.env.scenario,
+                                            seeds, None, cfg.env.id, cfg.eval.nonreactive)
             res["score"] = selection_score(res)
             out[which] = res
     scored = [w for w in ("best", "final") if w in out]

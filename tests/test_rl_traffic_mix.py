@@ -1,0 +1,133 @@
+"""The training traffic mix (issue 21): per-episode streams, seeded, validated; the model choice
+by the score, with a non-yielding evaluation suite."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from merge_eval.training.config import (
+    EnvSection,
+    EvalConfig,
+    PaperPatternConfig,
+    TrafficMixConfig,
+    train_config_from_dict,
+)
+from merge_eval.training.envs import make_env_fn
+from merge_eval.training.validation import (
+    evaluate_with_nonreactive,
+    nonreactive_scenario,
+    selection_score,
+)
+
+MIX = TrafficMixConfig(idm=0.4, nonreactive=0.3, paper_pattern=0.2, wet=0.1, sensor_noise=0.25)
+
+
+def _env(mix: TrafficMixConfig = MIX):
+    return make_env_fn(EnvSection(), traffic_mix=mix)()
+
+
+def test_mix_draws_every_stream_at_its_weight() -> None:
+    env = _env()
+    env.reset(seed=0)
+    counts: Counter = Counter()
+    noisy = 0
+    for _ in range(400):
+        _, info = env.reset()
+        stream = info["training_stream"]
+        noisy += stream.endswith("+noise")
+        counts[stream.removesuffix("+noise")] += 1
+        base = env.unwrapped
+        sc = base.scenario
+        if stream.startswith("nonreactive"):
+            assert sc.traffic.behaviour == "paper" and sc.random_traffic is not None
+        elif stream.startswith("paper_pattern"):
+            assert sc.traffic.behaviour == "paper" and len(sc.targets) == 2
+            x1, x2 = sc.targets[0].x, sc.targets[1].x
+            assert -55.0 <= x1 <= -30.0 and 12.0 <= x1 - x2 <= 80.0
+            assert all(12.0 <= t.speed <= 15.5 for t in sc.targets)
+            assert sc.ego.randomize is not None  # the random scenario's ego ranges
+        elif stream.startswith("wet"):
+            assert sc.mu == 0.5 and sc.traffic.behaviour == "idm"
+        else:
+            assert sc.traffic.behaviour == "idm" and sc.mu is None
+        # the sensor follows the draw, and a clean episode after a noisy one is clean again
+        assert base.config.sensors.active == stream.endswith("+noise")
+        if stream.endswith("+noise"):
+            assert base.config.sensors.position_noise == 0.5
+            assert base.config.sensors.dropout == 0.05
+    env.close()
+    # 400 draws: each share within 4.5 binomial standard deviations of its weight
+    for name, w in zip(TrafficMixConfig.STREAMS, MIX.weights, strict=True):
+        sd = (400 * w * (1 - w)) ** 0.5
+        assert abs(counts[name] - 400 * w) < 4.5 * sd + 1, (name, counts)
+    assert abs(noisy - 100) < 4.5 * (400 * 0.25 * 0.75) ** 0.5
+
+
+def test_mix_stream_is_fixed_by_the_reset_seed() -> None:
+    a, b = _env(), _env()
+    for seed in (1, 7, 123):
+        oa, ia = a.reset(seed=seed)
+        b.reset(seed=999)  # a different history before the same seed
+        ob, ib = b.reset(seed=seed)
+        assert ia["training_stream"] == ib["training_stream"]
+        np.testing.assert_array_equal(oa, ob)
+        act = np.array([0.3, 0.0], dtype=np.float32)
+        for _ in range(5):
+            oa = a.step(act)[0]
+            ob = b.step(act)[0]
+        np.testing.assert_array_equal(oa, ob)
+    a.close()
+    b.close()
+
+
+def test_no_mix_keeps_the_training_scenario() -> None:
+    env = make_env_fn(EnvSection(), traffic_mix=TrafficMixConfig())()
+    _, info = env.reset(seed=0)
+    assert info["training_stream"] == "idm"
+    assert env.unwrapped.scenario.name == "random"
+    env.close()
+
+
+@pytest.mark.parametrize(("data", "field"), [
+    ({"traffic_mix": {"nonreactive": -1.0}}, "traffic_mix.nonreactive"),
+    ({"traffic_mix": {"sensor_noise": 1.5}}, "traffic_mix.sensor_noise"),
+    ({"traffic_mix": {"pattern": {"gap": [80.0, 12.0]}}}, "traffic_mix.paper_pattern.gap"),
+    ({"traffic_mix": {"mixture": 1.0}}, "mixture"),
+    ({"eval": {"nonreactive": "yes"}}, "eval.nonreactive"),
+])
+def test_mix_config_errors_name_the_field(data: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        train_config_from_dict({"algo": "ppo", "n_timesteps": 1000, **data})
+
+
+def test_paper_pattern_defaults_cover_the_paper_scenes() -> None:
+    p = PaperPatternConfig()
+    for first, second in ((-43.0, -60.0), (-43.0, -78.0)):  # paper-1, paper-2
+        assert p.first_x[0] <= first <= p.first_x[1]
+        assert p.gap[0] <= first - second <= p.gap[1]
+    assert p.speed[0] <= 15.0 <= p.speed[1]
+
+
+def test_selection_is_by_the_score() -> None:
+    head = {"success_rate": 1.0, "collision_rate": 0.5, "score_mean": 0.4}
+    assert selection_score(head) == 0.4  # not success - 2 * collision (0.0)
+    assert selection_score({**head, "nonreactive_score_mean": 0.2}) == pytest.approx(0.3)
+
+
+def test_nonreactive_evaluation_runs_the_same_seeds_without_yielding() -> None:
+    from merge_agents.registry import make_policy
+
+    assert nonreactive_scenario("random").traffic.behaviour == "paper"
+    assert EvalConfig().nonreactive is False
+    policy = make_policy("rule", None, 0)
+    head = evaluate_with_nonreactive(policy, "random", range(2), None,
+                                     "merge_env/RightTurn-v1", nonreactive=True)
+    assert head["episodes"] == 2
+    for k in ("nonreactive_success_rate", "nonreactive_collision_rate",
+              "nonreactive_score_mean"):
+        assert 0.0 <= head[k] <= 1.0
+    assert selection_score(head) == pytest.approx(
+        0.5 * (head["score_mean"] + head["nonreactive_score_mean"]))
