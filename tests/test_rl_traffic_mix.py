@@ -131,3 +131,42 @@ def test_nonreactive_evaluation_runs_the_same_seeds_without_yielding() -> None:
         assert 0.0 <= head[k] <= 1.0
     assert selection_score(head) == pytest.approx(
         0.5 * (head["score_mean"] + head["nonreactive_score_mean"]))
+
+
+def test_sac_demonstrations_fill_the_replay_buffer_with_the_rule_policys_actions(tmp_path
+                                                                                  ) -> None:
+    """The first demonstrations.steps transitions are the rule policy's actions on the raw
+    observations; afterwards the agent acts; the saved model carries no demonstrator."""
+    from rl_helpers import tiny_config
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    from merge_agents.registry import make_policy
+    from merge_eval.training import latest_checkpoint, train
+
+    cfg = tiny_config("sac", n_timesteps=256, eval={"freq": 0},
+                      demonstrations={"policy": "rule", "steps": 128},
+                      hyperparameters={"buffer_size": 1000, "learning_starts": 64,
+                                       "batch_size": 32, "net_arch": [16, 16]})
+    train(cfg, tmp_path / "run", quiet=True)
+    ckpt, _ = latest_checkpoint(tmp_path / "run")
+    buf = load_from_pkl(ckpt / "replay_buffer.pkl")
+    n = 128 // cfg.n_envs  # vec steps of demonstration
+    rule = make_policy("rule", None, 0, env_config=cfg.env.env_config)
+    starts = np.ones(cfg.n_envs, dtype=bool)
+    for i in range(n):
+        want, _ = rule.predict(buf.observations[i], episode_start=starts)
+        np.testing.assert_allclose(buf.actions[i], np.clip(want, -1, 1), atol=1e-6)
+        starts = buf.dones[i].astype(bool)
+    # after the demonstrations the agent's own (stochastic) actions differ from the rule's
+    later, _ = rule.predict(buf.observations[n + 5], episode_start=np.ones(cfg.n_envs, bool))
+    assert not np.allclose(buf.actions[n + 5], later, atol=1e-3)
+    from stable_baselines3 import SAC
+
+    loaded = SAC.load(tmp_path / "run" / "final" / "model.zip")
+    assert not hasattr(loaded, "demonstrator")
+
+
+def test_demonstrations_are_refused_for_ppo() -> None:
+    with pytest.raises(ValueError, match="demonstrations.steps must be 0 for algo 'ppo'"):
+        train_config_from_dict({"algo": "ppo", "n_timesteps": 1000,
+                                "demonstrations": {"steps": 100}})

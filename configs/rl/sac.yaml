@@ -23,7 +23,7 @@ env:
       safety: 0.2
       effort: 0.0
       time: 0.01
-      collision: 30.0
+      collision: 40.0          # (30 for the first v1 agents; raised with the non-yielding mix)
       offroad: 15.0            # (5 in the first v1 runs: leaving the road earned more progress than it cost, docs/reward.md)
       success: 20.0
       # rule terms: what the score checks (docs/reward.md, "Rule terms")
@@ -43,6 +43,16 @@ eval:
   freq: 50000
   episodes: 30
   seed_start: 100000
+  nonreactive: true       # the same seeds with nobody yielding; best/ by the mean score of both
+traffic_mix:              # each training episode's stream (as configs/rl/ppo.yaml; docs/rl-training.md)
+  idm: 0.4
+  nonreactive: 0.3
+  paper_pattern: 0.2
+  wet: 0.1
+  sensor_noise: 0.25
+demonstrations:           # the replay buffer's first 200 k transitions are the rule baseline's
+  policy: rule            # (issue 21: "a replay buffer seeded with MPC or rule episodes")
+  steps: 200000
 hyperparameters:
   learning_rate: 3.0e-4
   buffer_size: 300000

@@ -342,6 +342,23 @@ class TrafficMixConfig:
 
 
 @dataclass(frozen=True)
+class DemonstrationConfig:
+    """Demonstrations for SAC / TD3 (issue 21: "a replay buffer seeded with MPC or rule
+    episodes"): for the first ``steps`` env steps the actions come from ``policy`` (a policy
+    spec of merge_agents.registry, run on the training env's raw observations), not from the
+    agent, and SB3 stores them in the replay buffer as its own transitions. Learning starts at
+    ``hyperparameters.learning_starts`` as usual, so the agent learns from them while they are
+    still collected. 0 steps (the default): no demonstrations."""
+
+    policy: str = "rule"
+    steps: int = 0  # [env steps, all envs together]
+
+    def __post_init__(self) -> None:
+        _int_in("demonstrations.steps", self.steps, 0, 10**9)
+        _one_of("demonstrations.policy", self.policy, ("rule", "mpc", "pdm", "idle"))
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """One training run (rl-zoo style)."""
 
@@ -367,6 +384,7 @@ class TrainConfig:
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     shield: ShieldTrainConfig = field(default_factory=ShieldTrainConfig)
     traffic_mix: TrafficMixConfig = field(default_factory=TrafficMixConfig)
+    demonstrations: DemonstrationConfig = field(default_factory=DemonstrationConfig)
     hyperparameters: Any = None  # PPOHyperparameters | OffPolicyHyperparameters
 
     def __post_init__(self) -> None:
@@ -392,6 +410,9 @@ class TrainConfig:
         elif not isinstance(hp, HYPERPARAMETERS[self.algo]):
             raise ValueError(f"hyperparameters must be {HYPERPARAMETERS[self.algo].__name__} "
                              f"for algo {self.algo!r}, got {type(hp).__name__}")
+        if self.algo == "ppo" and self.demonstrations.steps:
+            raise ValueError("demonstrations.steps must be 0 for algo 'ppo' (an on-policy "
+                             "algorithm cannot learn from another policy's actions)")
         if self.algo == "ppo":
             hp = self.hyperparameters
             if (hp.n_steps * self.n_envs) % hp.batch_size:

@@ -48,14 +48,75 @@ def build_model(cfg: TrainConfig, venv: Any, tensorboard_log: str | None = None)
     if cfg.algo == "sac":
         ent = hp.ent_coef if hp.ent_coef.startswith("auto") else float(hp.ent_coef)
         te = hp.target_entropy if hp.target_entropy == "auto" else float(hp.target_entropy)
-        return SAC(**common, **off, ent_coef=ent, target_entropy=te, use_sde=hp.use_sde)
-    from stable_baselines3.common.noise import NormalActionNoise
+        model = SAC(**common, **off, ent_coef=ent, target_entropy=te, use_sde=hp.use_sde)
+    else:
+        from stable_baselines3.common.noise import NormalActionNoise
 
-    n_act = venv.action_space.shape[0]
-    noise = NormalActionNoise(np.zeros(n_act), hp.action_noise_std * np.ones(n_act))
-    return TD3(**common, **off, action_noise=noise, policy_delay=hp.policy_delay,
-               target_policy_noise=hp.target_policy_noise,
-               target_noise_clip=hp.target_noise_clip)
+        n_act = venv.action_space.shape[0]
+        noise = NormalActionNoise(np.zeros(n_act), hp.action_noise_std * np.ones(n_act))
+        model = TD3(**common, **off, action_noise=noise, policy_delay=hp.policy_delay,
+                    target_policy_noise=hp.target_policy_noise,
+                    target_noise_clip=hp.target_noise_clip)
+    if cfg.demonstrations.steps:
+        attach_demonstrations(model, cfg)
+    return model
+
+
+class Demonstrator:
+    """The demonstration policy of an off-policy run (:class:`DemonstrationConfig`): actions
+    for the vec env's raw observations, one policy slot per env, reset at each env's episode
+    start (SB3's ``dones``: a done env's next observation is its new episode's first)."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        from merge_agents.registry import make_policy
+        from merge_env.config import load_scenario
+
+        self.steps = cfg.demonstrations.steps
+        scenario = load_scenario(cfg.env.scenario)
+        self.policy = make_policy(cfg.demonstrations.policy, None, cfg.seed,
+                                  env_config=cfg.env.env_config, traffic=scenario.traffic)
+        self.starts = np.ones(cfg.n_envs, dtype=bool)
+
+    def actions(self, raw_obs: np.ndarray) -> np.ndarray:
+        a, _ = self.policy.predict(raw_obs, episode_start=self.starts)
+        self.starts[:] = False
+        return np.clip(np.asarray(a, dtype=np.float32).reshape(len(raw_obs), -1), -1.0, 1.0)
+
+
+def attach_demonstrations(model: Any, cfg: TrainConfig) -> None:
+    """Let ``model`` (SAC / TD3) act with the demonstrator for its first
+    ``cfg.demonstrations.steps`` env steps. SB3's own collection stores the transitions (the
+    normalised action, the raw observation), so the replay buffer and VecNormalize's
+    statistics see them as any other; ``dones`` are read where SB3 stores them. The
+    demonstrator is not saved with the model (a resumed run goes on without it)."""
+    import types
+
+    demo = Demonstrator(cfg)
+    sample, store = model._sample_action, model._store_transition
+
+    def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
+        if self.num_timesteps >= demo.steps:
+            return sample(learning_starts, action_noise, n_envs)
+        raw = (self._last_original_obs if self._vec_normalize_env is not None
+               else self._last_obs)
+        scaled = self.policy.scale_action(demo.actions(np.asarray(raw)))
+        return self.policy.unscale_action(scaled), scaled
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
+        demo.starts |= np.asarray(dones, dtype=bool)
+        return store(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _excluded_save_params(self):
+        return [*type(self)._excluded_save_params(self), *_DEMO_ATTRS]
+
+    model._sample_action = types.MethodType(_sample_action, model)
+    model._store_transition = types.MethodType(_store_transition, model)
+    model._excluded_save_params = types.MethodType(_excluded_save_params, model)
+    model.demonstrator = demo
+
+
+# what attach_demonstrations adds to the model: never pickled into model.zip
+_DEMO_ATTRS = ("_sample_action", "_store_transition", "_excluded_save_params", "demonstrator")
 
 
 def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> None:
