@@ -80,13 +80,17 @@ def test_interrupted_run_leaves_old_file_intact(tmp_path: Path, monkeypatch, cap
                   "--json", str(out)])
     assert code == 130
     assert out.read_text() == '{"old": true}\n'
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.json"]  # no temp file left
-    # And with no previous file, nothing at all is written.
+    # no temp file left; the finished episode is kept for --resume (tests/test_journal.py)
+    journal = tmp_path / "res.json.journal.jsonl"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.json", journal.name]
+    assert len(journal.read_text().splitlines()) == 2  # the run's identity, one episode
+    # And with no previous file, no result file is written.
     out.unlink()
+    journal.unlink()
     calls["n"] = 0
     assert _main(["evaluate", "--policy", "rule", "--scenario", "paper-1", "--episodes", "3",
                   "--json", str(out)]) == 130
-    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in tmp_path.iterdir()] == [journal.name]
 
 
 def test_compare_one_row_per_policy_same_seeds(tmp_path: Path, capsys) -> None:

@@ -4,7 +4,8 @@ commands write their results: one owner, so the same bad flag reads the same eve
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -73,3 +74,31 @@ def write_table_results(args: argparse.Namespace, doc: dict[str, Any], table: st
     if getattr(args, "plots", None) and figure is not None:
         print(f"wrote {figure(Path(args.plots))}")
     print(f"wrote {args.json}")
+
+
+def resume_arg(p: argparse.ArgumentParser) -> None:
+    """``--resume``: continue an interrupted run from its episode journal (FILE.journal.jsonl)."""
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run of this command from --json FILE's "
+                        "episode journal (FILE.journal.jsonl): only the missing episodes run "
+                        "(docs/evaluation.md)")
+
+
+@contextlib.contextmanager
+def episode_journal(args: argparse.Namespace, identity: dict[str, Any]) -> Iterator[Any]:
+    """The run's :class:`~merge_eval.evaluation.journal.Journal` beside ``--json``; closed (and
+    kept) if the run stops, so ``--resume`` can continue it. The caller calls ``finish()``
+    once the result is written."""
+    from merge_eval.evaluation.journal import Journal, JournalMismatch, journal_path
+
+    try:
+        journal = Journal(journal_path(args.json), identity, bool(getattr(args, "resume", False)))
+    except JournalMismatch as exc:
+        raise CliError(f"--resume: {exc}" if getattr(args, "resume", False) else str(exc)
+                       ) from None
+    if journal.count():
+        print(f"resuming: {journal.count()} episode(s) from {journal.path}", flush=True)
+    try:
+        yield journal
+    finally:
+        journal.close()

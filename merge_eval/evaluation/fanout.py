@@ -23,6 +23,7 @@ from merge_env.registration import ENV_IDS
 from merge_env.scoring import COMFORT_TERMS, SCORE_TERMS
 from merge_eval.evaluation.backends import Backend, TaskSpec, open_backend
 from merge_eval.evaluation.episode import EPISODE_FIELDS, TIMING_FIELDS
+from merge_eval.evaluation.journal import Journal, round_trip
 from merge_eval.evaluation.runner import ENV_ID, check_env_id
 from merge_eval.evaluation.stats import mean_summary, percentiles_ms, rate_summary
 
@@ -121,7 +122,8 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
              on_episode: Callable[[dict[str, Any]], None] | None = None,
              backend: str | Backend = "local", address: str | None = None,
              env_id: str = ENV_ID, mpc_overrides: dict[str, Any] | None = None,
-             env_config: dict[str, Any] | None = None) -> dict[str, Any]:
+             env_config: dict[str, Any] | None = None, journal: Journal | None = None,
+             cell: str = "") -> dict[str, Any]:
     """Run ``episodes`` episodes (seeds ``seed + k``) of ``policy_spec`` on ``scenario``.
 
     ``backend`` is ``"local"`` or ``"ray"`` (a session opened and closed here; ``address``
@@ -129,6 +131,9 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     which a caller running several evaluations reuses. ``mpc_overrides`` replaces MPC config fields;
     ``env_config`` overrides EnvConfig fields of the id's defaults (e.g. ``{"sensors":
     {"position_noise": 0.5}}``, merge_env.config.load_env_config), validated here.
+    ``journal`` (:class:`~merge_eval.evaluation.journal.Journal`) records every finished
+    episode under ``cell`` and supplies the episodes an interrupted run already finished, which
+    are not run again (``--resume``).
     Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
     defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad argument."""
     check_policy_spec(policy_spec)
@@ -147,8 +152,10 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
         from merge_env.config import load_env_config
 
         load_env_config(env_config, ENV_IDS.index(env_id))  # a bad key fails here
-    workers = min(workers, episodes)
     seeds = [seed + k for k in range(episodes)]
+    done = journal.done(cell) if journal is not None else {}
+    todo = [s for s in seeds if s not in done]
+    workers = max(min(workers, len(todo)), 1)
     # The loaded scenario, not its name or path: a worker on another node need not have the
     # YAML file.
     task = TaskSpec(policy_spec, scen, seed, env_id, TaskSpec.overrides(mpc_overrides),
@@ -156,34 +163,48 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     show = sys.stderr.isatty() if progress is None else progress
     from tqdm import tqdm
 
-    bar = tqdm(total=episodes, desc=f"{policy_label(policy_spec)} on {scen.name}", unit="ep",
-               disable=not show, file=sys.stderr)
+    bar = tqdm(total=episodes, initial=episodes - len(todo),
+               desc=f"{policy_label(policy_spec)} on {scen.name}", unit="ep", disable=not show,
+               file=sys.stderr)
 
     def collect(rec: dict[str, Any]) -> None:
+        if journal is not None:
+            journal.add(cell, rec)
         if on_episode is not None:
             on_episode(rec)
         bar.update(1)
 
-    session = open_backend(backend, address, workers) if isinstance(backend, str) else None
+    session = (open_backend(backend, address, workers)
+               if isinstance(backend, str) and todo else None)
     t_start = time.perf_counter()
+    new: list[dict[str, Any]] = []
+    n_workers, worker_startup, backend_startup = workers, 0.0, 0.0
     try:
         if session is not None:
             with session as b:
-                records, stats = b.run(task, seeds, workers, collect)
+                new, stats = b.run(task, todo, workers, collect)
                 backend_startup = b.startup_s
-        else:
+            n_workers, worker_startup = stats.workers, stats.startup_s
+        elif todo:
             assert not isinstance(backend, str)
-            records, stats = backend.run(task, seeds, workers, collect)
-            backend_startup = 0.0  # paid when the caller opened the session
+            new, stats = backend.run(task, todo, workers, collect)
+            n_workers, worker_startup = stats.workers, stats.startup_s
+            # the session's own start-up was paid when the caller opened it
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
-    setups = [s for r in records for s in r.pop("_setup", [])]
+    # Every record through the journal's JSON round trip, resumed or not: the summary and
+    # the result cannot depend on where a record came from.
+    by_seed = {**done, **{int(r["seed"]): round_trip(r) for r in new}}
+    records = [by_seed[s] for s in seeds]
+    setups = [tuple(s) for r in records for s in r.pop("_setup", [])]
     name = backend if isinstance(backend, str) else backend.name
-    return build_result(policy_spec, scen.name, seed, records, setups, wall, stats.workers,
-                        execution={"backend": name, "backend_startup_s": backend_startup,
-                                   "worker_startup_s": stats.startup_s},
-                        env_id=env_id)
+    execution = {"backend": name, "backend_startup_s": backend_startup,
+                 "worker_startup_s": worker_startup}
+    if done:
+        execution["resumed_episodes"] = len(seeds) - len(todo)
+    return build_result(policy_spec, scen.name, seed, records, setups, wall, n_workers,
+                        execution=execution, env_id=env_id)
 
 
 def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[str, Any]],

@@ -181,8 +181,10 @@ def cell_summary(policy: str, cond: Condition, result: dict[str, Any]) -> dict[s
 
 def run_robustness(spec: RobustnessSpec, policies: list[str], backend: Any, workers: int = 1,
                    *, on_cell: Callable[[dict[str, Any]], None] | None = None,
-                   progress: bool | None = None) -> dict[str, Any]:
-    """Evaluate every policy under every condition on ``spec.seeds()``; the result document."""
+                   progress: bool | None = None, journal: Any = None) -> dict[str, Any]:
+    """Evaluate every policy under every condition on ``spec.seeds()``; the result document.
+    ``journal`` (merge_eval.evaluation.journal.Journal) keeps each cell's finished episodes
+    under "CONDITION|POLICY" and supplies those of an interrupted run."""
     from merge_eval.evaluation.fanout import evaluate
 
     cells = []
@@ -190,7 +192,7 @@ def run_robustness(spec: RobustnessSpec, policies: list[str], backend: Any, work
         for pol in policies:
             res = evaluate(pol, cond.scenario, spec.episodes, spec.seed, workers,
                            backend=backend, env_id=spec.env_id, env_config=cond.env_config,
-                           progress=progress)
+                           progress=progress, journal=journal, cell=f"{cond.name}|{pol}")
             cell = cell_summary(pol, cond, res)
             cells.append(cell)
             if on_cell is not None:

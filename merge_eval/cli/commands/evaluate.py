@@ -13,7 +13,9 @@
 
 Bad input (unknown policy or scenario, missing model file, --episodes 0, ...) is one line on
 stderr naming it, exit code 2. Results are written atomically at the end, so an interrupted run
-leaves no partial JSON (and an older file of the same name intact).
+leaves no partial JSON (and an older file of the same name intact). Its finished episodes are
+kept in FILE.journal.jsonl, and ``--resume`` continues from them
+(merge_eval.evaluation.journal).
 """
 
 from __future__ import annotations
@@ -77,6 +79,9 @@ def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     backend_args(p)
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
+    from merge_eval.cli.checks import resume_arg
+
+    resume_arg(p)
     _env_arg(p, "v1, the benchmark")
 
 
@@ -142,14 +147,25 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
         raise CliError(f"--scenario: cannot read {args.scenario!r}: {exc}") from None
 
 
-def _evaluate(spec: str, args: argparse.Namespace, backend: Any) -> dict[str, Any]:
+def _identity(command: str, policies: list[str], args: argparse.Namespace) -> dict[str, Any]:
+    """What a resumed run must share with the interrupted one (not the episode count)."""
+    import dataclasses
+
+    from merge_env.config import load_scenario
+
+    return {"command": command, "policies": policies, "env": args.env, "seed": args.seed,
+            "scenario": dataclasses.asdict(load_scenario(args.scenario))}
+
+
+def _evaluate(spec: str, args: argparse.Namespace, backend: Any, journal: Any = None
+              ) -> dict[str, Any]:
     from merge_eval.cli.errors import CliError
     from merge_eval.evaluation.backends import WorkerLost
     from merge_eval.evaluation.fanout import evaluate
 
     try:
         return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers,
-                        backend=backend, env_id=args.env)
+                        backend=backend, env_id=args.env, journal=journal, cell=spec)
     except WorkerLost as exc:
         raise CliError(str(exc)) from None
     except (ImportError, ValueError) as exc:
@@ -194,6 +210,7 @@ def _overhead_line(result: dict[str, Any]) -> str:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
+    from merge_eval.cli.checks import episode_journal
     from merge_eval.cli.errors import CliError
     from merge_eval.evaluation.report import summary_row, text_table
     from merge_eval.io import write_json_atomic
@@ -202,10 +219,12 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     if not 0 <= args.plot_episode < args.episodes:
         raise CliError(f"--plot-episode must be in [0, {args.episodes - 1}], "
                        f"got {args.plot_episode}")
-    with open_session(args) as backend:
-        result = _evaluate(args.policy, args, backend)
-        charge_startup(result, backend)
-    write_json_atomic(args.json, result)
+    with episode_journal(args, _identity("evaluate", [args.policy], args)) as journal:
+        with open_session(args) as backend:
+            result = _evaluate(args.policy, args, backend, journal)
+            charge_startup(result, backend)
+        write_json_atomic(args.json, result)
+        journal.finish()
     print(text_table([summary_row(result)]))
     print(_overhead_line(result))
     seed = args.seed + args.plot_episode
@@ -228,19 +247,22 @@ def _artifacts(spec: str, scenario: str, seed: int, plots: str | None, video: st
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    from merge_eval.cli.checks import policy_list
+    from merge_eval.cli.checks import episode_journal, policy_list
     from merge_eval.evaluation.report import markdown_table, table_rows, text_table
     from merge_eval.io import write_json_atomic, write_text_atomic
 
     policies = policy_list(args)
     scenario = _check_common(args, policies)
-    with open_session(args) as backend:  # one Ray instance for every policy
-        results = [_evaluate(p, args, backend) for p in policies]
-        charge_startup(results[0], backend)
-    rows = table_rows(results)
-    out = {"env_id": args.env, "scenario": scenario, "seed": args.seed, "episodes": args.episodes,
-           "policies": [r["policy"] for r in results], "results": results}
-    write_json_atomic(args.json, out)
+    with episode_journal(args, _identity("compare", policies, args)) as journal:
+        with open_session(args) as backend:  # one Ray instance for every policy
+            results = [_evaluate(p, args, backend, journal) for p in policies]
+            charge_startup(results[0], backend)
+        rows = table_rows(results)
+        out = {"env_id": args.env, "scenario": scenario, "seed": args.seed,
+               "episodes": args.episodes, "policies": [r["policy"] for r in results],
+               "results": results}
+        write_json_atomic(args.json, out)
+        journal.finish()
     print(text_table(rows))
     for r in results:
         print(_overhead_line(r))

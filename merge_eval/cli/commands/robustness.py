@@ -4,7 +4,8 @@ every policy on the same seeds under each robustness condition (docs/robustness.
 
 The conditions file (default ``configs/robustness/default.yaml``) and every policy are
 validated before any episode runs (one line naming the field, exit code 2); the JSON, table and
-heat map are written atomically when every cell is done.
+heat map are written atomically when every cell is done; the finished episodes are kept in
+FILE.journal.jsonl until then, and ``--resume`` continues an interrupted run from them.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from merge_eval.cli.checks import (
     check_at_least,
     check_outputs,
     check_policy_specs,
+    episode_journal,
     policy_list,
+    resume_arg,
     write_table_results,
 )
 from merge_eval.cli.commands.evaluate import backend_args, check_backend_args, open_session
@@ -42,6 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
     p.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
     p.add_argument("--plots", metavar="DIR", help="write the heat map robustness.png here")
+    resume_arg(p)
     p.set_defaults(func=_run)
 
 
@@ -84,13 +88,20 @@ def _run(args: argparse.Namespace) -> int:
               f"{100 * c['success']['rate']:.0f}%, collision "
               f"{100 * c['collision']['rate']:.0f}%", flush=True)
 
-    try:
-        with open_session(args) as backend:
-            doc = run_robustness(spec, policies, backend, args.workers, on_cell=report)
-    except WorkerLost as exc:
-        raise CliError(str(exc)) from None
-    except (ImportError, ValueError) as exc:
-        raise CliError(str(exc)) from None
-    write_table_results(args, doc, markdown_table(doc),
-                        lambda d: heatmap_figure(doc, d / "robustness.png"))
+    identity = {"command": "robustness", "policies": policies, "env": spec.env_id,
+                "seed": spec.seed, "conditions": [
+                    {"name": c.name, "scenario": dataclasses.asdict(c.scenario),
+                     "env_config": c.env_config} for c in spec.conditions]}
+    with episode_journal(args, identity) as journal:
+        try:
+            with open_session(args) as backend:
+                doc = run_robustness(spec, policies, backend, args.workers, on_cell=report,
+                                     journal=journal)
+        except WorkerLost as exc:
+            raise CliError(str(exc)) from None
+        except (ImportError, ValueError) as exc:
+            raise CliError(str(exc)) from None
+        write_table_results(args, doc, markdown_table(doc),
+                            lambda d: heatmap_figure(doc, d / "robustness.png"))
+        journal.finish()
     return 0
