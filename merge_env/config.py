@@ -381,6 +381,22 @@ def load_yaml(cls: type[T], path: str | Path, prefix: str = "") -> T:
     return from_dict(cls, data, prefix)
 
 
+def load_named_config(cls: type[T], kind: str, spec: Any, default: str) -> T:
+    """A ``cls`` config (a frozen dataclass) from an instance, a mapping, a YAML path, a name of
+    ``configs/<kind>/NAME.yaml``, or (None) ``configs/<kind>/<default>.yaml``; errors name the
+    field under ``kind`` (``mpc.n_steps ...``), or the configs there is to choose from. The one
+    loader of the policies' configs (merge_agents.mpc, merge_agents.pdm)."""
+    if isinstance(spec, cls):
+        return spec
+    if isinstance(spec, dict):
+        return from_dict(cls, spec, kind)
+    path = config_file(kind, default if spec is None else spec)
+    if path is None or not path.is_file():
+        raise ValueError(f"{kind} config not found: {str(spec)!r} (a YAML path or one of: "
+                         f"{', '.join(config_names(kind))})")
+    return load_yaml(cls, path, kind)
+
+
 def scenario_names() -> list[str]:
     return config_names("scenarios")
 

@@ -310,6 +310,8 @@ def test_single_definitions() -> None:
         "mpc_config_name": ["agents/registry.py"],
         "config_file": ["merge_env/resources.py"],
         "policy_list": ["merge_eval/cli/checks.py"],
+        "load_named_config": ["merge_env/config.py"],  # the policies' config loader
+        "episode_journal": ["merge_eval/cli/checks.py"],
         "record_episode": [],  # dead: artifacts.episode_video records an episode's video
     }
     for name, files in owners.items():
@@ -323,3 +325,5 @@ def test_single_definitions() -> None:
             assert "ProcessPoolExecutor" not in text, path  # pools: the backends'
         if path != "agents/rl.py":
             assert not re.search(r'"ppo": PPO\b', text), path  # the algorithm class map
+        if path != "merge_env/config.py":
+            assert "config not found" not in text, path  # load_named_config's message

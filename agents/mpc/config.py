@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from merge_env.config import config_dir, from_dict, load_yaml
-from merge_env.resources import config_file, config_names
+from merge_env.config import config_dir, from_dict, load_named_config
 from merge_env.validation import finite as _check
 from merge_env.validation import integer as _check_int
 
@@ -249,15 +248,7 @@ def load_mpc_config(spec: MPCConfig | dict | str | Path | None = None) -> MPCCon
     """An ``MPCConfig`` from an object, a mapping, a YAML path, a name of
     ``configs/mpc/NAME.yaml`` (e.g. ``"paper-symmetric"``), or (None) the paper defaults in
     ``configs/mpc/paper.yaml``."""
-    if isinstance(spec, MPCConfig):
-        return spec
-    if isinstance(spec, dict):
-        return from_dict(MPCConfig, spec, "mpc")
-    path = default_config_path() if spec is None else config_file("mpc", spec)
-    if path is None or not path.is_file():
-        raise ValueError(f"mpc config file not found: {str(spec)!r} (a YAML file or one of "
-                         f"{config_names('mpc')})")
-    return load_yaml(MPCConfig, path, "mpc")
+    return load_named_config(MPCConfig, "mpc", spec, default_config_path().stem)
 
 
 def mpc_config_with(config: MPCConfig | dict | str | Path | None, overrides: dict[str, Any],

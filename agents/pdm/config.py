@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from merge_env.config import config_dir, config_file, config_names, from_dict, load_yaml
+from merge_env.config import config_dir, load_named_config
 from merge_env.validation import finite as _finite
 from merge_env.validation import integer as _integer
 from merge_env.validation import one_of as _one_of
@@ -202,12 +202,4 @@ def default_config_path() -> Path:
 def load_pdm_config(spec: PDMConfig | dict | str | Path | None = None) -> PDMConfig:
     """A ``PDMConfig`` from an object, a mapping, a YAML path, a name of
     ``configs/pdm/NAME.yaml``, or (None) ``configs/pdm/default.yaml``."""
-    if isinstance(spec, PDMConfig):
-        return spec
-    if isinstance(spec, dict):
-        return from_dict(PDMConfig, spec, "pdm")
-    path = default_config_path() if spec is None else config_file("pdm", spec)
-    if path is None or not path.exists():
-        names = ", ".join(config_names("pdm"))
-        raise ValueError(f"pdm config not found: {str(spec)!r} (a YAML path or one of: {names})")
-    return load_yaml(PDMConfig, path, "pdm")
+    return load_named_config(PDMConfig, "pdm", spec, default_config_path().stem)
