@@ -35,39 +35,8 @@ from merge_agents.pdm.proposals import (
 from merge_agents.pdm.scorer import ProposalScores, forecast_constant_velocity, score_proposals
 from merge_agents.pdm.simulate import (
     MODE_FREE,
-    N_SIM_PARAMS,
-    S_A,
-    S_B,
-    S_BRAKE,
-    S_CLEARX,
-    S_DT,
-    S_EL,
-    S_EXP,
-    S_FMAX,
-    S_FMIN,
-    S_JBAND,
-    S_JERK,
-    S_KUS,
-    S_LANETOL,
-    S_LDGAIN,
-    S_LDMAX,
-    S_LDMIN,
-    S_LINEV,
-    S_MASS,
-    S_METHOD,
-    S_NCTRL,
-    S_NSUB,
-    S_OVERRUN,
-    S_REAR,
-    S_REST,
-    S_S0,
-    S_STEERMAX,
-    S_STOP,
-    S_SUBSTEP,
-    S_T,
-    S_TL,
-    S_WB,
     route_table,
+    sim_params,
     simulate_proposals,
 )
 from merge_env import geometry as geo
@@ -163,35 +132,33 @@ class PDMPolicy(Policy):
             rm.speed_limit, rm.comfort_accel, cfg.idm.curve_preview_decel, s_goal,
             line=(g.stop_s, g.stop_overrun, g.line_speed, g.line_decel))
         self._route = route_table(-150.0, s_goal + 100.0)
-        sp = np.zeros(N_SIM_PARAMS)
-        sp[S_SUBSTEP], sp[S_NSUB] = cfg.substep, cfg.substeps
-        sp[S_METHOD], sp[S_NCTRL], sp[S_DT] = (integrator_code(cfg.integrator), cfg.n_control,
-                                               cfg.control_period)
-        i = cfg.idm
-        sp[S_S0], sp[S_T], sp[S_A], sp[S_B] = i.min_gap, i.headway, i.accel_max, i.decel_comfort
-        sp[S_EXP], sp[S_BRAKE], sp[S_JERK] = i.exponent, i.brake_max, i.jerk_max
-        sp[S_JBAND] = i.jerk_band_decel
-        g = cfg.gaps
-        sp[S_STOP], sp[S_OVERRUN], sp[S_CLEARX], sp[S_LANETOL] = (
-            g.stop_s, g.stop_overrun, g.clear_x, g.lane_tolerance)
-        sp[S_LINEV] = g.line_speed
-        sp[S_REST] = g.stop_s  # set per plan (proposals.rest_point)
-        sp[S_TL], sp[S_EL] = cfg.scorer.target_half_length, veh.half_length
-        t = cfg.tracker
-        sp[S_LDMIN], sp[S_LDGAIN], sp[S_LDMAX] = t.lookahead_min, t.lookahead_gain, t.lookahead_max
-        sp[S_WB], sp[S_REAR], sp[S_KUS] = veh.wheelbase, veh.b, veh.understeer_gradient
-        sp[S_STEERMAX], sp[S_MASS] = veh.steer_max, veh.mass
-        sp[S_FMIN], sp[S_FMAX] = veh.force_min, veh.force_max
+        i, g, t = cfg.idm, cfg.gaps, cfg.tracker
+        sp = sim_params(
+            substep=cfg.substep, n_substeps=cfg.substeps,
+            integrator=integrator_code(cfg.integrator), n_control=cfg.n_control,
+            control_period=cfg.control_period,
+            min_gap=i.min_gap, headway=i.headway, accel_max=i.accel_max,
+            decel_comfort=i.decel_comfort, exponent=i.exponent, brake_max=i.brake_max,
+            jerk_max=i.jerk_max, jerk_band_decel=i.jerk_band_decel,
+            stop_s=g.stop_s, stop_overrun=g.stop_overrun, clear_x=g.clear_x,
+            lane_tolerance=g.lane_tolerance, line_speed=g.line_speed,
+            rest_point=g.stop_s,  # set per plan (proposals.rest_point)
+            target_half_length=cfg.scorer.target_half_length, ego_half_length=veh.half_length,
+            lookahead_min=t.lookahead_min, lookahead_gain=t.lookahead_gain,
+            lookahead_max=t.lookahead_max,
+            wheelbase=veh.wheelbase, rear_axle=veh.b, understeer=veh.understeer_gradient,
+            steer_max=veh.steer_max, mass=veh.mass, force_min=veh.force_min,
+            force_max=veh.force_max)
         self._sp = sp
         e = cfg.escape
         # The escapes, gentlest first: a comfortable one (a_lon within nuPlan's bound), then
         # the hard one at the drive limit; both take the turn at lateral_accel (EscapeConfig).
         sp_soft, sp_hard = sp.copy(), sp.copy()
-        sp_soft[S_A], sp_hard[S_A] = e.comfort_accel, e.accel_max
-        sp_soft[S_LINEV] = sp_hard[S_LINEV] = math.inf  # an escape clears: no approach cap
+        sp_soft["accel_max"], sp_hard["accel_max"] = e.comfort_accel, e.accel_max
+        sp_soft["line_speed"] = sp_hard["line_speed"] = math.inf  # an escape clears: no cap
         # Committed, the only way out of the conflict zone is forward: at commit_accel.
         self._sp_commit = sp.copy()
-        self._sp_commit[S_A] = i.commit_accel
+        self._sp_commit["accel_max"] = i.commit_accel
         self._escapes = (
             (sp_soft, speed_preview(rm.speed_limit, e.lateral_accel,
                                     cfg.idm.curve_preview_decel, s_goal)),
@@ -226,7 +193,7 @@ class PDMPolicy(Policy):
         forecast = forecast_constant_velocity(rows, cfg.n_control + 1, cfg.control_period)
         go_only = committed(s_ego, speed, cfg)
         sp = (self._sp_commit if go_only else self._sp).copy()
-        sp[S_REST] = rest_point(s_ego, cfg)
+        sp["rest_point"] = rest_point(s_ego, cfg)
         states, scores, cmd, applied = self._simulate_and_score(
             x0, slot.applied, slot.a_prev, props, table, forecast, sp, self._preview)
         escaped, escape_accel = False, 0.0
@@ -243,7 +210,7 @@ class PDMPolicy(Policy):
                 if e_scores.score.max() > 0.0 or (
                         sp_e is self._escapes[-1][0]
                         and e_scores.first_collision.max() > scores.first_collision.max()):
-                    escaped, escape_accel = True, float(sp_e[S_A])
+                    escaped, escape_accel = True, float(sp_e["accel_max"])
                     best = int(np.argmax(e_scores.score) if e_scores.score.max() > 0.0
                                else np.argmax(e_scores.first_collision))
                     props, states, scores, cmd, applied = (esc, e_states, e_scores, e_cmd,
@@ -260,7 +227,7 @@ class PDMPolicy(Policy):
 
     def _simulate_and_score(self, x0: np.ndarray, applied0: np.ndarray, a_prev: float,
                             props: ProposalSet, table: np.ndarray, forecast: np.ndarray,
-                            sp: np.ndarray, preview: np.ndarray
+                            sp: np.void, preview: np.ndarray
                             ) -> tuple[np.ndarray, ProposalScores, np.ndarray, np.ndarray]:
         cfg = self.config
         states, acc, route_s, region, cmd, applied = simulate_proposals(

@@ -38,11 +38,55 @@ from merge_env.dynamics import (
 MODE_YIELD = -2
 MODE_FREE = -1
 
-# Packed scalar parameters of simulate_proposals.
-(S_SUBSTEP, S_NSUB, S_METHOD, S_NCTRL, S_DT, S_S0, S_T, S_A, S_B, S_EXP, S_BRAKE, S_STOP,
- S_OVERRUN, S_CLEARX, S_LANETOL, S_TL, S_EL, S_LDMIN, S_LDGAIN, S_LDMAX, S_WB, S_REAR, S_KUS,
- S_STEERMAX, S_MASS, S_FMIN, S_FMAX, S_JERK, S_JBAND, S_LINEV, S_REST) = range(31)
-N_SIM_PARAMS = 31
+# The simulation's scalar parameters as one named record (the form numba reads by field and
+# passes by reference, as the MPC's CostParams.record; docs/mpc-params.md). Built by
+# PDMPolicy (agents/pdm/policy.py) from the PDMConfig and the car; sim_params() makes one.
+SIM_DTYPE = np.dtype([
+    ("substep", np.float64),  # [s] integration substep
+    ("n_substeps", np.float64),  # substeps per control period
+    ("integrator", np.float64),  # merge_env.dynamics integrator code (euler / rk4)
+    ("n_control", np.float64),  # control periods in the horizon
+    ("control_period", np.float64),  # [s] the tracker holds its command this long
+    ("min_gap", np.float64),  # [m] IDM s0
+    ("headway", np.float64),  # [s] IDM T
+    ("accel_max", np.float64),  # [m/s^2] IDM a (the commit and escape plans raise it)
+    ("decel_comfort", np.float64),  # [m/s^2] IDM b, and the free-road term's braking clip
+    ("exponent", np.float64),  # IDM delta
+    ("brake_max", np.float64),  # [m/s^2] the hardest braking a leader may ask for
+    ("stop_s", np.float64),  # [m] route s where a yield stops the ego's centre
+    ("stop_overrun", np.float64),  # [m] past stop_s + this the line is behind (committed)
+    ("clear_x", np.float64),  # [m] a target has cleared the crossing when its rear is past this x
+    ("lane_tolerance", np.float64),  # [m] |y - y_gamma| under which a target is in gamma's lane
+    ("target_half_length", np.float64),  # [m]
+    ("ego_half_length", np.float64),  # [m]
+    ("lookahead_min", np.float64),  # [m] pure pursuit
+    ("lookahead_gain", np.float64),  # [s] pure pursuit lookahead per m/s
+    ("lookahead_max", np.float64),  # [m]
+    ("wheelbase", np.float64),  # [m]
+    ("rear_axle", np.float64),  # [m] centre to rear axle (the car's b)
+    ("understeer", np.float64),  # [rad s^2/m^2] understeer gradient K_us
+    ("steer_max", np.float64),  # [rad]
+    ("mass", np.float64),  # [kg]
+    ("force_min", np.float64),  # [N] per tyre-equivalent
+    ("force_max", np.float64),  # [N]
+    ("jerk_max", np.float64),  # [m/s^3] of the commanded acceleration
+    ("jerk_band_decel", np.float64),  # [m/s^2] braking beyond this passes the jerk limit at once
+    ("line_speed", np.float64),  # [m/s] the approach cap at the stop line (inf: none)
+    ("rest_point", np.float64),  # [m] route s where this plan's yield rests (set per plan)
+], align=True)
+
+
+def sim_params(**values: float) -> np.void:
+    """A simulation parameter record: every field of SIM_DTYPE given (KeyError otherwise)."""
+    missing = [n for n in SIM_DTYPE.names if n not in values]
+    unknown = [k for k in values if k not in SIM_DTYPE.names]
+    if missing or unknown:
+        raise KeyError(f"sim_params: missing {missing}, unknown {unknown}")
+    rec = np.zeros(1, dtype=SIM_DTYPE)
+    for name, v in values.items():
+        rec[name] = v
+    return rec[0]
+
 
 # Target rows: x, y, vx, vy, heading, clear time [s] (when the rear passes clear_x).
 TG_X, TG_Y, TG_VX, TG_VY, TG_H, TG_CLEAR = range(6)
@@ -76,7 +120,7 @@ def idm_accel(v: float, v0: float, gap: float, v_lead: float, s0: float, headway
 
 
 @nb.njit(cache=True)
-def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarray
+def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.void
            ) -> tuple[float, float, float]:
     """(bumper gap [m], speed [m/s], slack [m]) of the proposal's IDM leader at time ``t`` for
     an ego centre at route coordinate ``s_ego``; (inf, 0, 0) on a free road. The slack is the
@@ -92,22 +136,23 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.ndarra
     holds_line = mode == MODE_YIELD or (mode >= 0 and t < targets[mode, TG_CLEAR])
     if holds_line:
         # The rest point: the stop line, or (an ego that stopped or is stopping past it) where
-        # the plan starts (S_REST, set per plan: proposals.rest_point); the slack is what is
+        # the plan starts (sp.rest_point, set per plan: proposals.rest_point); the slack is what is
         # left of the overrun zone beyond it. The line stands for the whole proposal: a yield
         # that creeps past the zone's end brakes (the kinematic limit), it does not drive on.
         # Whether the ego is still uncommitted is decided once per plan (proposals.gap_modes).
-        rest = sp[S_REST]
-        gap = rest - s_ego + sp[S_S0]
-        slack = max(sp[S_STOP] + sp[S_OVERRUN], rest) - rest
+        rest = sp.rest_point
+        gap = rest - s_ego + sp.min_gap
+        slack = max(sp.stop_s + sp.stop_overrun, rest) - rest
     for j in range(targets.shape[0]):
         x = targets[j, TG_X] + targets[j, TG_VX] * t
         y = targets[j, TG_Y] + targets[j, TG_VY] * t
-        if abs(y - geo.GAMMA_Y) > sp[S_LANETOL] or x - sp[S_TL] <= sp[S_CLEARX]:
+        if (abs(y - geo.GAMMA_Y) > sp.lane_tolerance
+                or x - sp.target_half_length <= sp.clear_x):
             continue
         s_j = geo.gamma_route_s(x)
         if s_j <= s_ego:
             continue
-        g = s_j - s_ego - sp[S_TL] - sp[S_EL]
+        g = s_j - s_ego - sp.target_half_length - sp.ego_half_length
         if g < gap:
             gap, v_lead, slack = g, targets[j, TG_VX], 0.0
     return gap, v_lead, slack
@@ -178,23 +223,24 @@ def preview_speed(table: np.ndarray, s: float) -> float:
 
 @nb.njit(cache=True)
 def pursuit_steer(x: np.ndarray, s_ego: float, heading_ref: float, offset: float,
-                  sp: np.ndarray, route: np.ndarray) -> float:
+                  sp: np.void, route: np.ndarray) -> float:
     """Pure pursuit of the centre line shifted ``offset`` [m] to the left, from the rear
     axle, plus the understeer feed-forward K_us v^2 kappa; clipped to the steering range."""
     theta = x[5]
     speed = math.hypot(x[VL], x[VC])
-    rx, ry = x[3] - sp[S_REAR] * math.cos(theta), x[4] - sp[S_REAR] * math.sin(theta)
+    rx, ry = x[3] - sp.rear_axle * math.cos(theta), x[4] - sp.rear_axle * math.sin(theta)
     # The rear axle's route coordinate, from the centre's (saves a closest-point search).
-    s_rear = s_ego - sp[S_REAR] * math.cos(theta - heading_ref)
-    ld = min(max(sp[S_LDMIN] + sp[S_LDGAIN] * speed, sp[S_LDMIN]), sp[S_LDMAX])
+    s_rear = s_ego - sp.rear_axle * math.cos(theta - heading_ref)
+    ld = min(max(sp.lookahead_min + sp.lookahead_gain * speed, sp.lookahead_min),
+             sp.lookahead_max)
     px, py, ph = route_point(route, s_rear + ld)
     px -= offset * math.sin(ph)
     py += offset * math.cos(ph)
     dx, dy = px - rx, py - ry
     alpha = math.atan2(dy, dx) - theta
     kappa = 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-3)
-    delta = math.atan(sp[S_WB] * kappa) + sp[S_KUS] * speed * speed * kappa
-    return min(max(delta, -sp[S_STEERMAX]), sp[S_STEERMAX])
+    delta = math.atan(sp.wheelbase * kappa) + sp.understeer * speed * speed * kappa
+    return min(max(delta, -sp.steer_max), sp.steer_max)
 
 
 @nb.njit(cache=True)
@@ -217,7 +263,7 @@ def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: 
 def simulate_proposals(
     x0: np.ndarray, applied0: np.ndarray, p: np.ndarray, offsets: np.ndarray,
     v0s: np.ndarray, modes: np.ndarray, twins: np.ndarray, targets: np.ndarray,
-    preview: np.ndarray, route: np.ndarray, sp: np.ndarray, a_prev0: float,
+    preview: np.ndarray, route: np.ndarray, sp: np.void, a_prev0: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Simulate every proposal from the ego state ``x0`` and applied input ``applied0``.
 
@@ -235,10 +281,10 @@ def simulate_proposals(
     where it is: its tyre forces vanish (braking fades out as tanh(v_l / v_brake)), so only the
     actuators are advanced (the state's residual drift, below STILL, is dropped)."""
     n_p = offsets.shape[0]
-    n_ctrl = int(sp[S_NCTRL])
-    n_sub = int(sp[S_NSUB])
-    method = int(sp[S_METHOD])
-    dt = sp[S_DT]
+    n_ctrl = int(sp.n_control)
+    n_sub = int(sp.n_substeps)
+    method = int(sp.integrator)
+    dt = sp.control_period
     states = np.empty((n_p, n_ctrl + 1, N_STATE))
     acc = np.empty((n_p, n_ctrl + 1, 3))
     route_s = np.empty((n_p, n_ctrl + 1))
@@ -282,23 +328,23 @@ def simulate_proposals(
             v = max(x[VL], 0.0)
             v0 = min(v0s[pi], preview_speed(preview, s_ego))
             gap, v_lead, slack = leader(t, s_ego, modes[pi], targets, sp)
-            a = idm_accel(v, v0, gap, v_lead, sp[S_S0], sp[S_T], sp[S_A], sp[S_B], sp[S_EXP],
-                          sp[S_BRAKE], slack)
-            if s_ego < sp[S_STOP] and v > sp[S_LINEV]:
+            a = idm_accel(v, v0, gap, v_lead, sp.min_gap, sp.headway, sp.accel_max,
+                          sp.decel_comfort, sp.exponent, sp.brake_max, slack)
+            if s_ego < sp.stop_s and v > sp.line_speed:
                 # The approach cap is a constraint, not a wish: where braking at b no longer
                 # reaches line_speed at the stop line (a start above the preview), brake at the
                 # kinematic deceleration that does: a target appearing at the edge of the
                 # sensing radius must still find the ego able to stop in the overrun zone.
-                need = (v * v - sp[S_LINEV] ** 2) / (2.0 * max(sp[S_STOP] - s_ego, 0.05))
-                if need > sp[S_B]:
-                    a = min(a, -min(need, sp[S_BRAKE]))
+                need = (v * v - sp.line_speed ** 2) / (2.0 * max(sp.stop_s - s_ego, 0.05))
+                if need > sp.decel_comfort:
+                    a = min(a, -min(need, sp.brake_max))
             # Jerk-limited within the comfortable band [-jerk_band_decel, a]; braking beyond
             # it (an emergency) passes at once.
-            step = sp[S_JERK] * dt
-            a = min(a, a_prev + step) if a < -sp[S_JBAND] else min(max(a, a_prev - step),
+            step = sp.jerk_max * dt
+            a = min(a, a_prev + step) if a < -sp.jerk_band_decel else min(max(a, a_prev - step),
                                                                    a_prev + step)
             a_prev = a
-            cmd[0] = min(max(0.5 * sp[S_MASS] * a, sp[S_FMIN]), sp[S_FMAX])
+            cmd[0] = min(max(0.5 * sp.mass * a, sp.force_min), sp.force_max)
             cmd[1] = pursuit_steer(x, s_ego, h_ref, offsets[pi], sp, route)
             acc_cmd[pi, i] = a
             if i == 0:
@@ -307,9 +353,9 @@ def simulate_proposals(
                      and cmd[0] <= 0.0 and u[0] <= 0.0)
             if still:
                 for _ in range(n_sub):
-                    _actuate(u, cmd, p, sp[S_SUBSTEP])
+                    _actuate(u, cmd, p, sp.substep)
             else:
-                integrate_actuated_into(x, u, cmd, p, sp[S_SUBSTEP], n_sub, method, work)
+                integrate_actuated_into(x, u, cmd, p, sp.substep, n_sub, method, work)
             if i == 0:
                 first_applied[pi, 0], first_applied[pi, 1] = u[0], u[1]
             s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, i + 1, pi,
