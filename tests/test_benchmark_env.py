@@ -12,10 +12,10 @@ def test_benchmark_env_json(tmp_path, capsys, monkeypatch):
 
     from merge_eval.bench import env as bench_env
 
-    # highway-env takes ~100x longer per step: 30 of its steps (the command's minimum is 200)
+    # highway-env takes ~100x longer per step: 8 of its steps (the command's minimum is 200)
     # are enough to check the figures and the JSON; the rates themselves are not asserted.
     monkeypatch.setattr(bench_env, "run_env_benchmark",
-                        functools.partial(bench_env.run_env_benchmark, highway_steps=30))
+                        functools.partial(bench_env.run_env_benchmark, highway_steps=8))
     out = tmp_path / "bench.json"
     assert main(["benchmark", "env", "--steps", "300", "--json", str(out)]) == 0
     data = json.loads(out.read_text())

@@ -153,7 +153,8 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
     from merge_agents.rl import RLPolicy
     from merge_eval.training import normalize_stats, vec_normalize_of
 
-    cfg = tiny_config(algo, n_timesteps=1024, eval={"freq": 0})
+    # SAC: 640 steps, 70 gradient steps past learning_starts (500): trained weights to compare
+    cfg = tiny_config(algo, n_timesteps=1024 if algo == "ppo" else 640, eval={"freq": 0})
     run = tmp_path / "run"
     train(cfg, run, quiet=True)
     dest = export_policy(run, tmp_path / "models" / f"{algo}.zip", "final")
