@@ -40,7 +40,7 @@ from merge_agents.base import Policy
 from merge_env import geometry as geo
 from merge_env.actions import ActionMap
 from merge_env.dynamics import VehicleParams
-from merge_env.failsafe import FP_S_IN_LANE, FailSafeConfig, FailSafeVerifier, TargetSet
+from merge_env.failsafe import FailSafeConfig, FailSafeVerifier, TargetSet
 from merge_env.observation import (
     EGO_INDEX,
     N_TARGET,
@@ -152,7 +152,7 @@ class RulePolicy(Policy):
             self._noise = (0.0, 0.0)
         # Route coordinate [m] where the ego is fully inside road gamma's lane (the end of the
         # conflict zone): past it the profile and the IDM follower drive alone.
-        self._verifier_in_lane_s = float(self._verifier.params[FP_S_IN_LANE])
+        self._verifier_in_lane_s = float(self._verifier.params["s_in_lane"])
         self._wheelbase = self.vehicle.wheelbase
         self._action_map = ActionMap.from_vehicle(self.vehicle)
         self.last_decision: _Slot | None = None

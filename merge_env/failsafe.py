@@ -57,14 +57,53 @@ LANE_LOW_EDGE = geo.GAMMA_Y - 0.5 * geo.LANE_WIDTH  # [m] road gamma's near (sou
 
 RSS_MODES = {"off": 0, "terminal": 1, "in_lane": 2}
 
-# Packed parameters of the kernels (built by FailSafeVerifier from the config and the car).
-(FP_K, FP_EGO_L, FP_EGO_W, FP_T_L, FP_T_W, FP_MASS, FP_B, FP_WHEELBASE, FP_KUS,
- FP_FORCE_MIN, FP_FORCE_MAX, FP_FORCE_RATE, FP_STOP_FRAC, FP_CLEAR_FRAC, FP_TRACTION_FRAC,
- FP_ACCEL_EFF, FP_CLEAR_LAT, FP_SPEED_MARGIN, FP_SPEED_LIMIT, FP_TRACK_LAT, FP_TRACK_HEADING,
- FP_TRACK_LONG, FP_Y_STOP, FP_DT, FP_HORIZON, FP_CLEAR_HOLD, FP_SX2, FP_SY2, FP_NOISE_DT,
- FP_KLAT, FP_RSS_MODE, FP_RSS_RHO, FP_RSS_A, FP_RSS_BMIN, FP_RSS_BMAX, FP_LD_MIN, FP_LD_GAIN,
- FP_LD_MAX, FP_SPEED_GAIN, FP_S_IN_LANE, FP_MAX_DECEL, FP_LANE_WIDTH) = range(42)
-N_FP = 42
+# The kernels' parameters as one named record (read by field, passed by reference, as the
+# MPC's CostParams record; docs/mpc-params.md), built by FailSafeVerifier from the config and
+# the car.
+FP_DTYPE = np.dtype([
+    ("k", np.float64),  # k_sigma: occupancy half-width in standard deviations
+    ("ego_l", np.float64),  # [m] ego half length
+    ("ego_w", np.float64),  # [m] ego half width
+    ("t_l", np.float64),  # [m] target half length
+    ("t_w", np.float64),  # [m] target half width
+    ("mass", np.float64),  # [kg]
+    ("b", np.float64),  # [m] centre of mass to rear axle
+    ("wheelbase", np.float64),  # [m]
+    ("kus", np.float64),  # [rad s^2/m^2] understeer gradient
+    ("force_min", np.float64),  # [N] per tyre-equivalent
+    ("force_max", np.float64),  # [N]
+    ("force_rate", np.float64),  # [N/s] 0: no rate limit
+    ("stop_frac", np.float64),  # stop's share of mu_hat g
+    ("clear_frac", np.float64),  # clear's braking share of mu_hat g
+    ("traction_frac", np.float64),  # clear's traction share of mu_hat g
+    ("accel_eff", np.float64),  # drive efficiency
+    ("clear_lat", np.float64),  # [m/s^2] clear's lateral acceleration cap
+    ("speed_margin", np.float64),  # [m/s] below the limit
+    ("speed_limit", np.float64),  # [m/s]
+    ("track_lat", np.float64),  # [m] tracking margin, lateral
+    ("track_heading", np.float64),  # [rad]
+    ("track_long", np.float64),  # [m] tracking margin, longitudinal
+    ("y_stop", np.float64),  # [m] the stop model's highest y
+    ("dt", np.float64),  # [s] check step
+    ("horizon", np.float64),  # [s]
+    ("clear_hold", np.float64),  # [s] clear's hold in the lane
+    ("sx2", np.float64),  # [m^2/s^2] sigma_x^2
+    ("sy2", np.float64),  # [m^2/s^2] sigma_y^2
+    ("noise_dt", np.float64),  # [s] the noise step
+    ("klat", np.float64),  # [1/s] targets' lane-keeping gain
+    ("rss_mode", np.float64),  # RSS_MODES code
+    ("rss_rho", np.float64),  # [s] RSS response time
+    ("rss_a", np.float64),  # [m/s^2] RSS acceleration in the response time
+    ("rss_bmin", np.float64),  # [m/s^2] RSS minimum braking
+    ("rss_bmax", np.float64),  # [m/s^2] RSS maximum braking
+    ("ld_min", np.float64),  # [m] pure pursuit
+    ("ld_gain", np.float64),  # [s]
+    ("ld_max", np.float64),  # [m]
+    ("speed_gain", np.float64),  # [1/s] speed loop
+    ("s_in_lane", np.float64),  # [m] route s where the car is fully in the lane
+    ("max_decel", np.float64),  # [m/s^2] the lower stop model's braking
+    ("lane_width", np.float64),  # [m]
+], align=True)
 
 # Output of verify_kernel.
 (OUT_STOP_OK, OUT_CLEAR_OK, OUT_STOP_LINE_S, OUT_STOP_S_FINAL, OUT_STOP_TIME,
@@ -202,67 +241,67 @@ def ego_on_route(ego: np.ndarray) -> tuple[float, float, float, float, float]:
 
 
 @nb.njit(cache=True)
-def tracking_margins(offset: float, e_psi: float, fp: np.ndarray) -> tuple[float, float]:
+def tracking_margins(offset: float, e_psi: float, fp: np.void) -> tuple[float, float]:
     """(lateral margin m_c [m], heading margin psi_m [rad]) of the fail-safe's footprint: the
     current errors plus the controller's tracking error (tested in tests/test_failsafe.py).
     Correcting an offset D turns the car by up to atan(|D| / look-ahead) towards the path."""
-    m_c = abs(offset) + fp[FP_TRACK_LAT]
-    psi_m = abs(e_psi) + math.atan(abs(offset) / fp[FP_LD_MIN]) + fp[FP_TRACK_HEADING]
+    m_c = abs(offset) + fp.track_lat
+    psi_m = abs(e_psi) + math.atan(abs(offset) / fp.ld_min) + fp.track_heading
     return m_c, min(psi_m, 0.5 * math.pi)
 
 
 @nb.njit(cache=True)
-def footprint_halves(length: float, dpsi: float, m_c: float, psi_m: float, fp: np.ndarray
+def footprint_halves(length: float, dpsi: float, m_c: float, psi_m: float, fp: np.void
                      ) -> tuple[float, float]:
     """Half sizes (along, across the route at the segment's middle) of a rectangle containing
     the ego's footprint anywhere on a route segment of ``length`` whose heading turns by
     ``dpsi``, the car within ``m_c`` of the route and ``psi_m`` of its heading (docs)."""
     phi = min(psi_m + 0.5 * dpsi, 0.5 * math.pi)
-    l, w = fp[FP_EGO_L], fp[FP_EGO_W]
-    along = 0.5 * length + m_c * math.sin(0.5 * dpsi) + fp[FP_TRACK_LONG] + l + w * math.sin(phi)
+    l, w = fp.ego_l, fp.ego_w
+    along = 0.5 * length + m_c * math.sin(0.5 * dpsi) + fp.track_long + l + w * math.sin(phi)
     across = KAPPA_MAX * length * length / 8.0 + m_c + l * math.sin(phi) + w
     return along, across
 
 
 @nb.njit(cache=True)
-def route_box(s_a: float, s_b: float, m_c: float, psi_m: float, fp: np.ndarray
+def route_box(s_a: float, s_b: float, m_c: float, psi_m: float, fp: np.void
               ) -> tuple[float, float, float, float, float]:
     """(centre x, centre y, heading, half along, half across) of the ego's swept footprint
     between route coordinates ``s_a <= s_b``."""
     s_m = 0.5 * (s_a + s_b)
     px, py, heading = route_point(s_m)
     dpsi = abs(route_point(s_b)[2] - route_point(s_a)[2])
-    kappa = _max_kappa(s_a - fp[FP_B], s_b + fp[FP_B])
+    kappa = _max_kappa(s_a - fp.b, s_b + fp.b)
     m_c_k, psi_m_k = curve_margins(m_c, psi_m, kappa, fp)
     along, across = footprint_halves(s_b - s_a, dpsi, m_c_k, psi_m_k, fp)
     return px, py, heading, along, across
 
 
 @nb.njit(cache=True)
-def curve_margins(m_c: float, psi_m: float, kappa: float, fp: np.ndarray
+def curve_margins(m_c: float, psi_m: float, kappa: float, fp: np.void
                   ) -> tuple[float, float]:
     """The margins where the route curves by |k|: a car whose rear axle follows the curve has
     its centre of gravity b^2 |k| / 2 outside it and its body turned by b |k| from the tangent
     at the centre of gravity's projection (the kinematic bicycle)."""
-    b = fp[FP_B]
+    b = fp.b
     return m_c + 0.5 * b * b * kappa, min(psi_m + b * kappa, 0.5 * math.pi)
 
 
 @nb.njit(cache=True)
-def _top_y(s: float, m_c: float, psi_m: float, fp: np.ndarray) -> float:
+def _top_y(s: float, m_c: float, psi_m: float, fp: np.void) -> float:
     px, py, heading = route_point(s)
-    kappa = _max_kappa(s - fp[FP_B], s + fp[FP_B])
+    kappa = _max_kappa(s - fp.b, s + fp.b)
     m_c_k, psi_m_k = curve_margins(m_c, psi_m, kappa, fp)
     along, across = footprint_halves(0.0, 0.0, m_c_k, psi_m_k, fp)
     return py + along * abs(math.sin(heading)) + across * abs(math.cos(heading))
 
 
 @nb.njit(cache=True)
-def stop_line_s(m_c: float, psi_m: float, fp: np.ndarray) -> float:
+def stop_line_s(m_c: float, psi_m: float, fp: np.void) -> float:
     """Route coordinate of the stop line for a footprint with these margins: the largest s at
     which the footprint's highest point is at ``y_stop`` = road gamma's near lane edge minus
     ``stop_line_margin`` (bisection; the highest point rises monotonically along the route)."""
-    y_stop = fp[FP_Y_STOP]
+    y_stop = fp.y_stop
     lo, hi = -20.0, geo.ARC_LENGTH
     if _top_y(lo, m_c, psi_m, fp) > y_stop:
         return -math.inf
@@ -299,21 +338,21 @@ def fully_in_lane_s(l: float, w: float) -> float:
 
 
 @nb.njit(cache=True)
-def pursuit_steer(ego: np.ndarray, fp: np.ndarray) -> float:
+def pursuit_steer(ego: np.ndarray, fp: np.void) -> float:
     """Pure pursuit of the route from the rear axle (Coulter 1992) with the linear bicycle's
     understeer feed-forward K_us v^2 k: the fail-safe's steering law (commanded angle)."""
     x, y, theta = ego[3], ego[4], ego[5]
     speed = math.hypot(ego[0], ego[1])
-    b = fp[FP_B]
+    b = fp.b
     rx, ry = x - b * math.cos(theta), y - b * math.sin(theta)
-    ld = min(max(fp[FP_LD_MIN] + fp[FP_LD_GAIN] * speed, fp[FP_LD_MIN]), fp[FP_LD_MAX])
+    ld = min(max(fp.ld_min + fp.ld_gain * speed, fp.ld_min), fp.ld_max)
     s_rear = geo.route_features(rx, ry)[4]
     px, py, _ = geo.point_at_s(s_rear + ld)
     dx, dy = px - rx, py - ry
     alpha = math.atan2(dy, dx) - theta
     dist = max(math.hypot(dx, dy), 1e-3)
     kappa = 2.0 * math.sin(alpha) / dist
-    delta = math.atan(fp[FP_WHEELBASE] * kappa) + fp[FP_KUS] * speed * speed * kappa
+    delta = math.atan(fp.wheelbase * kappa) + fp.kus * speed * speed * kappa
     # Pure pursuit drifts outwards where the curvature ahead falls (the turn's second half):
     # a Stanley-type term on the centre of gravity's offset pulls it back.
     # Only in the turn: on the straights at speed, with the steering rate limit, it would
@@ -331,53 +370,53 @@ def _path_lat_accel(s: float, v: float, lookahead: float) -> float:
 
 
 @nb.njit(cache=True)
-def stop_decel(s: float, v: float, mu_hat: float, fp: np.ndarray) -> float:
+def stop_decel(s: float, v: float, mu_hat: float, fp: np.void) -> float:
     """Deceleration [m/s^2] of *stop* at (s, v): the friction circle's share of f_stop mu_hat g
     that the route's lateral acceleration leaves (0 if it leaves none)."""
-    budget = fp[FP_STOP_FRAC] * mu_hat * G
-    a_lat = _path_lat_accel(s, v, max(v * fp[FP_DT], 0.5))
+    budget = fp.stop_frac * mu_hat * G
+    a_lat = _path_lat_accel(s, v, max(v * fp.dt, 0.5))
     return math.sqrt(max(budget * budget - a_lat * a_lat, 0.0))
 
 
 @nb.njit(cache=True)
-def stop_command(ego: np.ndarray, mu_hat: float, fp: np.ndarray) -> tuple[float, float]:
+def stop_command(ego: np.ndarray, mu_hat: float, fp: np.void) -> tuple[float, float]:
     """The *stop* controller: (F_l [N], delta_f [rad]) commanded, within the car's bounds."""
     s, _, _, speed, _ = ego_on_route(ego)
     a = stop_decel(s, speed, mu_hat, fp)
     if speed < 0.05:  # hold the car with the full budget
-        a = fp[FP_STOP_FRAC] * mu_hat * G
-    force = max(-0.5 * fp[FP_MASS] * a, fp[FP_FORCE_MIN])
+        a = fp.stop_frac * mu_hat * G
+    force = max(-0.5 * fp.mass * a, fp.force_min)
     return force, pursuit_steer(ego, fp)
 
 
 @nb.njit(cache=True)
-def clear_envelope(mu_hat: float, fp: np.ndarray) -> np.ndarray:
+def clear_envelope(mu_hat: float, fp: np.void) -> np.ndarray:
     """Clear's allowed maximum on the turn's grid: the speed limit, sqrt(a_lat / |k|) with
     a_lat = min(a_lat,clear, f_clear mu_hat g), and braking at the friction circle's remainder
     for every cap ahead (the backward pass of merge_env.speed_profile)."""
-    budget = fp[FP_CLEAR_FRAC] * mu_hat * G
-    a_lat = min(fp[FP_CLEAR_LAT], budget)
+    budget = fp.clear_frac * mu_hat * G
+    a_lat = min(fp.clear_lat, budget)
     v = np.empty(GRID_N)
     for i in range(GRID_N):
         k = GRID_KAPPA[i]
-        v[i] = min(math.sqrt(a_lat / k), fp[FP_SPEED_LIMIT]) if k > 0.0 else fp[FP_SPEED_LIMIT]
+        v[i] = min(math.sqrt(a_lat / k), fp.speed_limit) if k > 0.0 else fp.speed_limit
     h = np.full(GRID_N - 1, GRID_DS)
     backward_pass(v, h, _envelope_decel(mu_hat, fp))
     return v
 
 
 @nb.njit(cache=True)
-def _envelope_decel(mu_hat: float, fp: np.ndarray) -> float:
-    budget = fp[FP_CLEAR_FRAC] * mu_hat * G
-    a_lat = min(fp[FP_CLEAR_LAT], budget)
+def _envelope_decel(mu_hat: float, fp: np.void) -> float:
+    budget = fp.clear_frac * mu_hat * G
+    a_lat = min(fp.clear_lat, budget)
     return math.sqrt(max(budget * budget - a_lat * a_lat, 1e-6))
 
 
 @nb.njit(cache=True)
-def clear_speed_cap(s: float, envelope: np.ndarray, mu_hat: float, fp: np.ndarray) -> float:
+def clear_speed_cap(s: float, envelope: np.ndarray, mu_hat: float, fp: np.void) -> float:
     """Clear's allowed maximum at s from :func:`clear_envelope` (before the turn: braking at the
     envelope's deceleration for the turn's entry; after it: the speed limit)."""
-    v_lim = fp[FP_SPEED_LIMIT]
+    v_lim = fp.speed_limit
     if s >= geo.ARC_LENGTH:
         return v_lim
     if s <= 0.0:
@@ -390,41 +429,41 @@ def clear_speed_cap(s: float, envelope: np.ndarray, mu_hat: float, fp: np.ndarra
 
 
 @nb.njit(cache=True)
-def traction_accel(s: float, v: float, mu_hat: float, fp: np.ndarray) -> float:
+def traction_accel(s: float, v: float, mu_hat: float, fp: np.void) -> float:
     """Clear's commanded acceleration [m/s^2]: the drive's 2 F_max / m, at most the traction
     fraction of the friction circle's remainder after the route's lateral acceleration."""
-    a_lat = _path_lat_accel(s, v, max(v * fp[FP_DT], 0.5))
+    a_lat = _path_lat_accel(s, v, max(v * fp.dt, 0.5))
     friction = mu_hat * G
-    trac = fp[FP_TRACTION_FRAC] * math.sqrt(max(friction * friction - a_lat * a_lat, 0.0))
-    return min(2.0 * fp[FP_FORCE_MAX] / fp[FP_MASS], trac)
+    trac = fp.traction_frac * math.sqrt(max(friction * friction - a_lat * a_lat, 0.0))
+    return min(2.0 * fp.force_max / fp.mass, trac)
 
 
 @nb.njit(cache=True)
 def _rss_leader_gap(ego_x: float, ego_y: float, ego_heading: float, v_ego: float,
                     means: np.ndarray, covs: np.ndarray, headings: np.ndarray, t: float,
-                    fp: np.ndarray) -> float:
+                    fp: np.void) -> float:
     """Smallest (gap - RSS distance) [m] from the ego's nominal footprint to a target ahead in
     its lane (+inf if none): the target's occupancy rear edge at time t, its speed at its lower
     k-sigma bound. The clear controller's (and rollouts') trigger to brake."""
-    along, across = fp[FP_EGO_L], fp[FP_EGO_W]
+    along, across = fp.ego_l, fp.ego_w
     best = math.inf
-    k = fp[FP_K]
+    k = fp.k
     for j in range(means.shape[0]):
         th = headings[j]
         c, s = math.cos(th), math.sin(th)
         mx, my = means[j, 0] + means[j, 2] * t, means[j, 1] + means[j, 3] * t
         dl = c * (ego_x - mx) + s * (ego_y - my)
         dc = -s * (ego_x - mx) + c * (ego_y - my)
-        if dl >= 0.0 or abs(dc) >= fp[FP_LANE_WIDTH]:
+        if dl >= 0.0 or abs(dc) >= fp.lane_width:
             continue
-        sl, _ = occ.lane_sigmas(means[j], covs[j], th, t, fp[FP_SX2], fp[FP_SY2], fp[FP_KLAT],
-                                fp[FP_NOISE_DT])
+        sl, _ = occ.lane_sigmas(means[j], covs[j], th, t, fp.sx2, fp.sy2, fp.klat,
+                                fp.noise_dt)
         rel = ego_heading - th
         ext = along * abs(math.cos(rel)) + across * abs(math.sin(rel))
-        gap = -dl - ext - fp[FP_T_L] - k * sl
+        gap = -dl - ext - fp.t_l - k * sl
         v_front = max(c * means[j, 2] + s * means[j, 3] - k * occ.speed_sigma(covs[j], th), 0.0)
-        d_min = rss_min_distance(v_ego * math.cos(rel), v_front, fp[FP_RSS_RHO], fp[FP_RSS_A],
-                                 fp[FP_RSS_BMIN], fp[FP_RSS_BMAX])
+        d_min = rss_min_distance(v_ego * math.cos(rel), v_front, fp.rss_rho, fp.rss_a,
+                                 fp.rss_bmin, fp.rss_bmax)
         best = min(best, gap - d_min)
     return best
 
@@ -437,7 +476,7 @@ CLEAR_SPEED_TOLERANCE = 0.5  # [m/s] clear starts at most this far above its all
 
 @nb.njit(cache=True)
 def clear_command(ego: np.ndarray, means: np.ndarray, covs: np.ndarray, headings: np.ndarray,
-                  t0: float, mu_hat: float, fp: np.ndarray) -> tuple[float, float]:
+                  t0: float, mu_hat: float, fp: np.void) -> tuple[float, float]:
     """The *clear* controller: (F_l [N], delta_f [rad]) commanded. Speed: towards the allowed
     maximum ``CLEAR_PREVIEW`` s ahead (less half the lower model's margin), with its slope as
     a feed-forward, within [-f_clear mu_hat g, :func:`traction_accel`]; braking at
@@ -445,18 +484,18 @@ def clear_command(ego: np.ndarray, means: np.ndarray, covs: np.ndarray, headings
     s, _, _, speed, along_v = ego_on_route(ego)
     envelope = clear_envelope(mu_hat, fp)
     s_ref = s + along_v * CLEAR_PREVIEW
-    v_ref = clear_speed_cap(s_ref, envelope, mu_hat, fp) - 0.5 * fp[FP_SPEED_MARGIN]
+    v_ref = clear_speed_cap(s_ref, envelope, mu_hat, fp) - 0.5 * fp.speed_margin
     slope = (clear_speed_cap(s_ref + 0.5, envelope, mu_hat, fp)
              - clear_speed_cap(s_ref, envelope, mu_hat, fp)) / 0.5  # dv/ds of the target
-    a = fp[FP_SPEED_GAIN] * (v_ref - along_v) + min(slope, 0.0) * along_v
+    a = fp.speed_gain * (v_ref - along_v) + min(slope, 0.0) * along_v
     a = min(a, traction_accel(s, along_v, mu_hat, fp))
-    budget = fp[FP_CLEAR_FRAC] * mu_hat * G
+    budget = fp.clear_frac * mu_hat * G
     a = max(a, -budget)
-    if fp[FP_RSS_MODE] > 0.0:
+    if fp.rss_mode > 0.0:
         slack = _rss_leader_gap(ego[3], ego[4], ego[5], speed, means, covs, headings, t0, fp)
         if slack < 0.0:
             a = -budget
-    force = min(max(0.5 * fp[FP_MASS] * a, fp[FP_FORCE_MIN]), fp[FP_FORCE_MAX])
+    force = min(max(0.5 * fp.mass * a, fp.force_min), fp.force_max)
     return force, pursuit_steer(ego, fp)
 
 
@@ -472,11 +511,11 @@ def _advance(s: float, v: float, a: float, dt: float) -> tuple[float, float]:
 
 
 @nb.njit(cache=True)
-def _route_rates(s: float, v: float, m_c: float, psi_m: float, fp: np.ndarray
+def _route_rates(s: float, v: float, m_c: float, psi_m: float, fp: np.void
                  ) -> tuple[float, float]:
     """Bounds (lower, upper) on ds/dt per unit speed for a car within the margins: off the
     route by D on a curve of |k| the route coordinate moves at v cos(e_psi) / (1 - k D)."""
-    kappa = _max_kappa(s - fp[FP_B], s + max(v, 1.0) * fp[FP_DT] + fp[FP_B])
+    kappa = _max_kappa(s - fp.b, s + max(v, 1.0) * fp.dt + fp.b)
     m_c_k, psi_m_k = curve_margins(m_c, psi_m, kappa, fp)
     return math.cos(psi_m_k) / (1.0 + kappa * m_c_k), 1.0 / max(1.0 - kappa * m_c_k, 0.2)
 
@@ -484,16 +523,16 @@ def _route_rates(s: float, v: float, m_c: float, psi_m: float, fp: np.ndarray
 @nb.njit(cache=True)
 def _interval_clearance(s_a: float, s_b: float, m_c: float, psi_m: float, means: np.ndarray,
                         covs: np.ndarray, headings: np.ndarray, t_a: float, t_b: float,
-                        fp: np.ndarray) -> tuple[float, int]:
+                        fp: np.void) -> tuple[float, int]:
     """Smallest separation [m] over the targets between the ego's swept footprint on [s_a, s_b]
     and their occupancy over [t_a, t_b], and the target that gives it (-1 if none)."""
     ex, ey, eh, along, across = route_box(s_a, s_b, m_c, psi_m, fp)
     r_ego = math.hypot(along, across)
     best, arg = math.inf, -1
     for j in range(means.shape[0]):
-        cx, cy, hl, hc = occ.occupancy_box(means[j], covs[j], headings[j], t_a, t_b, fp[FP_K],
-                                           fp[FP_T_L], fp[FP_T_W], fp[FP_SX2], fp[FP_SY2],
-                                           fp[FP_KLAT], fp[FP_NOISE_DT])
+        cx, cy, hl, hc = occ.occupancy_box(means[j], covs[j], headings[j], t_a, t_b, fp.k,
+                                           fp.t_l, fp.t_w, fp.sx2, fp.sy2,
+                                           fp.klat, fp.noise_dt)
         # Distance between the centres less the two circumradii: a lower bound on the
         # separation, enough when it is positive.
         bound = math.hypot(cx - ex, cy - ey) - r_ego - math.hypot(hl, hc)
@@ -506,19 +545,19 @@ def _interval_clearance(s_a: float, s_b: float, m_c: float, psi_m: float, means:
 
 @nb.njit(cache=True)
 def _band_clearance(s_a: float, s_b: float, m_c: float, psi_m: float, means: np.ndarray,
-                    covs: np.ndarray, headings: np.ndarray, fp: np.ndarray) -> tuple[float, int]:
+                    covs: np.ndarray, headings: np.ndarray, fp: np.void) -> tuple[float, int]:
     """Smallest lateral clearance [m] between a stopped ego's footprint (anywhere on [s_a,
     s_b]) and each target's lane band for all time: the target's lateral mean ± (half width +
     k sigma), sigma from the estimate and the stationary lane-keeping variance (inf without
     lane keeping, so no stop is safe for good then)."""
     ex, ey, eh, along, across = route_box(s_a, s_b, m_c, psi_m, fp)
-    var_inf = occ.stationary_lateral_variance(fp[FP_SY2], fp[FP_KLAT], fp[FP_NOISE_DT])
+    var_inf = occ.stationary_lateral_variance(fp.sy2, fp.klat, fp.noise_dt)
     best, arg = math.inf, -1
     for j in range(means.shape[0]):
         th = headings[j]
         c, s = math.cos(th), math.sin(th)
         var_c = s * s * covs[j, 0, 0] - 2.0 * c * s * covs[j, 0, 1] + c * c * covs[j, 1, 1]
-        half = fp[FP_T_W] + fp[FP_K] * math.sqrt(max(var_c, 0.0) + var_inf)
+        half = fp.t_w + fp.k * math.sqrt(max(var_c, 0.0) + var_inf)
         # the ego's extent across the target's lane
         rel = eh - th
         ext = along * abs(math.sin(rel)) + across * abs(math.cos(rel))
@@ -532,24 +571,24 @@ def _band_clearance(s_a: float, s_b: float, m_c: float, psi_m: float, means: np.
 @nb.njit(cache=True)
 def _stop_rollout(s0: float, speed: float, f0: float, m_c: float, psi_m: float,
                   means: np.ndarray, covs: np.ndarray, headings: np.ndarray, t0: float,
-                  mu_hat: float, fp: np.ndarray, out: np.ndarray, trace: np.ndarray) -> None:
-    dt = fp[FP_DT]
-    mass = fp[FP_MASS]
+                  mu_hat: float, fp: np.void, out: np.ndarray, trace: np.ndarray) -> None:
+    dt = fp.dt
+    mass = fp.mass
     s_line = stop_line_s(m_c, psi_m, fp)
     out[OUT_STOP_LINE_S] = s_line
     # Upper model: the force ramps from the applied f0 to the brake command at the rate limit;
     # while it ramps the car keeps accelerating at f0's traction (if any), then it brakes at
     # stop_decel. Lower model: the car's hardest braking from t = 0.
-    budget_force = 0.5 * mass * fp[FP_STOP_FRAC] * mu_hat * G
+    budget_force = 0.5 * mass * fp.stop_frac * mu_hat * G
     t_ramp = 0.0
-    if fp[FP_FORCE_RATE] > 0.0:
-        t_ramp = max(f0 + budget_force, 0.0) / fp[FP_FORCE_RATE]
+    if fp.force_rate > 0.0:
+        t_ramp = max(f0 + budget_force, 0.0) / fp.force_rate
     a_ramp = max(2.0 * f0 / mass, 0.0)
-    budget = fp[FP_STOP_FRAC] * mu_hat * G
+    budget = fp.stop_frac * mu_hat * G
     s_hi, v_hi, s_lo, v_lo = s0, speed, s0, speed
     t = 0.0
     best, arg, reason = math.inf, -1, REASON_OK
-    n_max = int(fp[FP_HORIZON] / dt) + 1
+    n_max = int(fp.horizon / dt) + 1
     tracing = trace.shape[0] > n_max
     for i in range(n_max):
         if tracing:
@@ -564,7 +603,7 @@ def _stop_rollout(s0: float, speed: float, f0: float, m_c: float, psi_m: float,
         g_lo, _ = _route_rates(s_lo, v_lo, m_c, psi_m, fp)
         s_hi_new, v_hi_new = _advance(s_hi, v_hi, a_hi, dt)
         s_hi_new = s_hi + g_hi * (s_hi_new - s_hi)
-        s_lo_new, v_lo_new = _advance(s_lo, v_lo, -fp[FP_MAX_DECEL], dt)
+        s_lo_new, v_lo_new = _advance(s_lo, v_lo, -fp.max_decel, dt)
         s_lo_new = s_lo + g_lo * (s_lo_new - s_lo)
         sep, j = _interval_clearance(s_lo, s_hi_new, m_c, psi_m, means, covs, headings,
                                      t0 + t, t0 + t + dt, fp)
@@ -595,13 +634,13 @@ def _stop_rollout(s0: float, speed: float, f0: float, m_c: float, psi_m: float,
 @nb.njit(cache=True)
 def _rss_slack(s_lo: float, s_hi: float, v_lo: float, v_hi: float, m_c: float, psi_m: float,
                means: np.ndarray, covs: np.ndarray, headings: np.ndarray, t: float,
-               fp: np.ndarray) -> tuple[float, int]:
+               fp: np.void) -> tuple[float, int]:
     """Smallest (gap - RSS distance) [m] to the targets in the ego's lane at time t: a target
     behind is the rear car (its occupancy's front edge, speed at mean + k sigma_v, against the
     lower model's rear and speed); a target ahead the front car (its rear edge, speed at
     mean - k sigma_v, against the upper model's front and speed)."""
     ex, ey, eh, along, across = route_box(s_lo, s_hi, m_c, psi_m, fp)
-    k = fp[FP_K]
+    k = fp.k
     best, arg = math.inf, -1
     for j in range(means.shape[0]):
         th = headings[j]
@@ -609,22 +648,22 @@ def _rss_slack(s_lo: float, s_hi: float, v_lo: float, v_hi: float, m_c: float, p
         mx, my = means[j, 0] + means[j, 2] * t, means[j, 1] + means[j, 3] * t
         dl = c * (ex - mx) + s * (ey - my)
         dc = -s * (ex - mx) + c * (ey - my)
-        if abs(dc) >= fp[FP_LANE_WIDTH]:
+        if abs(dc) >= fp.lane_width:
             continue
-        sl, _ = occ.lane_sigmas(means[j], covs[j], th, t, fp[FP_SX2], fp[FP_SY2], fp[FP_KLAT],
-                                fp[FP_NOISE_DT])
+        sl, _ = occ.lane_sigmas(means[j], covs[j], th, t, fp.sx2, fp.sy2, fp.klat,
+                                fp.noise_dt)
         sv = occ.speed_sigma(covs[j], th)
         v_t = c * means[j, 2] + s * means[j, 3]
         rel = eh - th
         ext = along * abs(math.cos(rel)) + across * abs(math.sin(rel))
-        gap = abs(dl) - ext - fp[FP_T_L] - k * sl
+        gap = abs(dl) - ext - fp.t_l - k * sl
         if dl >= 0.0:  # the target is behind: it is the rear car
-            d_min = rss_min_distance(v_t + k * sv, v_lo * math.cos(rel), fp[FP_RSS_RHO],
-                                     fp[FP_RSS_A], fp[FP_RSS_BMIN], fp[FP_RSS_BMAX])
+            d_min = rss_min_distance(v_t + k * sv, v_lo * math.cos(rel), fp.rss_rho,
+                                     fp.rss_a, fp.rss_bmin, fp.rss_bmax)
         else:
             d_min = rss_min_distance(v_hi * math.cos(rel), max(v_t - k * sv, 0.0),
-                                     fp[FP_RSS_RHO], fp[FP_RSS_A], fp[FP_RSS_BMIN],
-                                     fp[FP_RSS_BMAX])
+                                     fp.rss_rho, fp.rss_a, fp.rss_bmin,
+                                     fp.rss_bmax)
         if gap - d_min < best:
             best, arg = gap - d_min, j
     return best, arg
@@ -633,22 +672,22 @@ def _rss_slack(s_lo: float, s_hi: float, v_lo: float, v_hi: float, m_c: float, p
 @nb.njit(cache=True)
 def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: float,
                    means: np.ndarray, covs: np.ndarray, headings: np.ndarray, t0: float,
-                   mu_hat: float, fp: np.ndarray, out: np.ndarray, trace: np.ndarray) -> None:
-    dt = fp[FP_DT]
-    mass = fp[FP_MASS]
-    eta = fp[FP_ACCEL_EFF]
-    budget = fp[FP_CLEAR_FRAC] * mu_hat * G
-    rss_mode = int(fp[FP_RSS_MODE])
+                   mu_hat: float, fp: np.void, out: np.ndarray, trace: np.ndarray) -> None:
+    dt = fp.dt
+    mass = fp.mass
+    eta = fp.accel_eff
+    budget = fp.clear_frac * mu_hat * G
+    rss_mode = int(fp.rss_mode)
     envelope = clear_envelope(mu_hat, fp)
     # The force ramps from the applied f0 up to the traction command at the rate limit; the
     # lower model keeps f0's braking (if any) meanwhile.
     t_ramp = 0.0
-    if fp[FP_FORCE_RATE] > 0.0:
-        t_ramp = max(fp[FP_FORCE_MAX] - f0, 0.0) / fp[FP_FORCE_RATE]
+    if fp.force_rate > 0.0:
+        t_ramp = max(fp.force_max - f0, 0.0) / fp.force_rate
     a_ramp = min(2.0 * f0 / mass, 0.0)
     s_lo, v_lo, s_hi, v_hi = s0, v_along, s0, v_along
     t = 0.0
-    t_end = fp[FP_HORIZON]
+    t_end = fp.horizon
     entered, settled = False, False
     # The speed at which no target can close in any more: the fastest target's upper speed,
     # at most the lower model's allowed maximum after the turn.
@@ -656,11 +695,11 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
     for j in range(means.shape[0]):
         th = headings[j]
         v_t = math.cos(th) * means[j, 2] + math.sin(th) * means[j, 3]
-        v_need = max(v_need, v_t + fp[FP_K] * occ.speed_sigma(covs[j], th))
-    v_need = min(v_need, fp[FP_SPEED_LIMIT] - fp[FP_SPEED_MARGIN])
+        v_need = max(v_need, v_t + fp.k * occ.speed_sigma(covs[j], th))
+    v_need = min(v_need, fp.speed_limit - fp.speed_margin)
     best, arg, reason = math.inf, -1, REASON_OK
     rss_best, rss_arg = math.inf, -1
-    n_max = int(fp[FP_HORIZON] / dt) + 1
+    n_max = int(fp.horizon / dt) + 1
     tracing = trace.shape[0] > n_max
     for i in range(n_max):
         if tracing:
@@ -689,7 +728,7 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
         reach_lo = s_lo + v_lo * (CLEAR_PREVIEW + CAP_PREVIEW_EXTRA)
         cap_lo = min(clear_speed_cap(s_lo, envelope, mu_hat, fp),
                      clear_speed_cap(reach_lo, envelope, mu_hat, fp))
-        v_lo_new = min(v_lo_new, max(cap_lo - fp[FP_SPEED_MARGIN], 0.0))
+        v_lo_new = min(v_lo_new, max(cap_lo - fp.speed_margin, 0.0))
         s_lo_new = s_lo + g_lo * min(v_lo, v_lo_new) * dt
         s_hi_new, v_hi_new = _advance(s_hi, v_hi, a_hi, dt)
         reach_hi = s_hi + v_hi * (CLEAR_PREVIEW + CAP_PREVIEW_EXTRA)
@@ -707,13 +746,13 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
         t += dt
         if best <= 0.0:
             break  # unsafe: the rest of the rollout cannot change the verdict
-        if not entered and s_lo >= fp[FP_S_IN_LANE]:
+        if not entered and s_lo >= fp.s_in_lane:
             entered = True
         if entered and not settled and v_lo >= v_need - 1e-9:
             # In the lane and as fast as any target can follow (or at the allowed maximum):
             # gaps no longer shrink but for the occupancy's growth; hold on for clear_hold.
             settled = True
-            t_end = min(t + fp[FP_CLEAR_HOLD], fp[FP_HORIZON])
+            t_end = min(t + fp.clear_hold, fp.horizon)
         if rss_mode == 2 and entered:
             slack, jr = _rss_slack(s_lo, s_hi, v_lo, v_hi, m_c, psi_m, means, covs, headings,
                                    t0 + t, fp)
@@ -741,7 +780,7 @@ def _clear_rollout(s0: float, v_along: float, f0: float, m_c: float, psi_m: floa
 
 @nb.njit(cache=True)
 def verify_kernel(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs: np.ndarray,
-                  headings: np.ndarray, t0: float, mu_hat: float, fp: np.ndarray) -> np.ndarray:
+                  headings: np.ndarray, t0: float, mu_hat: float, fp: np.void) -> np.ndarray:
     """Both manoeuvres from ``ego`` (applied actuator state ``applied`` = [F_l, delta_f]) with
     the targets' estimates given at time 0 and the ego at time ``t0``; indexed by ``OUT_*``."""
     no_trace = np.empty((0, 5))
@@ -750,11 +789,11 @@ def verify_kernel(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs:
 
 @nb.njit(cache=True)
 def trace_kernel(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs: np.ndarray,
-                 headings: np.ndarray, t0: float, mu_hat: float, fp: np.ndarray
+                 headings: np.ndarray, t0: float, mu_hat: float, fp: np.void
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`verify_kernel` with the rollouts recorded: (out, stop trace, clear trace), each
     trace row [t, s_lo, v_lo, s_hi, v_hi] (NaN after the rollout's end)."""
-    n = int(fp[FP_HORIZON] / fp[FP_DT]) + 2
+    n = int(fp.horizon / fp.dt) + 2
     stop_trace = np.full((n, 5), np.nan)
     clear_trace = np.full((n, 5), np.nan)
     out = _verify(ego, applied, means, covs, headings, t0, mu_hat, fp, stop_trace, clear_trace)
@@ -763,7 +802,7 @@ def trace_kernel(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs: 
 
 @nb.njit(cache=True)
 def _verify(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs: np.ndarray,
-            headings: np.ndarray, t0: float, mu_hat: float, fp: np.ndarray,
+            headings: np.ndarray, t0: float, mu_hat: float, fp: np.void,
             stop_trace: np.ndarray, clear_trace: np.ndarray) -> np.ndarray:
     out = np.full(N_OUT, np.nan)
     s0, offset, e_psi, speed, along = ego_on_route(ego)
@@ -782,23 +821,23 @@ def _verify(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs: np.nd
 
 @nb.njit(cache=True)
 def _pose_clearance(ego: np.ndarray, grow: float, means: np.ndarray, covs: np.ndarray,
-                    headings: np.ndarray, t_a: float, t_b: float, fp: np.ndarray) -> float:
+                    headings: np.ndarray, t_a: float, t_b: float, fp: np.void) -> float:
     """Separation of the ego's actual footprint, lengthened by ``grow`` at both ends, from the
     targets' occupancy over [t_a, t_b]."""
     best = math.inf
     for j in range(means.shape[0]):
-        cx, cy, hl, hc = occ.occupancy_box(means[j], covs[j], headings[j], t_a, t_b, fp[FP_K],
-                                           fp[FP_T_L], fp[FP_T_W], fp[FP_SX2], fp[FP_SY2],
-                                           fp[FP_KLAT], fp[FP_NOISE_DT])
-        best = min(best, rectangle_separation(ego[3], ego[4], ego[5], fp[FP_EGO_L] + grow,
-                                              fp[FP_EGO_W], cx, cy, headings[j], hl, hc))
+        cx, cy, hl, hc = occ.occupancy_box(means[j], covs[j], headings[j], t_a, t_b, fp.k,
+                                           fp.t_l, fp.t_w, fp.sx2, fp.sy2,
+                                           fp.klat, fp.noise_dt)
+        best = min(best, rectangle_separation(ego[3], ego[4], ego[5], fp.ego_l + grow,
+                                              fp.ego_w, cx, cy, headings[j], hl, hc))
     return best
 
 
 @nb.njit(cache=True)
 def step_and_verify(ego: np.ndarray, applied: np.ndarray, command: np.ndarray, vp: np.ndarray,
                     substep: float, n_sub: int, method: int, n_chunks: int, means: np.ndarray,
-                    covs: np.ndarray, headings: np.ndarray, mu_hat: float, fp: np.ndarray
+                    covs: np.ndarray, headings: np.ndarray, mu_hat: float, fp: np.void
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One control step under the world's dynamics (``vp``: the env's car with mu = mu_hat,
     ``n_sub`` substeps of ``substep``, actuator limits applied), the footprint checked against
@@ -984,37 +1023,37 @@ class FailSafeVerifier:
         self.action_map = ActionMap.from_vehicle(self.vehicle)
         self._vp = self.vehicle.as_array()
         cfg, veh = self.config, self.vehicle
-        fp = np.zeros(N_FP)
-        fp[FP_K] = cfg.k_sigma
-        fp[FP_EGO_L], fp[FP_EGO_W] = veh.half_length, veh.half_width
-        fp[FP_T_L], fp[FP_T_W] = target_half_length, target_half_width
-        fp[FP_MASS], fp[FP_B], fp[FP_WHEELBASE] = veh.mass, veh.b, veh.wheelbase
-        fp[FP_KUS] = veh.understeer_gradient
-        fp[FP_FORCE_MIN], fp[FP_FORCE_MAX] = veh.force_min, veh.force_max
-        fp[FP_FORCE_RATE] = veh.force_rate or 0.0
-        fp[FP_STOP_FRAC] = cfg.stop_friction_fraction
-        fp[FP_CLEAR_FRAC] = cfg.clear_friction_fraction
-        fp[FP_TRACTION_FRAC] = cfg.traction_fraction
-        fp[FP_ACCEL_EFF] = cfg.accel_efficiency
-        fp[FP_CLEAR_LAT] = cfg.clear_lateral_accel
-        fp[FP_SPEED_MARGIN] = cfg.clear_speed_margin
-        fp[FP_SPEED_LIMIT] = speed_limit
-        fp[FP_TRACK_LAT], fp[FP_TRACK_HEADING] = cfg.track_lateral, cfg.track_heading
-        fp[FP_TRACK_LONG] = cfg.track_longitudinal
-        fp[FP_Y_STOP] = LANE_LOW_EDGE - cfg.stop_line_margin
-        fp[FP_DT], fp[FP_HORIZON], fp[FP_CLEAR_HOLD] = cfg.dt_check, cfg.horizon, cfg.clear_hold
-        fp[FP_SX2], fp[FP_SY2] = sigma_x2, sigma_y2
-        fp[FP_NOISE_DT], fp[FP_KLAT] = occ.NOISE_STEP, lane_keeping_gain
-        fp[FP_RSS_MODE] = RSS_MODES[cfg.rss_mode]
-        fp[FP_RSS_RHO], fp[FP_RSS_A] = cfg.rss_response_time, cfg.rss_accel
-        fp[FP_RSS_BMIN], fp[FP_RSS_BMAX] = cfg.rss_brake_min, cfg.rss_brake_max
-        fp[FP_LD_MIN], fp[FP_LD_GAIN] = cfg.lookahead_min, cfg.lookahead_gain
-        fp[FP_LD_MAX], fp[FP_SPEED_GAIN] = cfg.lookahead_max, cfg.speed_gain
-        fp[FP_S_IN_LANE] = fully_in_lane_s(veh.half_length, veh.half_width)
+        fp = np.zeros(1, dtype=FP_DTYPE)[0]
+        fp["k"] = cfg.k_sigma
+        fp["ego_l"], fp["ego_w"] = veh.half_length, veh.half_width
+        fp["t_l"], fp["t_w"] = target_half_length, target_half_width
+        fp["mass"], fp["b"], fp["wheelbase"] = veh.mass, veh.b, veh.wheelbase
+        fp["kus"] = veh.understeer_gradient
+        fp["force_min"], fp["force_max"] = veh.force_min, veh.force_max
+        fp["force_rate"] = veh.force_rate or 0.0
+        fp["stop_frac"] = cfg.stop_friction_fraction
+        fp["clear_frac"] = cfg.clear_friction_fraction
+        fp["traction_frac"] = cfg.traction_fraction
+        fp["accel_eff"] = cfg.accel_efficiency
+        fp["clear_lat"] = cfg.clear_lateral_accel
+        fp["speed_margin"] = cfg.clear_speed_margin
+        fp["speed_limit"] = speed_limit
+        fp["track_lat"], fp["track_heading"] = cfg.track_lateral, cfg.track_heading
+        fp["track_long"] = cfg.track_longitudinal
+        fp["y_stop"] = LANE_LOW_EDGE - cfg.stop_line_margin
+        fp["dt"], fp["horizon"], fp["clear_hold"] = cfg.dt_check, cfg.horizon, cfg.clear_hold
+        fp["sx2"], fp["sy2"] = sigma_x2, sigma_y2
+        fp["noise_dt"], fp["klat"] = occ.NOISE_STEP, lane_keeping_gain
+        fp["rss_mode"] = RSS_MODES[cfg.rss_mode]
+        fp["rss_rho"], fp["rss_a"] = cfg.rss_response_time, cfg.rss_accel
+        fp["rss_bmin"], fp["rss_bmax"] = cfg.rss_brake_min, cfg.rss_brake_max
+        fp["ld_min"], fp["ld_gain"] = cfg.lookahead_min, cfg.lookahead_gain
+        fp["ld_max"], fp["speed_gain"] = cfg.lookahead_max, cfg.speed_gain
+        fp["s_in_lane"] = fully_in_lane_s(veh.half_length, veh.half_width)
         # The lower stop model's braking: the hardest the car can brake (2 |F_min| / m) on a
         # road of unlimited grip: a bound, not an estimate.
-        fp[FP_MAX_DECEL] = 2.0 * -veh.force_min / veh.mass
-        fp[FP_LANE_WIDTH] = geo.LANE_WIDTH
+        fp["max_decel"] = 2.0 * -veh.force_min / veh.mass
+        fp["lane_width"] = geo.LANE_WIDTH
         self.params = fp
 
     @classmethod
