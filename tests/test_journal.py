@@ -106,3 +106,18 @@ def test_an_interrupted_robustness_run_resumes(tmp_path: Path, monkeypatch, caps
     a, b = json.loads(ref.read_text()), json.loads(out.read_text())
     assert a["cells"] == b["cells"]
     assert not journal_path(out).exists()
+
+
+def test_an_interrupted_sweep_resumes(tmp_path: Path, monkeypatch) -> None:
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("policy: mpc\nscenario: paper-1\nepisodes: 1\n"
+                     "grid: {n_steps: [160, 240]}\n")
+    ref, out = tmp_path / "ref.json", tmp_path / "out.json"
+    assert main(["sweep", str(sweep), "--json", str(ref)]) == 0
+    with monkeypatch.context() as m:
+        _interrupt_after(m, 1)  # the first point done, the second not
+        assert main(["sweep", str(sweep), "--json", str(out)]) == 130
+    assert main(["sweep", str(sweep), "--json", str(out), "--resume"]) == 0
+    a, b = json.loads(ref.read_text()), json.loads(out.read_text())
+    assert _episodes(a) == _episodes(b)
+    assert [p["success"] for p in a["points"]] == [p["success"] for p in b["points"]]

@@ -70,14 +70,20 @@ def pareto_front(points: list[dict[str, Any]]) -> list[int]:
 
 
 def run_sweep(spec: SweepSpec, backend: Any, workers: int, *, progress: bool | None = None,
-              on_point: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Evaluate every point on ``backend`` (an open session); the sweep's JSON document."""
+              on_point: Callable[[dict[str, Any]], None] | None = None,
+              journal: Any = None) -> dict[str, Any]:
+    """Evaluate every point on ``backend`` (an open session); the sweep's JSON document.
+    ``journal`` (merge_eval.evaluation.journal.Journal) keeps each point's finished episodes
+    (cell: the point's overrides as JSON) and supplies those of an interrupted run."""
+    import json
+
     from merge_eval.evaluation.fanout import evaluate
 
     points, results = [], []
     for point in spec.points():
         res = evaluate(spec.policy, spec.scenario, spec.episodes, spec.seed, workers,
-                       progress=progress, backend=backend, mpc_overrides=point)
+                       progress=progress, backend=backend, mpc_overrides=point,
+                       journal=journal, cell=json.dumps(point, sort_keys=True))
         res["mpc_overrides"] = point
         results.append(res)
         points.append(point_summary(spec, point, res))

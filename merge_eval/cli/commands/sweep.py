@@ -11,7 +11,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from merge_eval.cli.checks import check_at_least, check_outputs, write_table_results
+from merge_eval.cli.checks import (
+    check_at_least,
+    check_outputs,
+    episode_journal,
+    resume_arg,
+    write_table_results,
+)
 from merge_eval.cli.commands.evaluate import backend_args, check_backend_args, open_session
 
 
@@ -29,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
     p.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
     p.add_argument("--plots", metavar="DIR", help="write the Pareto-front figure here")
+    resume_arg(p)
     p.set_defaults(func=_run)
 
 
@@ -69,13 +76,17 @@ def _run(args: argparse.Namespace) -> int:
               f"{100 * p['collision']['rate']:.0f}%, solve median "
               f"{p['solve_time_ms']['median']:.1f} ms", flush=True)
 
-    try:
-        with open_session(args) as backend:
-            doc = run_sweep(spec, backend, args.workers, on_point=report)
-            doc["backend_startup_s"] = backend.startup_s
-    except WorkerLost as exc:
-        raise CliError(str(exc)) from None
-    doc["sweep"]["file"] = str(path)
-    write_table_results(args, doc, markdown_table(doc),
-                        lambda d: pareto_figure(doc, d / f"sweep-{path.stem}-pareto.png"))
+    identity = {"command": "sweep", "sweep": dataclasses.asdict(
+        dataclasses.replace(spec, episodes=0))}  # the episode count may grow on --resume
+    with episode_journal(args, identity) as journal:
+        try:
+            with open_session(args) as backend:
+                doc = run_sweep(spec, backend, args.workers, on_point=report, journal=journal)
+                doc["backend_startup_s"] = backend.startup_s
+        except WorkerLost as exc:
+            raise CliError(str(exc)) from None
+        doc["sweep"]["file"] = str(path)
+        write_table_results(args, doc, markdown_table(doc),
+                            lambda d: pareto_figure(doc, d / f"sweep-{path.stem}-pareto.png"))
+        journal.finish()
     return 0
