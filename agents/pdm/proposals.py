@@ -11,6 +11,7 @@ last one).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -108,10 +109,18 @@ def gap_modes(table: np.ndarray, n_conflict: int, s_ego: float, cfg: PDMConfig,
 def build_proposals(modes: list[int], speed_limit: float, cfg: PDMConfig,
                     fractions: tuple[float, ...] | None = None) -> ProposalSet:
     """Every gap mode x speed fraction x lateral offset (``fractions``: instead of the
-    configured ones)."""
-    fr = np.asarray(cfg.idm.speed_fractions if fractions is None else fractions,
-                    dtype=np.float64)
-    off = np.asarray(cfg.lateral_offsets, dtype=np.float64)
+    configured ones). The sets are cached by their inputs: a planning step meets the same few
+    mode lists again and again (their arrays are read, never written, by the simulation)."""
+    fr = tuple(float(f) for f in (cfg.idm.speed_fractions if fractions is None else fractions))
+    return _proposal_set(tuple(int(m) for m in modes), float(speed_limit), fr,
+                         tuple(float(o) for o in cfg.lateral_offsets))
+
+
+@functools.lru_cache(maxsize=256)
+def _proposal_set(modes: tuple[int, ...], speed_limit: float, fractions: tuple[float, ...],
+                  offsets: tuple[float, ...]) -> ProposalSet:
+    fr = np.asarray(fractions, dtype=np.float64)
+    off = np.asarray(offsets, dtype=np.float64)
     m = np.asarray(modes, dtype=np.int64)
     mm, ff, oo = np.meshgrid(m, fr, off, indexing="ij")
     modes_flat = mm.ravel().copy()
