@@ -170,3 +170,38 @@ def test_demonstrations_are_refused_for_ppo() -> None:
     with pytest.raises(ValueError, match="demonstrations.steps must be 0 for algo 'ppo'"):
         train_config_from_dict({"algo": "ppo", "n_timesteps": 1000,
                                 "demonstrations": {"steps": 100}})
+
+
+def test_warm_start_from_a_62_input_model_acts_as_it_did() -> None:
+    """init_from: the v0 agent (62 inputs) started on v1's 65-input observation acts exactly
+    as it did on the first 62 entries (the new inputs' weights are 0, the old entries keep
+    their statistics); a network of another shape is refused, naming the layer."""
+    from merge_agents.rl import load_rl_policy
+    from merge_env.observation import legacy_observation
+    from merge_eval.training.envs import make_vec_env, wrap_normalize
+    from merge_eval.training.models import build_model, warm_start
+
+    src = "models/ppo-v0.zip"
+    cfg = train_config_from_dict({"algo": "ppo", "n_timesteps": 1000, "n_envs": 1,
+                                  "hyperparameters": {"net_arch": [128, 128],
+                                                      "activation_fn": "tanh"}})
+    venv = wrap_normalize(cfg, make_vec_env(cfg, 0), None)
+    model = build_model(cfg, venv)
+    vn = model.get_vec_normalize_env()
+    info = warm_start(model, vn, src, "ppo")
+    assert info["inputs"] == [62, 65] and len(info["widened"]) == 2
+    old = load_rl_policy(src)
+    env = make_env_fn(EnvSection())()
+    obs, _ = env.reset(seed=3)
+    for _ in range(20):
+        vn.training = False
+        a_new, _ = model.predict(vn.normalize_obs(obs[None, :]), deterministic=True)
+        a_old, _ = old.predict(legacy_observation(obs, 62), deterministic=True)
+        np.testing.assert_allclose(a_new[0], a_old, atol=1e-5)
+        obs, *_ = env.step(a_old)
+    env.close()
+    small = train_config_from_dict({"algo": "ppo", "n_timesteps": 1000, "n_envs": 1,
+                                    "hyperparameters": {"net_arch": [32, 32]}})
+    other = build_model(small, wrap_normalize(small, make_vec_env(small, 0), None))
+    with pytest.raises(ValueError, match="same net_arch needed"):
+        warm_start(other, other.get_vec_normalize_env(), src, "ppo")

@@ -385,6 +385,9 @@ class TrainConfig:
     shield: ShieldTrainConfig = field(default_factory=ShieldTrainConfig)
     traffic_mix: TrafficMixConfig = field(default_factory=TrafficMixConfig)
     demonstrations: DemonstrationConfig = field(default_factory=DemonstrationConfig)
+    # an exported model (models/ppo.zip, RUN/best/model.zip, with its normalize.json) whose
+    # weights and observation statistics start this run (models.warm_start); None: from scratch
+    init_from: str | None = None
     hyperparameters: Any = None  # PPOHyperparameters | OffPolicyHyperparameters
 
     def __post_init__(self) -> None:
@@ -410,6 +413,9 @@ class TrainConfig:
         elif not isinstance(hp, HYPERPARAMETERS[self.algo]):
             raise ValueError(f"hyperparameters must be {HYPERPARAMETERS[self.algo].__name__} "
                              f"for algo {self.algo!r}, got {type(hp).__name__}")
+        if self.init_from is not None:
+            _check(isinstance(self.init_from, str) and self.init_from.endswith(".zip"),
+                   "init_from", "the path of an exported model .zip", self.init_from)
         if self.algo == "ppo" and self.demonstrations.steps:
             raise ValueError("demonstrations.steps must be 0 for algo 'ppo' (an on-policy "
                              "algorithm cannot learn from another policy's actions)")

@@ -16,7 +16,7 @@ from merge_agents.rl import algo_class
 from merge_eval.io import write_json_atomic, write_text_atomic
 from merge_eval.training.config import OFF_POLICY, TrainConfig, dump_config, load_run_config
 from merge_eval.training.envs import make_vec_env, wrap_normalize
-from merge_eval.training.models import build_model, set_initial_action
+from merge_eval.training.models import build_model, set_initial_action, warm_start
 from merge_eval.training.rundir import (
     TrainLog,
     command_record,
@@ -24,6 +24,7 @@ from merge_eval.training.rundir import (
     read_eval_csv,
     save_checkpoint,
     save_policy_dir,
+    vec_normalize_of,
 )
 
 
@@ -102,7 +103,11 @@ def train(cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
     else:
         venv = wrap_normalize(cfg, venv, None)
         model = build_model(cfg, venv)
-        if cfg.initial_action is not None:
+        if cfg.init_from is not None:
+            info = warm_start(model, vec_normalize_of(model), cfg.init_from, cfg.algo)
+            log(f"warm start from {info['init_from']} ({info['source_steps']} steps; inputs "
+                f"{info['inputs'][0]} -> {info['inputs'][1]}, widened {info['widened']})")
+        elif cfg.initial_action is not None:
             set_initial_action(model, cfg.algo, cfg.initial_action)
         if resume:
             log("resume: no checkpoint yet, starting from step 0")

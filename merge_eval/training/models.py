@@ -140,3 +140,51 @@ def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> No
             for actor in (model.policy.actor, model.policy.actor_target):
                 last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
                 last.bias.copy_(torch.atanh(a))
+
+
+def warm_start(model: Any, vec_normalize: Any, path: str, algo: str) -> dict[str, Any]:
+    """Start ``model`` from the exported model at ``path`` (the same algorithm and network):
+    every weight copied; a first layer that now sees more inputs (v1's observation grew from
+    62 to 65 entries, docs/observation-v1.md) gets the old columns and zeros for the new ones,
+    so the new agent acts exactly as the old one until training moves them. The observation
+    statistics of ``vec_normalize`` start from the old model's ``normalize.json`` for the old
+    entries, and from the physical scale of the new ones (force 0 ± 3 kN, steering 0 ± 0.1 rad,
+    μ̂ 1 ± 0.2); the running count is capped at 10⁵ steps so the new entries' statistics adapt
+    within the first 100 k steps. Returns what was copied, for the run's log."""
+    import json
+
+    import torch
+
+    from merge_agents.rl import algo_class, normalization_path
+
+    src = algo_class(algo).load(path, device="cpu")
+    stats = json.loads(normalization_path(path).read_text(encoding="utf-8"))
+    old, new = src.policy.state_dict(), model.policy.state_dict()
+    widened = []
+    for key, dst in new.items():
+        if key not in old:
+            raise ValueError(f"init_from {path!r}: its network has no {key!r}")
+        w = old[key]
+        if w.shape == dst.shape:
+            new[key] = w.clone()
+        elif (w.ndim == 2 and w.shape[0] == dst.shape[0] and w.shape[1] < dst.shape[1]):
+            grown = torch.zeros_like(dst)
+            grown[:, :w.shape[1]] = w
+            new[key] = grown
+            widened.append(key)
+        else:
+            raise ValueError(f"init_from {path!r}: {key} is {tuple(w.shape)}, this network's "
+                             f"is {tuple(dst.shape)} (same net_arch needed)")
+    model.policy.load_state_dict(new)
+    rms = vec_normalize.obs_rms
+    n_old = len(stats["mean"])
+    n_new = rms.mean.shape[0]
+    if n_old > n_new:
+        raise ValueError(f"init_from {path!r}: {n_old} observation entries, this env has {n_new}")
+    prior_mean = np.array([0.0, 0.0, 1.0])[: n_new - n_old]
+    prior_var = np.array([3000.0 ** 2, 0.1 ** 2, 0.2 ** 2])[: n_new - n_old]
+    rms.mean[:] = np.concatenate([np.asarray(stats["mean"], dtype=np.float64), prior_mean])
+    rms.var[:] = np.concatenate([np.asarray(stats["var"], dtype=np.float64), prior_var])
+    rms.count = float(min(float(stats["count"]), 1e5))
+    return {"init_from": path, "widened": widened, "inputs": [n_old, n_new],
+            "source_steps": stats.get("num_timesteps")}

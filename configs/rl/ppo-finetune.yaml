@@ -1,0 +1,74 @@
+# PPO fine-tuning (issue 21): the v1c agent (models/ppo.zip as of 2026-12-14, 62 inputs) started
+# on the 65-input observation (its weights for the 3 new inputs at 0: merge_eval.training.models
+# .warm_start) and trained on the traffic mix with off-road as costly as a collision.
+# docs/rl-training.md, "Training traffic". Otherwise configs/rl/ppo.yaml.
+# PPO on merge_env/RightTurn-v1, scenario `random` (rl-zoo style; docs/rl-training.md).
+# Every key is validated (merge_eval.training.config.TrainConfig); unknown keys are errors.
+algo: ppo
+seed: 0
+n_envs: 8
+n_timesteps: 20000000     # an upper bound: the real run is cut by --max-minutes
+policy: MlpPolicy
+vec_env: dummy            # measured faster than subproc on this 2-core machine (docs)
+torch_threads: 1
+check_nan: true
+initial_action: [0.294, 0.0]   # untrained mean: zero force on v1 ([-11000, 6000] N), straight
+checkpoint_freq: 100000   # [env steps]
+keep_checkpoints: 2
+log_interval_s: 30
+env:
+  id: merge_env/RightTurn-v1   # merge_env.registration.ENV_IDS; v0 agents: models/
+  scenario: random
+  env_config:              # EnvConfig overrides; RL reward weights (docs/reward.md)
+    reward:
+      progress: 0.5
+      speed: 0.1
+      lateral: 0.2
+      comfort: 0.05
+      safety: 0.2
+      effort: 0.0
+      time: 0.01
+      collision: 40.0          # (30 for the first v1 agents; raised with the non-yielding mix)
+      offroad: 40.0            # (5 in the first v1 runs: a third of the episodes left the road, docs/reward.md)
+      success: 20.0
+      # rule terms: what the score checks (docs/reward.md, "Rule terms")
+      overspeed: 1.0          # per step per 2.23 m/s above the limit
+      overspeed_tolerance: 0.0
+      accel_bounds: 0.5       # per step per m/s^2 outside nuPlan's comfort box
+      accel_margin: 0.3       # [m/s^2] the box shrunk by this
+      tyre: 0.5               # per step, 0 at utilisation 0.9, 0.5 at 1 (sliding)
+      tyre_threshold: 0.9
+      jerk: 0.05              # per step per 4.13 m/s^3 above nuPlan's |jerk_lon|
+      speed_preview_decel: 3.0  # [m/s^2] speed term: the turn's entry cap seen ahead (reward.md)
+normalize:
+  norm_obs: true
+  norm_reward: true
+  clip_obs: 10.0
+eval:
+  freq: 250000
+  episodes: 30
+  seed_start: 100000
+  nonreactive: true       # the same seeds with nobody yielding; best/ by the mean score of both
+traffic_mix:              # each training episode's stream (issue 21; docs/rl-training.md)
+  idm: 0.4                # random as it is: IDM targets that yield
+  nonreactive: 0.3        # the same stream, behaviour paper: nobody yields
+  paper_pattern: 0.2      # two targets at randomised gaps (12-80 m) and speeds, nobody yields
+  wet: 0.1                # random on mu = 0.5 (v1's observation carries mu_hat)
+  sensor_noise: 0.25      # per episode: the robustness suite's sensor-noise (0.5 m, 0.5 m/s, 5 %)
+hyperparameters:
+  learning_rate: 1.0e-4     # fine-tuning: a third of the from-scratch rate
+  lr_schedule: constant
+  n_steps: 512
+  batch_size: 512
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  net_arch: [128, 128]
+  activation_fn: tanh
+  log_std_init: -1.0
+init_from: models/ppo.zip    # fine-tune the v1c agent (62 inputs; the 3 new ones start at 0)
+curriculum: {}
