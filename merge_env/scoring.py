@@ -319,13 +319,15 @@ def comfortable_rows(a_lon: np.ndarray, a_lat: np.ndarray, heading: np.ndarray, 
     yaw_rate = unwrapped @ _savgol_matrix(m, YAW_WINDOW, YAW_RATE_POLY, 1, float(dt)).T
     yaw_accel = unwrapped @ _savgol_matrix(m, YAW_WINDOW, YAW_ACCEL_POLY, 2, float(dt)).T
     b = COMFORT_BOUNDS
-    return ((np.max(np.abs(s_lat), axis=1) < b["max_abs_lat_accel"])
-            & (np.min(s_lon, axis=1) > b["min_lon_accel"])
-            & (np.max(s_lon, axis=1) < b["max_lon_accel"])
-            & (np.max(np.abs(s_lon @ jerk_of), axis=1) < b["max_abs_lon_jerk"])
-            & (np.max(np.abs(s_mag @ jerk_of), axis=1) < b["max_abs_jerk"])
-            & (np.max(np.abs(yaw_rate), axis=1) < b["max_abs_yaw_rate"])
-            & (np.max(np.abs(yaw_accel), axis=1) < b["max_abs_yaw_accel"]))
+    # ndarray reductions (not np.max(...)): the same values without numpy's dispatch wrapper,
+    # which cost a planner scoring proposals every step ~10 us a call
+    return ((np.abs(s_lat).max(axis=1) < b["max_abs_lat_accel"])
+            & (s_lon.min(axis=1) > b["min_lon_accel"])
+            & (s_lon.max(axis=1) < b["max_lon_accel"])
+            & (np.abs(s_lon @ jerk_of).max(axis=1) < b["max_abs_lon_jerk"])
+            & (np.abs(s_mag @ jerk_of).max(axis=1) < b["max_abs_jerk"])
+            & (np.abs(yaw_rate).max(axis=1) < b["max_abs_yaw_rate"])
+            & (np.abs(yaw_accel).max(axis=1) < b["max_abs_yaw_accel"]))
 
 
 # --------------------------------------------------------------------------- speed, progress
