@@ -310,8 +310,9 @@ class ShieldWrapper(gym.Wrapper):
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         base = self.env.unwrapped
-        # Rebuilt when the scenario's traffic (noise model) or the env's config changes.
-        key = (id(base.config), id(base.scenario.traffic))
+        # Rebuilt when the scenario's traffic (noise model) or the env's config changes, by
+        # value: the training mix hands every episode a new scenario object (often equal).
+        key = (base.config, base.scenario.traffic)
         if self._shield is None or getattr(self, "_key", None) != key:
             self._shield = Shield.for_env(base.config, base.scenario.traffic, self.config)
             self._key = key
