@@ -1,6 +1,7 @@
-# Resolved training config of ppo.zip (from runs/ppo-v1c/best, step 2250000).
+# Resolved training config of ppo.zip (from runs/ppo-v2c/best, step 2750000).
+# init_from below is the v1c agent, shipped since as models/ppo-v1c.zip (configs/rl/ppo-finetune.yaml).
 algo: ppo
-n_timesteps: 20000000
+n_timesteps: 5820000
 seed: 0
 n_envs: 8
 policy: MlpPolicy
@@ -11,7 +12,7 @@ check_nan: true
 checkpoint_freq: 100000
 keep_checkpoints: 2
 log_interval_s: 30.0
-max_minutes: 60.0
+max_minutes: 68.0
 initial_action:
 - 0.294
 - 0.0
@@ -60,8 +61,8 @@ env:
       safety: 0.2
       effort: 0.0
       time: 0.01
-      collision: 30.0
-      offroad: 15.0
+      collision: 40.0
+      offroad: 40.0
       success: 20.0
       overspeed: 1.0
       overspeed_tolerance: 0.0
@@ -75,7 +76,10 @@ env:
       position_noise: 0.0
       velocity_noise: 0.0
       dropout: 0.0
+      mu_noise: 0.0
+      mu_bias: 0.0
     mu_range: null
+    collision_scoring: any
 normalize:
   norm_obs: true
   norm_reward: true
@@ -86,13 +90,42 @@ eval:
   episodes: 30
   seed_start: 100000
   scenario: null
+  nonreactive: true
 curriculum:
   offroad_margin_start: null
-  traffic_count_start: 1
-  anneal_steps: 2000000
-  update_every: 20000
+  traffic_count_start: null
+  anneal_steps: 0
+  update_every: 10000
+shield:
+  enabled: false
+  penalty: 1.0
+  track: false
+traffic_mix:
+  idm: 0.4
+  nonreactive: 0.3
+  paper_pattern: 0.2
+  wet: 0.1
+  wet_mu: 0.5
+  sensor_noise: 0.25
+  position_noise: 0.5
+  velocity_noise: 0.5
+  dropout: 0.05
+  pattern:
+    first_x:
+    - -55.0
+    - -30.0
+    gap:
+    - 12.0
+    - 80.0
+    speed:
+    - 12.0
+    - 15.5
+demonstrations:
+  policy: rule
+  steps: 0
+init_from: models/ppo.zip
 hyperparameters:
-  learning_rate: 0.0003
+  learning_rate: 0.0001
   lr_schedule: constant
   n_steps: 512
   batch_size: 512
@@ -115,16 +148,32 @@ commands:
   - train.py
   - train
   - --config
-  - ppo
+  - ppo-finetune
   - --run-dir
-  - runs/ppo-v1c
+  - runs/ppo-v2c
   - --max-minutes
-  - '60'
+  - '68'
+  cwd: /work/main
+  started_utc: '2026-12-17T15:07:39Z'
+  git_commit: b7a24e02b564b4f9234161e746cf3890ee70aae1
+  resumed_from_step: null
+  python: 3.11.7
+  stable_baselines3: 2.9.2
+  torch: 2.13.0+cpu
+  gymnasium: 1.4.0
+  host_cpus: 2
+- argv:
+  - train.py
+  - train
+  - --resume
+  - runs/ppo-v2c
+  - --n-timesteps
+  - '5820000'
   - --quiet
   cwd: /work/main
-  started_utc: '2026-12-14T20:17:05Z'
-  git_commit: e466990d4f4bea5749fbb43a6cdab463569f7a90
-  resumed_from_step: null
+  started_utc: '2026-12-17T15:55:31Z'
+  git_commit: b58658b53628f6390f15f014350f53e257fcbc01
+  resumed_from_step: 5700000
   python: 3.11.7
   stable_baselines3: 2.9.2
   torch: 2.13.0+cpu

@@ -41,7 +41,7 @@ def test_override_variable_selects_another_configs_tree(tmp_path, monkeypatch) -
 
 
 def test_shipped_models_have_names() -> None:
-    assert resources.shipped_model_names() == ["ppo", "ppo-v0", "sac", "sac-v0"]
+    assert resources.shipped_model_names() == ["ppo", "ppo-v0", "ppo-v1c", "sac", "sac-v0"]
     check_policy_spec("ppo")
     assert policy_label("sac") == "sac"
     assert resources.shipped_model("nope") is None

@@ -1,4 +1,4 @@
-# PPO fine-tuning (issue 21): the v1c agent (models/ppo.zip as of 2026-12-14, 62 inputs) started
+# PPO fine-tuning (issue 21): the v1c agent (models/ppo-v1c.zip, 62 inputs) started
 # on the 65-input observation (its weights for the 3 new inputs at 0: merge_eval.training.models
 # .warm_start) and trained on the traffic mix with off-road as costly as a collision.
 # docs/rl-training.md, "Training traffic". Otherwise configs/rl/ppo.yaml.
@@ -70,5 +70,5 @@ hyperparameters:
   net_arch: [128, 128]
   activation_fn: tanh
   log_std_init: -1.0
-init_from: models/ppo.zip    # fine-tune the v1c agent (62 inputs; the 3 new ones start at 0)
+init_from: models/ppo-v1c.zip    # the v1c agent of 2026-12-14 (62 inputs; the 3 new ones start at 0)
 curriculum: {}
