@@ -221,6 +221,31 @@ def test_training_config_wraps_the_env() -> None:
     assert len(wrappers) == 1 and wrappers[0].penalty == 0.5
 
 
+
+def test_wrapper_keeps_its_verifier_across_equal_episodes_of_the_training_mix() -> None:
+    """The traffic mix hands every episode a new scenario object: the shield is rebuilt only
+    when the traffic model or the env config differs by value (a noisy sensor), not per
+    episode (which had cut training with the shield to 417 env steps/s)."""
+    from merge_eval.training.config import TrafficMixConfig
+
+    mix = TrafficMixConfig(idm=0.5, nonreactive=0.5, sensor_noise=0.5)
+    env = make_env_fn(load_train_config("ppo").env,
+                      shield=ShieldTrainConfig(enabled=True), traffic_mix=mix)()
+    wrapper = [e for e in _chain(env) if isinstance(e, ShieldWrapper)][0]
+    prev_key, prev_shield, kept = None, None, 0
+    for seed in range(16):
+        env.reset(seed=seed)
+        key = (env.unwrapped.config, env.unwrapped.scenario.traffic)
+        same = prev_key is not None and key == prev_key
+        # the same shield exactly when the config and the traffic equal the last episode's
+        assert (wrapper._shield is prev_shield) == same
+        assert wrapper._shield.position_noise == key[0].sensors.position_noise
+        kept += same
+        prev_key, prev_shield = key, wrapper._shield
+    env.close()
+    assert kept > 0  # equal consecutive episodes happened, and kept their shield
+
+
 def _chain(env: gym.Env) -> list[gym.Env]:
     out = [env]
     while hasattr(out[-1], "env"):
