@@ -13,17 +13,20 @@ from pathlib import Path
 from typing import Any
 
 
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
+def plain(obj: Any, finite: bool = True) -> Any:
+    """``obj`` as JSON-native values: numpy scalars and arrays as Python numbers and lists,
+    tuples as lists. ``finite``: inf and NaN become None (the result files: JSON has neither);
+    False keeps them (Python's JSON round-trips them, as the episode journal needs)."""
+    if finite and isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: plain(v, finite) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [plain(v, finite) for v in obj]
     if hasattr(obj, "tolist"):
-        return _clean(obj.tolist())
+        return plain(obj.tolist(), finite)
     if hasattr(obj, "item"):
-        return _clean(obj.item())
+        return plain(obj.item(), finite)
     return obj
 
 
@@ -37,7 +40,7 @@ def _umask_mode() -> int:
 
 def json_text(data: Any) -> str:
     """``data`` as indented JSON; non-finite floats become ``null`` (JSON has no inf/NaN)."""
-    return json.dumps(_clean(data), indent=2)
+    return json.dumps(plain(data), indent=2)
 
 
 def write_json_atomic(path: str | Path, data: Any) -> Path:

@@ -15,12 +15,8 @@ from merge_eval.training.config import (
     TrafficMixConfig,
     train_config_from_dict,
 )
-from merge_eval.training.envs import make_env_fn
-from merge_eval.training.validation import (
-    evaluate_with_nonreactive,
-    nonreactive_scenario,
-    selection_score,
-)
+from merge_eval.training.envs import make_env_fn, nonreactive_scenario
+from merge_eval.training.validation import evaluate_with_nonreactive, selection_score
 
 MIX = TrafficMixConfig(idm=0.4, nonreactive=0.3, paper_pattern=0.2, wet=0.1, sensor_noise=0.25)
 

@@ -21,6 +21,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from merge_eval.io import plain
+
 JOURNAL_SUFFIX = ".journal.jsonl"
 _VERSION = 1
 
@@ -32,17 +34,7 @@ def journal_path(result_path: str | Path) -> Path:
 
 
 def _plain(obj: Any) -> Any:
-    """JSON-native values (numpy scalars and arrays as Python numbers and lists); inf and NaN
-    stay floats (the journal is Python's JSON, which round-trips them)."""
-    if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return _plain(obj.tolist())
-    if hasattr(obj, "item"):
-        return obj.item()
-    return obj
+    return plain(obj, finite=False)
 
 
 def round_trip(record: dict[str, Any]) -> dict[str, Any]:
@@ -110,14 +102,14 @@ class Journal:
         return dict(self._done.get(cell, {}))
 
     def count(self) -> int:
+        """Episodes journalled by the interrupted run (read when the journal was opened)."""
         return sum(len(v) for v in self._done.values())
 
     def add(self, cell: str, record: dict[str, Any]) -> None:
-        """Append one finished episode (flushed, so a kill loses at most the line in flight)."""
-        rec = _plain(record)
-        self._fh.write(json.dumps({"cell": cell, "record": rec}) + "\n")
+        """Append one finished episode (flushed, so a kill loses at most the line in flight).
+        Not added to :meth:`done`: a cell reads that once, before its episodes run."""
+        self._fh.write(json.dumps({"cell": cell, "record": _plain(record)}) + "\n")
         self._fh.flush()
-        self._done.setdefault(cell, {})[int(rec["seed"])] = json.loads(json.dumps(rec))
 
     def close(self) -> None:
         if not self._fh.closed:

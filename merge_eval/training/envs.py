@@ -113,13 +113,20 @@ class CurriculumWrapper(gym.Wrapper):
         if noisy:
             self.stream += "+noise"
         if self.stream.startswith("nonreactive"):
-            return scenario.replace(traffic=dataclasses.replace(scenario.traffic,
-                                                                behaviour="paper"))
+            return nonreactive_scenario(scenario)
         if self.stream.startswith("wet"):
             return scenario.replace(mu=mix.wet_mu)
         if self.stream.startswith("paper_pattern"):
             return paper_pattern(mix, rng, scenario)
         return scenario
+
+
+def nonreactive_scenario(scenario: str | Scenario) -> Scenario:
+    """``scenario`` with ``behaviour: paper``: its targets keep their speed, nobody yields (the
+    robustness suite's ``nonreactive`` condition; the training mix's and the evaluation
+    callback's non-yielding streams)."""
+    sc = load_scenario(scenario)
+    return sc.replace(traffic=dataclasses.replace(sc.traffic, behaviour="paper"))
 
 
 def paper_pattern(mix: TrafficMixConfig, rng: np.random.Generator,

@@ -80,23 +80,14 @@ def selection_score(head: dict[str, Any]) -> float:
     return head["score_mean"] if nr is None else 0.5 * (head["score_mean"] + nr)
 
 
-def nonreactive_scenario(scenario: str | Any) -> Any:
-    """``scenario`` with ``behaviour: paper``: its targets keep their speed, nobody yields (the
-    robustness suite's ``nonreactive`` condition)."""
-    import dataclasses
-
-    from merge_env.config import load_scenario
-
-    sc = load_scenario(scenario)
-    return sc.replace(traffic=dataclasses.replace(sc.traffic, behaviour="paper"))
-
-
 def evaluate_with_nonreactive(policy: Any, scenario: str, seeds: list[int] | range,
                               env_config: EnvConfig | None, env_id: str,
                               nonreactive: bool) -> dict[str, Any]:
     """:func:`evaluate_suite`'s headline, plus (``nonreactive``) the same seeds without
     yielding targets as ``nonreactive_{success,collision}_rate`` and
     ``nonreactive_score_mean``."""
+    from merge_eval.training.envs import nonreactive_scenario
+
     head = evaluate_suite(policy, scenario, seeds, env_config, env_id)["headline"]
     if nonreactive:
         nr = evaluate_suite(policy, nonreactive_scenario(scenario), seeds, env_config,
