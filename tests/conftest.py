@@ -139,8 +139,21 @@ def _warm_failsafe() -> None:
 
 def _warm_mpc() -> None:
     from merge_agents.mpc import MPCPolicy, load_mpc_config
+    from merge_agents.mpc.cost import effort_hessian
+    from merge_agents.mpc.newton import box_qp
+    from merge_agents.mpc.objective import decode_inputs, objective
 
-    MPCPolicy(None, load_mpc_config())  # its constructor compiles every MPC kernel
+    policy = MPCPolicy(None, load_mpc_config())  # its constructor compiles the control loop
+    # What the tests call from Python besides (a kernel inlined into a cached caller is not
+    # cached as its own entry point): the exact objective (BFGS, gradient checks), the
+    # effort's Hessian and the box QP.
+    prob = policy._problem(np.array([9.3, 0.0, 0.0, 0.0, -15.5, 0.5 * math.pi]),
+                           [{"x": -20.0, "y": 7.0, "vx": 15.0, "vy": 0.0, "heading": 0.0}], 0.0)
+    z = np.zeros(2 * policy.config.n_blocks)
+    objective(z, prob, True)
+    effort_hessian(decode_inputs(z, prob.u_low, prob.u_high), prob.prev_delta, prob.prev_force,
+                   prob.cost_params[0], np.empty((z.size, z.size)))
+    box_qp(np.eye(2), np.ones(2), -np.ones(2), np.ones(2), np.zeros(2), 10)
 
 
 def _warm_pdm() -> None:

@@ -245,13 +245,52 @@ def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy
 
     states, _, route_s, _, _, _ = simulate_proposals(
         np.asarray(obs[:6], dtype=float), np.zeros(2), policy._p, props.offsets, props.v0s,
-        props.modes, props.twins, table, policy._preview, policy._route, policy._sp, 0.0)
+        props.modes, props.twins, props.siblings, table, policy._preview, policy._route,
+        policy._sp, 0.0)
     # Never past the overrun zone; by the end of the 4 s (nearly) at rest.
     g = policy.config.gaps
     assert np.all(route_s.max(axis=1) <= g.stop_s + g.stop_overrun + 0.1)
     assert np.all(route_s[:, -1] >= g.stop_s - 1.5)
     assert np.all(states[:, -1, 0] < 1.2)
     assert np.all(sc_.no_collision[yields] == 1.0)
+
+
+@pytest.mark.parametrize("scene", ["approach", "at the line", "in the turn", "on gamma"])
+def test_shared_steps_give_the_numbers_of_simulating_every_proposal(
+        policy: PDMPolicy, scene: str) -> None:
+    """Copying a step from the sibling (while the speed cap binds both desired speeds) is
+    exact: the arrays equal those of simulating every proposal on its own, bit for bit; and
+    the sharing happens in these scenes. Starting from the twin (until its target clears)
+    re-projects the route coordinate at the release step from a different warm start: equal
+    to within 1e-9."""
+    from merge_agents.pdm.simulate import simulate_proposals
+
+    ego = {"approach": _approach(-14.0, 9.0), "at the line": _approach(-1.0, 3.0),
+           "in the turn": [5.0, 0.0, 0.4, 3.2, 2.6, 0.9], "on gamma": [9.0, 0.0, 0.0, 12.0,
+                                                                     7.0, 0.0]}[scene]
+    obs = _obs(ego, [(-12.0, 12.0), (-40.0, 14.0)])
+    cfg = policy.config
+    table, n_conflict = target_table(sensed_targets(obs), cfg)
+    s_ego = float(geo.route_features(ego[3], ego[4])[4])
+    props = build_proposals(gap_modes(table, n_conflict, s_ego, cfg, math.hypot(*ego[:2])),
+                            15.0, cfg)
+    assert np.any(props.siblings >= 0)
+    none = np.full(len(props), -1, dtype=np.int64)
+    args = (np.asarray(ego, dtype=float), np.array([200.0, 0.05]), policy._p, props.offsets,
+            props.v0s, props.modes)
+    tail = (table, policy._preview, policy._route, policy._sp, -0.5)
+    shared = simulate_proposals(*args, props.twins, props.siblings, *tail)
+    twins_only = simulate_proposals(*args, props.twins, none, *tail)
+    alone = simulate_proposals(*args, none, none, *tail)
+    for a, b, c in zip(shared, twins_only, alone, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(b, c, rtol=0.0, atol=1e-9)
+    for a, b in zip(simulate_proposals(*args, none, props.siblings, *tail), alone, strict=True):
+        np.testing.assert_array_equal(a, b)
+    if scene in ("approach", "at the line"):  # capped by the line speed: fractions coincide
+        states = shared[0]
+        sb = props.siblings[props.siblings >= 0]
+        assert np.any(np.all(states[props.siblings >= 0, 1] == states[sb, 1], axis=1))
 
 
 # --------------------------------------------------------------------------- decisions

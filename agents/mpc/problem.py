@@ -35,5 +35,14 @@ class MPCProblem(NamedTuple):
     states: np.ndarray  # (N+1, 6) work buffer: every evaluation writes its trajectory here
 
     def copy(self) -> MPCProblem:
-        """A detached copy (arrays copied; the work buffer too), e.g. to replay the solve."""
-        return MPCProblem(*(v.copy() if isinstance(v, np.ndarray) else v for v in self))
+        """A detached copy (arrays copied; the work buffer too), e.g. to replay the solve.
+
+        Read-only arrays stay read-only: numba types a read-only array apart from a writable
+        one, so a writable copy would compile every kernel a second time (7 s)."""
+        return MPCProblem(*(_copy_array(v) if isinstance(v, np.ndarray) else v for v in self))
+
+
+def _copy_array(a: np.ndarray) -> np.ndarray:
+    out = a.copy()
+    out.flags.writeable = a.flags.writeable
+    return out

@@ -231,8 +231,8 @@ class PDMPolicy(Policy):
                             ) -> tuple[np.ndarray, ProposalScores, np.ndarray, np.ndarray]:
         cfg = self.config
         states, acc, route_s, region, cmd, applied = simulate_proposals(
-            x0, applied0, self._p, props.offsets, props.v0s, props.modes, props.twins, table,
-            preview, self._route, sp, a_prev)
+            x0, applied0, self._p, props.offsets, props.v0s, props.modes, props.twins,
+            props.siblings, table, preview, self._route, sp, a_prev)
         scores = score_proposals(states, acc, route_s, region, forecast, cfg.control_period,
                                  self.vehicle.half_length, self.vehicle.half_width, cfg.scorer)
         return states, scores, cmd, applied

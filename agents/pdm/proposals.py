@@ -35,6 +35,7 @@ class ProposalSet:
     fractions: np.ndarray  # the speed fraction of each proposal
     modes: np.ndarray  # gap mode: MODE_YIELD, MODE_FREE, or k >= 0 (merge behind target k)
     twins: np.ndarray  # the yield proposal a "merge behind k" equals until k clears (or -1)
+    siblings: np.ndarray  # the same gap and offset at the next lower speed fraction (or -1)
 
     def __len__(self) -> int:
         return int(self.offsets.shape[0])
@@ -127,8 +128,11 @@ def _proposal_set(modes: tuple[int, ...], speed_limit: float, fractions: tuple[f
     inner = np.arange(modes_flat.size) % (fr.size * off.size)
     has_yield = bool(m.size) and m[0] == MODE_YIELD
     twins = np.where((modes_flat >= 0) & has_yield, inner, -1).astype(np.int64)
+    index = np.arange(modes_flat.size)
+    siblings = np.where(inner >= off.size, index - off.size, -1).astype(np.int64)
     return ProposalSet(offsets=oo.ravel().copy(), v0s=(ff * speed_limit).ravel().copy(),
-                       fractions=ff.ravel().copy(), modes=modes_flat, twins=twins)
+                       fractions=ff.ravel().copy(), modes=modes_flat, twins=twins,
+                       siblings=siblings)
 
 
 def speed_preview(speed_limit: float, comfort_accel: float, decel: float, s_goal: float,

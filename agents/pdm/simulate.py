@@ -262,8 +262,8 @@ def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: 
 @nb.njit(cache=True)
 def simulate_proposals(
     x0: np.ndarray, applied0: np.ndarray, p: np.ndarray, offsets: np.ndarray,
-    v0s: np.ndarray, modes: np.ndarray, twins: np.ndarray, targets: np.ndarray,
-    preview: np.ndarray, route: np.ndarray, sp: np.void, a_prev0: float,
+    v0s: np.ndarray, modes: np.ndarray, twins: np.ndarray, siblings: np.ndarray,
+    targets: np.ndarray, preview: np.ndarray, route: np.ndarray, sp: np.void, a_prev0: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Simulate every proposal from the ego state ``x0`` and applied input ``applied0``.
 
@@ -275,7 +275,15 @@ def simulate_proposals(
 
     ``twins[i]`` >= 0 names an earlier proposal (the yield with the same speed and offset) that
     proposal i, a "merge behind k", equals until target k clears: its samples up to then are
-    copied, not recomputed (the same arithmetic, so the same numbers).
+    copied, not recomputed. At the step it is released, its route coordinate and heading are
+    projected again from the copied state, warm-started at the copied s: that can differ from
+    simulating it from the start by ~1e-11 m (tests/test_pdm.py).
+
+    ``siblings[i]`` >= 0 names an earlier proposal that differs from proposal i only in its
+    desired speed (the next lower fraction). While the two have been equal from their start
+    and the speed cap (the preview, the line's approach speed) binds both desired speeds, a
+    step's inputs are the same, so its result is copied from the sibling: the approach, where
+    every fraction above the cap drives the same, is simulated once.
 
     A car at rest (|v_l|, |v_c|, |omega| < STILL) with the brake applied and commanded stays
     where it is: its tyre forces vanish (braking fades out as tanh(v_l / v_brake)), so only the
@@ -298,9 +306,13 @@ def simulate_proposals(
     work = np.empty((5, N_STATE))
     applied = np.empty((n_p, n_ctrl + 1, 2))
     acc_cmd = np.empty((n_p, n_ctrl))  # the commanded acceleration of every period
+    heading_ref = np.empty((n_p, n_ctrl + 1))  # the route's heading at every sample
+    # same[i]: proposal i's steps before this index equal its sibling's (-1: none equal)
+    same = np.full(n_p, -1, dtype=np.int64)
     for pi in range(n_p):
         start = 0
         tw = twins[pi]
+        sb = siblings[pi]
         if tw >= 0 and modes[pi] >= 0:
             # The first step at which the line is released: t = i dt >= the clear time.
             start = min(int(math.ceil(targets[modes[pi], TG_CLEAR] / dt - 1e-9)), n_ctrl)
@@ -311,22 +323,47 @@ def simulate_proposals(
             route_s[pi, :start + 1] = route_s[tw, :start + 1]
             region[pi, :start + 1] = region[tw, :start + 1]
             applied[pi, :start + 1] = applied[tw, :start + 1]
+            heading_ref[pi, :start + 1] = heading_ref[tw, :start + 1]
             first_cmd[pi] = first_cmd[tw]
             first_applied[pi] = first_applied[tw]
             x[:] = states[pi, start]
             u[:] = applied[pi, start]
             s_ego, h_ref, _ = route_coordinate(x[3], x[4], route_s[pi, start], route)
+            # the sibling copied the twin's sibling up to the same step: equal if those were
+            if sb >= 0 and same[tw] >= start:
+                same[pi] = start
         else:
             x[:] = x0
             u[:] = applied0
             s0 = geo.route_features(x0[3], x0[4])[4]
             s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, 0, pi, s0, route)
             applied[pi, 0] = u
+            heading_ref[pi, 0] = h_ref
+            if sb >= 0:  # the same start state, input and route coordinate
+                same[pi] = 0
         a_prev = a_prev0 if start == 0 else acc_cmd[tw, start - 1]
         for i in range(start, n_ctrl):
             t = i * dt
             v = max(x[VL], 0.0)
-            v0 = min(v0s[pi], preview_speed(preview, s_ego))
+            cap = preview_speed(preview, s_ego)
+            v0 = min(v0s[pi], cap)
+            if same[pi] == i and v0 == min(v0s[sb], cap):
+                # every input of this step equals the sibling's: so does its result
+                acc_cmd[pi, i] = a_prev = acc_cmd[sb, i]
+                if i == 0:
+                    first_cmd[pi] = first_cmd[sb]
+                    first_applied[pi] = first_applied[sb]
+                states[pi, i + 1] = states[sb, i + 1]
+                acc[pi, i + 1] = acc[sb, i + 1]
+                route_s[pi, i + 1] = route_s[sb, i + 1]
+                region[pi, i + 1] = region[sb, i + 1]
+                applied[pi, i + 1] = applied[sb, i + 1]
+                heading_ref[pi, i + 1] = heading_ref[sb, i + 1]
+                x[:] = states[pi, i + 1]
+                u[:] = applied[pi, i + 1]
+                s_ego, h_ref = route_s[pi, i + 1], heading_ref[pi, i + 1]
+                same[pi] = i + 1
+                continue
             gap, v_lead, slack = leader(t, s_ego, modes[pi], targets, sp)
             a = idm_accel(v, v0, gap, v_lead, sp.min_gap, sp.headway, sp.accel_max,
                           sp.decel_comfort, sp.exponent, sp.brake_max, slack)
@@ -361,4 +398,5 @@ def simulate_proposals(
             s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, i + 1, pi,
                                    s_ego + max(x[VL], 0.0) * dt, route)
             applied[pi, i + 1] = u
+            heading_ref[pi, i + 1] = h_ref
     return states, acc, route_s, region, first_cmd, first_applied
