@@ -21,6 +21,7 @@ from merge_agents.pdm.proposals import (
 from merge_agents.pdm.simulate import (
     MODE_FREE,
     MODE_YIELD,
+    REST_SPEED,
     TG_CLEAR,
     idm_accel,
     leader,
@@ -258,11 +259,9 @@ def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy
 @pytest.mark.parametrize("scene", ["approach", "at the line", "in the turn", "on gamma"])
 def test_shared_steps_give_the_numbers_of_simulating_every_proposal(
         policy: PDMPolicy, scene: str) -> None:
-    """Copying a step from the sibling (while the speed cap binds both desired speeds) is
-    exact: the arrays equal those of simulating every proposal on its own, bit for bit; and
-    the sharing happens in these scenes. Starting from the twin (until its target clears)
-    re-projects the route coordinate at the release step from a different warm start: equal
-    to within 1e-9."""
+    """Copying the steps of the twin (until its target clears) and of the sibling (while
+    the speed cap binds both desired speeds) is exact: the arrays equal those of simulating
+    every proposal on its own, bit for bit; and the sharing happens in these scenes."""
     from merge_agents.pdm.simulate import simulate_proposals
 
     ego = {"approach": _approach(-14.0, 9.0), "at the line": _approach(-1.0, 3.0),
@@ -279,14 +278,12 @@ def test_shared_steps_give_the_numbers_of_simulating_every_proposal(
     args = (np.asarray(ego, dtype=float), np.array([200.0, 0.05]), policy._p, props.offsets,
             props.v0s, props.modes)
     tail = (table, policy._preview, policy._route, policy._sp, -0.5)
-    shared = simulate_proposals(*args, props.twins, props.siblings, *tail)
-    twins_only = simulate_proposals(*args, props.twins, none, *tail)
     alone = simulate_proposals(*args, none, none, *tail)
-    for a, b, c in zip(shared, twins_only, alone, strict=True):
-        np.testing.assert_array_equal(a, b)
-        np.testing.assert_allclose(b, c, rtol=0.0, atol=1e-9)
-    for a, b in zip(simulate_proposals(*args, none, props.siblings, *tail), alone, strict=True):
-        np.testing.assert_array_equal(a, b)
+    shared = simulate_proposals(*args, props.twins, props.siblings, *tail)
+    for twins, siblings in ((props.twins, props.siblings), (props.twins, none),
+                            (none, props.siblings)):
+        for a, b in zip(simulate_proposals(*args, twins, siblings, *tail), alone, strict=True):
+            np.testing.assert_array_equal(a, b)
     if scene in ("approach", "at the line"):  # capped by the line speed: fractions coincide
         states = shared[0]
         sb = props.siblings[props.siblings >= 0]
@@ -340,6 +337,15 @@ def test_an_ego_stopped_at_the_end_of_the_overrun_zone_may_still_wait() -> None:
     s2 = end + 0.5 * (g.hold_extra + g.hold_limit)
     assert not committed(s2, 0.0, cfg)
     assert rest_point(s2, cfg) == pytest.approx(end + g.hold_extra)
+    # Still braking into that stop (a late yield), slowly: it keeps its yield.
+    assert not committed(s2, 0.5 * g.hold_speed, cfg, accel=-1.0)
+    # Driving off from there (the last command accelerates): it has decided, only go. Else
+    # every go it gives up stops it further on, until its front stands at road gamma's lane
+    # edge (random seeds 708, 500251, 500448, 600303, 600359, 600471).
+    assert committed(s2, 0.5 * g.hold_speed, cfg, accel=0.25)
+    assert gap_modes(table, n_conflict, s2, cfg, 0.5 * g.hold_speed, 0.25) == [MODE_FREE]
+    assert not committed(s2, 0.0, cfg, accel=0.25)  # a command that has not moved it yet
+    assert not committed(s, 0.5 * g.hold_speed, cfg, accel=0.25)  # within the rest zone
     # Moving faster there, or beyond hold_limit at any speed: committed, only go.
     assert committed(s, 2.0 * g.hold_speed, cfg)
     assert gap_modes(table, n_conflict, end + g.hold_limit + 0.1, cfg, 0.0) == [MODE_FREE]
@@ -380,21 +386,47 @@ def test_commands_are_jerk_limited_and_the_line_speed_holds(policy: PDMPolicy) -
 
     x = np.asarray(obs[:6], dtype=float)
     applied = np.zeros(2)
-    accels, s_line_speed = [0.0], None
+    accels, s_line_speed, moving = [0.0], None, []
     for _ in range(40):
         o = _obs(list(x), [])
         cmd, applied_next, _ = policy.plan(o, slot)
         a = 2.0 * cmd[0] / policy.vehicle.mass
         slot.applied, slot.a_prev = applied_next.copy(), a
         accels.append(a)
+        moving.append(x[0] >= REST_SPEED)  # at rest the brake command is not the car's
         x, applied = integrate_actuated(x, applied, cmd, policy._p, 0.005, 20, 1)
         s = geo.route_features(x[3], x[4])[4]
         if s_line_speed is None and s >= cfg.gaps.stop_s:
             s_line_speed = math.hypot(x[0], x[1])
     assert s_line_speed is not None and s_line_speed <= cfg.gaps.line_speed + 0.3
     steps = np.diff(accels)
-    inside = np.array(accels[1:]) >= -cfg.idm.jerk_band_decel
+    inside = (np.array(accels[1:]) >= -cfg.idm.jerk_band_decel) & np.array(moving)
     assert np.all(np.abs(steps[inside]) <= cfg.idm.jerk_max * cfg.control_period + 1e-6)
+
+
+def test_a_car_at_rest_starts_from_zero_acceleration_after_braking_hard(
+        policy: PDMPolicy) -> None:
+    """At rest the brake's command is not the car's acceleration: after a hard stop the jerk
+    limit starts from 0 (the car's), not from the -6.6 m/s^2 it braked with. Before, the
+    ego stood for 2.6 s (-6.6 at 2.5 m/s^3) while its go plan needed it to drive, and waited
+    on with its nose at road gamma's lane (random seeds 682, 915, 994, 500427)."""
+    cfg = policy.config
+    obs = _obs([0.0, 0.0, 0.0, 0.0, cfg.gaps.stop_s + 0.5, 0.5 * math.pi], [])  # empty road
+    after_hard_stop, calm = policy.new_slot(), policy.new_slot()
+    after_hard_stop.a_prev, after_hard_stop.applied = -6.6, np.array([-7000.0, 0.0])
+    calm.applied = np.array([-7000.0, 0.0])
+    cmd_hard, _, plan = policy.plan(obs, after_hard_stop)
+    cmd_calm, _, _ = policy.plan(obs, calm)
+    assert plan.mode == MODE_FREE
+    np.testing.assert_array_equal(cmd_hard, cmd_calm)
+    a0 = 2.0 * cmd_hard[0] / policy.vehicle.mass
+    assert 0.0 < a0 <= cfg.idm.jerk_max * cfg.control_period + 1e-9  # drives off, jerk-limited
+    # A car still rolling brakes on from its command (the limit holds above REST_SPEED).
+    rolling = policy.new_slot()
+    rolling.a_prev = -6.6
+    cmd_rolling, _, _ = policy.plan(_obs([2.0, 0.0, 0.0, 0.0, cfg.gaps.stop_s + 0.5,
+                                          0.5 * math.pi], []), rolling)
+    assert 2.0 * cmd_rolling[0] / policy.vehicle.mass <= -6.6 + cfg.idm.jerk_max * 0.1 + 1e-9
 
 
 def test_the_comfortable_escape_is_tried_before_the_hard_one(policy: PDMPolicy) -> None:

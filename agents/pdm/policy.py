@@ -188,10 +188,10 @@ class PDMPolicy(Policy):
         table, n_conflict = target_table(rows, cfg)
         s_ego = geo.route_features(x0[3], x0[4])[4]
         speed = math.hypot(x0[0], x0[1])
-        modes = gap_modes(table, n_conflict, s_ego, cfg, speed)
+        modes = gap_modes(table, n_conflict, s_ego, cfg, speed, slot.a_prev)
         props = build_proposals(modes, self.road_map.speed_limit, cfg)
         forecast = forecast_constant_velocity(rows, cfg.n_control + 1, cfg.control_period)
-        go_only = committed(s_ego, speed, cfg)
+        go_only = committed(s_ego, speed, cfg, slot.a_prev)
         sp = (self._sp_commit if go_only else self._sp).copy()
         sp["rest_point"] = rest_point(s_ego, cfg)
         states, scores, cmd, applied = self._simulate_and_score(

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from merge_agents.pdm.config import PDMConfig
-from merge_agents.pdm.simulate import MODE_FREE, MODE_YIELD, N_TG, TG_CLEAR
+from merge_agents.pdm.simulate import MODE_FREE, MODE_YIELD, N_TG, REST_SPEED, TG_CLEAR
 from merge_env import geometry as geo
 from merge_env.observation import N_TARGET, TARGET_INDEX, TARGETS_START
 
@@ -72,13 +72,22 @@ def target_table(forecast_rows: np.ndarray, cfg: PDMConfig) -> tuple[np.ndarray,
     return table[order], int(np.count_nonzero(conflict))
 
 
-def committed(s_ego: float, speed: float, cfg: PDMConfig) -> bool:
+def committed(s_ego: float, speed: float, cfg: PDMConfig, accel: float = 0.0) -> bool:
     """Whether the ego is past every point where it may still wait: its centre beyond the
-    stop line's overrun zone at more than ``hold_speed`` (it cannot stop there any more), or
-    beyond the zone's end plus ``hold_limit`` at any speed (its front at road gamma's lane)."""
+    stop line's overrun zone at more than ``hold_speed`` (it cannot stop there any more),
+    beyond the zone's end plus ``hold_limit`` at any speed (its front at road gamma's lane),
+    or driving off (``accel`` [m/s^2], the last command, > 0, faster than REST_SPEED) beyond
+    the yield's farthest rest point (``hold_extra`` past the zone).
+
+    The last: an ego that waits past the rest point and starts to go has decided; if it could
+    still yield, every go it starts and then gives up (a target coming into range, a TTC)
+    stops it a few decimetres further, until it stands with its front at road gamma's lane
+    edge and a target's lateral wander grazes it (the five collisions of random seeds 0-999
+    and 500000-500499 traced after the third pass, docs/pdm.md)."""
     g = cfg.gaps
     end = g.stop_s + g.stop_overrun
-    return s_ego > end + g.hold_limit or (s_ego > end and speed > g.hold_speed)
+    return (s_ego > end + g.hold_limit or (s_ego > end and speed > g.hold_speed)
+            or (s_ego > end + g.hold_extra and speed > REST_SPEED and accel > 0.0))
 
 
 def rest_point(s_ego: float, cfg: PDMConfig) -> float:
@@ -91,13 +100,13 @@ def rest_point(s_ego: float, cfg: PDMConfig) -> float:
 
 
 def gap_modes(table: np.ndarray, n_conflict: int, s_ego: float, cfg: PDMConfig,
-              speed: float = math.inf) -> list[int]:
+              speed: float = math.inf, accel: float = 0.0) -> list[int]:
     """The gap choices worth simulating: yield, merge behind each of the first ``max_gaps``
     conflicting targets that clears within the horizon (one that does not is the yield within
     it), and go now. Once the ego is committed (:func:`committed`; ``speed`` = inf: by its
     position alone) the line is behind it and every choice is the same: only go."""
     g = cfg.gaps
-    if committed(s_ego, speed, cfg):
+    if committed(s_ego, speed, cfg, accel):
         return [MODE_FREE]
     modes = [MODE_YIELD]
     for k in range(min(n_conflict, g.max_gaps)):

@@ -93,6 +93,12 @@ TG_X, TG_Y, TG_VX, TG_VY, TG_H, TG_CLEAR = range(6)
 N_TG = 6
 
 STILL = 1e-6  # [m/s, rad/s] below this the car is at rest (see simulate_proposals)
+# [m/s] Below this forward speed the brake's command is not the car's acceleration: a car
+# (nearly) at rest decelerates by (nearly) nothing, whatever it is braking with. The jerk
+# limit then starts from 0, not from the brake command: without this an ego that braked hard
+# to a stop stood for seconds (from -6.6 m/s^2 at 2.5 m/s^3) while its chosen go plan needed it
+# to drive, and waited on with its nose in road gamma's lane (seeds 682, 915, 994, 500427).
+REST_SPEED = 0.05
 
 
 @nb.njit(cache=True)
@@ -275,9 +281,8 @@ def simulate_proposals(
 
     ``twins[i]`` >= 0 names an earlier proposal (the yield with the same speed and offset) that
     proposal i, a "merge behind k", equals until target k clears: its samples up to then are
-    copied, not recomputed. At the step it is released, its route coordinate and heading are
-    projected again from the copied state, warm-started at the copied s: that can differ from
-    simulating it from the start by ~1e-11 m (tests/test_pdm.py).
+    copied with the route coordinate and heading they were sampled with, not recomputed: the
+    same arithmetic, so the same numbers (tests/test_pdm.py).
 
     ``siblings[i]`` >= 0 names an earlier proposal that differs from proposal i only in its
     desired speed (the next lower fraction). While the two have been equal from their start
@@ -328,7 +333,7 @@ def simulate_proposals(
             first_applied[pi] = first_applied[tw]
             x[:] = states[pi, start]
             u[:] = applied[pi, start]
-            s_ego, h_ref, _ = route_coordinate(x[3], x[4], route_s[pi, start], route)
+            s_ego, h_ref = route_s[pi, start], heading_ref[pi, start]
             # the sibling copied the twin's sibling up to the same step: equal if those were
             if sb >= 0 and same[tw] >= start:
                 same[pi] = start
@@ -345,6 +350,8 @@ def simulate_proposals(
         for i in range(start, n_ctrl):
             t = i * dt
             v = max(x[VL], 0.0)
+            if v < REST_SPEED and a_prev < 0.0:
+                a_prev = 0.0
             cap = preview_speed(preview, s_ego)
             v0 = min(v0s[pi], cap)
             if same[pi] == i and v0 == min(v0s[sb], cap):
