@@ -96,6 +96,8 @@ def test_default_config_carries_pdm_closed_public_values() -> None:
     ({"integrator": "rk2"}, r"pdm.integrator must be one of \['euler', 'rk4'\]"),
     ({"forecast": "oracle"}, r"pdm.forecast must be one of \['cv', 'kalman'\]"),
     ({"gaps": {"max_gaps": 9}}, r"pdm.gaps.max_gaps must be an integer in \[0, 8\]"),
+    ({"gaps": {"abort_extra": 0.1}},
+     r"pdm.gaps.abort_extra must be a finite number in \[0.3, 3.0\]"),
     ({"scorer": {"w_progress": 0.0, "w_ttc": 0.0, "w_comfort": 0.0}},
      r"pdm.scorer.w_progress must be weights with a positive sum"),
     ({"escape": {"enabled": "yes"}}, r"pdm.escape.enabled: must be true or false"),
@@ -346,6 +348,13 @@ def test_an_ego_stopped_at_the_end_of_the_overrun_zone_may_still_wait() -> None:
     assert gap_modes(table, n_conflict, s2, cfg, 0.5 * g.hold_speed, 0.25) == [MODE_FREE]
     assert not committed(s2, 0.0, cfg, accel=0.25)  # a command that has not moved it yet
     assert not committed(s, 0.5 * g.hold_speed, cfg, accel=0.25)  # within the rest zone
+    # Driving off just past the zone, where a stop still ends abort_extra short: it may still
+    # give the go up (seeds 700134, 700200: a target it was creeping behind came closer).
+    v = 0.85
+    s3 = end + g.abort_extra - v * v / (2.0 * cfg.idm.decel_comfort) - 0.01
+    assert s3 > end + g.hold_extra
+    assert not committed(s3, v, cfg, accel=0.25)
+    assert committed(s3 + 0.02, v, cfg, accel=0.25)
     # Moving faster there, or beyond hold_limit at any speed: committed, only go.
     assert committed(s, 2.0 * g.hold_speed, cfg)
     assert gap_modes(table, n_conflict, end + g.hold_limit + 0.1, cfg, 0.0) == [MODE_FREE]

@@ -73,6 +73,10 @@ class GapConfig:
     hold_speed: float = 1.0  # [m/s]
     hold_extra: float = 0.3  # [m] the rest point of a yield at most this far past the zone
     hold_limit: float = 3.0  # [m] committed at any speed beyond the zone's end plus this
+    # An ego that drives off past the overrun zone is committed once a stop (at the IDM's
+    # comfortable b) would end more than abort_extra past the zone: giving its go up then would
+    # leave its front at road gamma's lane edge (proposals.committed).
+    abort_extra: float = 0.6  # [m]
     line_speed: float = 3.0  # [m/s] the uncommitted ego crosses the stop line at most this fast
     line_decel: float = 2.0  # [m/s^2] ... previewed at this deceleration before it
 
@@ -85,6 +89,7 @@ class GapConfig:
         _finite("hold_speed", self.hold_speed, 0.0, 10.0)
         _finite("hold_extra", self.hold_extra, 0.0, 5.0)
         _finite("hold_limit", self.hold_limit, self.hold_extra, 5.0)
+        _finite("abort_extra", self.abort_extra, self.hold_extra, self.hold_limit)
         _finite("line_speed", self.line_speed, 0.0, 40.0, lo_open=True)
         _finite("line_decel", self.line_decel, 0.0, 10.0, lo_open=True)
 

@@ -75,19 +75,20 @@ def target_table(forecast_rows: np.ndarray, cfg: PDMConfig) -> tuple[np.ndarray,
 def committed(s_ego: float, speed: float, cfg: PDMConfig, accel: float = 0.0) -> bool:
     """Whether the ego is past every point where it may still wait: its centre beyond the
     stop line's overrun zone at more than ``hold_speed`` (it cannot stop there any more),
-    beyond the zone's end plus ``hold_limit`` at any speed (its front at road gamma's lane),
-    or driving off (``accel`` [m/s^2], the last command, > 0, faster than REST_SPEED) beyond
-    the yield's farthest rest point (``hold_extra`` past the zone).
+    beyond the zone's end plus ``hold_limit`` at any speed (its front in road gamma's lane),
+    or driving off (``accel`` [m/s^2], the last command, > 0, faster than REST_SPEED) where a
+    stop at the IDM's comfortable b would end more than ``abort_extra`` past the zone.
 
-    The last: an ego that waits past the rest point and starts to go has decided; if it could
-    still yield, every go it starts and then gives up (a target coming into range, a TTC)
-    stops it a few decimetres further, until it stands with its front at road gamma's lane
-    edge and a target's lateral wander grazes it (the five collisions of random seeds 0-999
-    and 500000-500499 traced after the third pass, docs/pdm.md)."""
+    The last: giving up a go there leaves the front at road gamma's lane edge. Before it,
+    every go the ego started past the zone and gave up (a target coming into range, a TTC)
+    stopped it a few decimetres further, until it stood with its front at the lane edge and
+    a target's lateral wander grazed it (docs/pdm.md, fourth pass)."""
     g = cfg.gaps
     end = g.stop_s + g.stop_overrun
+    stop_at = s_ego + speed * speed / (2.0 * cfg.idm.decel_comfort)
     return (s_ego > end + g.hold_limit or (s_ego > end and speed > g.hold_speed)
-            or (s_ego > end + g.hold_extra and speed > REST_SPEED and accel > 0.0))
+            or (s_ego > end and stop_at > end + g.abort_extra and speed > REST_SPEED
+                and accel > 0.0))
 
 
 def rest_point(s_ego: float, cfg: PDMConfig) -> float:

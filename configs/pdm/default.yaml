@@ -59,6 +59,11 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   hold_speed: 1.0     # [m/s]
   hold_extra: 0.3     # [m]
   hold_limit: 3.0     # [m]
+  # Driving off past the zone, the ego is committed once a stop at b would end more than
+  # abort_extra past it (s = 2.6 m: its front 0.3 m short of road gamma's lane edge). Before,
+  # every go it started there and gave up stopped it a little further on, until it stood with
+  # its front at the lane edge and a target grazed it (docs/pdm.md, fourth pass).
+  abort_extra: 0.6    # [m]
   max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
   lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
   # The approach: a 35 m sensing radius shows a 15 m/s target 2.3 s before it reaches the
