@@ -201,3 +201,16 @@ def test_warm_start_from_a_62_input_model_acts_as_it_did() -> None:
     other = build_model(small, wrap_normalize(small, make_vec_env(small, 0), None))
     with pytest.raises(ValueError, match="same net_arch needed"):
         warm_start(other, other.get_vec_normalize_env(), src, "ppo")
+    # The new entries' statistics come from their fields' names in the observation layout.
+    np.testing.assert_array_equal(vn.obs_rms.mean[62:], [0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(vn.obs_rms.var[62:], [3000.0 ** 2, 0.1 ** 2, 0.2 ** 2])
+
+
+def test_warm_start_names_new_entries_that_are_not_the_observation_tail() -> None:
+    from merge_eval.training.models import _new_entry_priors
+
+    mean, var = _new_entry_priors(64, 65, "m.zip")  # only mu_hat is new
+    assert list(mean) == [1.0] and list(var) == [0.2 ** 2]
+    with pytest.raises(ValueError, match=r"60 observation entries do not end where .* "
+                                         r"tail fields .* begin \(entry 62\)"):
+        _new_entry_priors(60, 65, "m.zip")

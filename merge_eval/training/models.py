@@ -142,15 +142,46 @@ def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> No
                 last.bias.copy_(torch.atanh(a))
 
 
+# The observation statistics a warm start gives an entry the old model never saw, by the
+# observation layout's field name (merge_env.observation.TAIL_GROUPS): (mean, std) at the
+# physical scale of the field.
+NEW_ENTRY_PRIORS: dict[str, tuple[float, float]] = {
+    "actuator.force": (0.0, 3000.0),  # [N] applied F_l
+    "actuator.steer": (0.0, 0.1),  # [rad] applied delta_f
+    "friction.mu_hat": (1.0, 0.2),  # [-] the road-friction estimate
+}
+
+
+def _new_entry_priors(n_old: int, n_new: int, path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, var) for observation entries n_old .. n_new - 1, named by the layout of an
+    n_new-entry observation: they must be tail fields the old observation lacked."""
+    from merge_env.observation import ObservationLayout
+
+    layout = ObservationLayout.from_size(n_new)
+    names = [f[0] for f in layout.tail_fields()]
+    first = n_old - layout.tail_start
+    if not 0 <= first <= len(names):
+        raise ValueError(f"init_from {path!r}: {n_old} observation entries do not end where "
+                         f"this env's tail fields {names} begin (entry {layout.tail_start})")
+    new = names[first:]
+    missing = [n for n in new if n not in NEW_ENTRY_PRIORS]
+    if missing:
+        raise ValueError(f"init_from {path!r}: no prior for the new observation fields {missing}")
+    mean = np.array([NEW_ENTRY_PRIORS[n][0] for n in new], dtype=np.float64)
+    std = np.array([NEW_ENTRY_PRIORS[n][1] for n in new], dtype=np.float64)
+    return mean, std ** 2
+
+
 def warm_start(model: Any, vec_normalize: Any, path: str, algo: str) -> dict[str, Any]:
     """Start ``model`` from the exported model at ``path`` (the same algorithm and network):
     every weight copied; a first layer that now sees more inputs (v1's observation grew from
     62 to 65 entries, docs/observation-v1.md) gets the old columns and zeros for the new ones,
     so the new agent acts exactly as the old one until training moves them. The observation
     statistics of ``vec_normalize`` start from the old model's ``normalize.json`` for the old
-    entries, and from the physical scale of the new ones (force 0 ± 3 kN, steering 0 ± 0.1 rad,
-    μ̂ 1 ± 0.2); the running count is capped at 10⁵ steps so the new entries' statistics adapt
-    within the first 100 k steps. Returns what was copied, for the run's log."""
+    entries, and from the physical scale of the new ones (``NEW_ENTRY_PRIORS``, by their field
+    names in the observation layout: force 0 ± 3 kN, steering 0 ± 0.1 rad, μ̂ 1 ± 0.2); the
+    running count is capped at 10⁵ steps so the new entries' statistics adapt within the
+    first 100 k steps. Returns what was copied, for the run's log."""
     import json
 
     import torch
@@ -181,8 +212,7 @@ def warm_start(model: Any, vec_normalize: Any, path: str, algo: str) -> dict[str
     n_new = rms.mean.shape[0]
     if n_old > n_new:
         raise ValueError(f"init_from {path!r}: {n_old} observation entries, this env has {n_new}")
-    prior_mean = np.array([0.0, 0.0, 1.0])[: n_new - n_old]
-    prior_var = np.array([3000.0 ** 2, 0.1 ** 2, 0.2 ** 2])[: n_new - n_old]
+    prior_mean, prior_var = _new_entry_priors(n_old, n_new, path)
     rms.mean[:] = np.concatenate([np.asarray(stats["mean"], dtype=np.float64), prior_mean])
     rms.var[:] = np.concatenate([np.asarray(stats["var"], dtype=np.float64), prior_var])
     rms.count = float(min(float(stats["count"]), 1e5))
