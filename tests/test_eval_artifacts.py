@@ -49,7 +49,14 @@ def test_overlay_figure(tmp_path: Path) -> None:
 
 
 def test_video_gif_shows_the_episode(tmp_path: Path) -> None:
-    path, trace = episode_video("rule", "paper-1-empty", 0, tmp_path)
+    import dataclasses
+
+    from merge_env.config import load_scenario
+
+    # The first 3 s of the episode (30 frames, a third of the whole: the GIF encoder's cost).
+    short = dataclasses.replace(load_scenario("paper-1-empty"), time_limit=3.0)
+    path, trace = episode_video("rule", short, 0, tmp_path)
+    assert path.name == "rule-paper-1-empty-seed0.gif"
     frames = iio.imread(path, index=None)
     assert frames.shape[0] == len(trace.time) + 1  # the reset frame plus one per step
     # A flat-shaded scene: road grey, markings, sensing circle, ego (GIF keeps few colours).
@@ -78,11 +85,16 @@ def test_plan_overlay_reaches_the_renderer(tmp_path: Path) -> None:
             self.last_solve = Solve(traj)
             return super().act(obs, slot)
 
-    env = gym.make("merge_env/RightTurn-v0", scenario="paper-1-empty", render_mode="rgb_array")
+    import dataclasses
+
+    from merge_env.config import load_scenario
+
+    short = dataclasses.replace(load_scenario("paper-1-empty"), time_limit=1.0)  # 10 frames
+    env = gym.make("merge_env/RightTurn-v0", scenario=short, render_mode="rgb_array")
     _, trace = run_episode(env, Planner(), 0, frames=True)
     env.close()
     assert trace.plans[0].shape == (17, 2)
-    plain = gym.make("merge_env/RightTurn-v0", scenario="paper-1-empty", render_mode="rgb_array")
+    plain = gym.make("merge_env/RightTurn-v0", scenario=short, render_mode="rgb_array")
     _, trace_plain = run_episode(plain, RulePolicy(), 0, frames=True)
     plain.close()
     assert not np.array_equal(trace.frames[1], trace_plain.frames[1])

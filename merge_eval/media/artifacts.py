@@ -17,7 +17,7 @@ from merge_eval.media.video import annotate_frames, write_video
 REFERENCE_SCENARIO = "paper-1-empty"  # the no-target run of Figs 7a/9a
 
 
-def traced_episode(policy_spec: str, scenario: str, seed: int, frames: bool = False,
+def traced_episode(policy_spec: str, scenario: Any, seed: int, frames: bool = False,
                    env_id: str = ENV_ID) -> tuple[dict[str, Any], Trace, EnvConfig]:
     """One episode with its per-step :class:`Trace` (and rendered frames if asked)."""
     runner = EpisodeRunner(policy_spec, scenario, seed,
@@ -44,13 +44,15 @@ def episode_figures(policy_spec: str, scenario: str, seed: int, out_dir: str | P
                          reference=reference, label=label)
 
 
-def episode_video(policy_spec: str, scenario: str, seed: int, out_dir: str | Path,
+def episode_video(policy_spec: str, scenario: Any, seed: int, out_dir: str | Path,
                   fmt: str = "gif", env_id: str = ENV_ID) -> tuple[Path, Trace]:
-    """Render one episode to ``{policy}-{scenario}-seed{seed}.{fmt}`` in ``out_dir``."""
+    """Render one episode to ``{policy}-{scenario}-seed{seed}.{fmt}`` in ``out_dir``
+    (``scenario``: a name, YAML path or merge_env.config.Scenario)."""
     _, trace, _ = traced_episode(policy_spec, scenario, seed, frames=True, env_id=env_id)
-    name = f"{policy_label(policy_spec)}-{load_scenario(scenario).name}-seed{seed}.{fmt}"
+    scen_name = load_scenario(scenario).name
+    name = f"{policy_label(policy_spec)}-{scen_name}-seed{seed}.{fmt}"
     path = write_video(annotate_frames(trace.frames, trace, f"{policy_label(policy_spec)} on "
-                                       f"{scenario}"), Path(out_dir) / name)
+                                       f"{scen_name}"), Path(out_dir) / name)
     trace.frames = []
     return path, trace
 
