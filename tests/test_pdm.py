@@ -263,7 +263,8 @@ def test_shared_steps_give_the_numbers_of_simulating_every_proposal(
         policy: PDMPolicy, scene: str) -> None:
     """Copying the steps of the twin (until its target clears) and of the sibling (while
     the speed cap binds both desired speeds) is exact: the arrays equal those of simulating
-    every proposal on its own, bit for bit; and the sharing happens in these scenes."""
+    every proposal on its own, bit for bit. In the approach scenes the cap binds, so sibling
+    steps coincide (the copying path is the one taken there)."""
     from merge_agents.pdm.simulate import simulate_proposals
 
     ego = {"approach": _approach(-14.0, 9.0), "at the line": _approach(-1.0, 3.0),
@@ -282,9 +283,9 @@ def test_shared_steps_give_the_numbers_of_simulating_every_proposal(
     tail = (table, policy._preview, policy._route, policy._sp, -0.5)
     alone = simulate_proposals(*args, none, none, *tail)
     shared = simulate_proposals(*args, props.twins, props.siblings, *tail)
-    for twins, siblings in ((props.twins, props.siblings), (props.twins, none),
-                            (none, props.siblings)):
-        for a, b in zip(simulate_proposals(*args, twins, siblings, *tail), alone, strict=True):
+    for result in (shared, simulate_proposals(*args, props.twins, none, *tail),
+                   simulate_proposals(*args, none, props.siblings, *tail)):
+        for a, b in zip(result, alone, strict=True):
             np.testing.assert_array_equal(a, b)
     if scene in ("approach", "at the line"):  # capped by the line speed: fractions coincide
         states = shared[0]
