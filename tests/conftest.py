@@ -6,6 +6,7 @@ that the test modules need not import this file.
 
 from __future__ import annotations
 
+import compileall
 import contextlib
 import fcntl
 import math
@@ -94,6 +95,30 @@ def make_env() -> Callable[..., gym.Env]:
 @pytest.fixture(params=merge_env.ENV_IDS)
 def env_id(request: pytest.FixtureRequest) -> str:
     return request.param
+
+
+# --------------------------------------------------------------------------- bytecode
+#
+# Where PYTHONDONTWRITEBYTECODE is set (this machine's environment sets it), no process writes
+# the packages' .pyc files, so every process the suite starts (the xdist workers, the CLI runs,
+# the Ctrl-C checks, pool workers and Ray actors: several dozen) compiled the packages' ~100
+# modules from source again, about 0.9 s of CPU each (measured: importing merge_eval.cli and the
+# agents takes 3.3 s from source, 2.4 s from bytecode). The controller writes them once, before
+# it starts the workers; reading a .pyc is allowed under PYTHONDONTWRITEBYTECODE, and Python
+# recompiles one whose source changed, as always.
+
+_PACKAGES = ("merge_env", "merge_agents", "merge_eval")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
+        return
+    import importlib.util
+
+    for name in _PACKAGES:
+        spec = importlib.util.find_spec(name)
+        for location in (spec.submodule_search_locations or []) if spec else []:
+            compileall.compile_dir(location, quiet=2)  # a read-only install: nothing written
 
 
 # --------------------------------------------------------------------------- numba's cache
