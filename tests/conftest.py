@@ -110,6 +110,33 @@ def env_id(request: pytest.FixtureRequest) -> str:
 _PACKAGES = ("merge_env", "merge_agents", "merge_eval")
 
 
+def _rewrite_test_modules(config: pytest.Config) -> None:
+    """The test modules' assertion-rewritten code, written once where pytest caches it (each
+    worker rewrote every module itself: about 3 s of CPU per worker). pytest's own cache
+    format and functions; on any failure the workers rewrite as before."""
+    try:
+        from _pytest.assertion.rewrite import (
+            PYC_TAIL,
+            _read_pyc,
+            _rewrite_test,
+            _write_pyc,
+            assertstate_key,
+            get_cache_dir,
+        )
+
+        state = config.stash[assertstate_key]
+        for fn in sorted(Path(__file__).parent.glob("test_*.py")):
+            cache = get_cache_dir(fn)
+            pyc = cache / (fn.name[:-3] + PYC_TAIL)
+            if _read_pyc(fn, pyc, state.trace) is not None:
+                continue  # cached and current
+            cache.mkdir(exist_ok=True)
+            source_stat, code = _rewrite_test(fn, config)
+            _write_pyc(state, code, source_stat, pyc)
+    except Exception:  # noqa: BLE001  (an optimisation only)
+        return
+
+
 def pytest_configure(config: pytest.Config) -> None:
     if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
         return
@@ -119,6 +146,7 @@ def pytest_configure(config: pytest.Config) -> None:
         spec = importlib.util.find_spec(name)
         for location in (spec.submodule_search_locations or []) if spec else []:
             compileall.compile_dir(location, quiet=2)  # a read-only install: nothing written
+    _rewrite_test_modules(config)
 
 
 # --------------------------------------------------------------------------- numba's cache

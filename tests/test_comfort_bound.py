@@ -18,7 +18,8 @@ def bound():
     spec = importlib.util.spec_from_file_location("comfort_onset_bound", _PATH)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    n = module.N
+    module.N = n = 50  # 5 s: these starts reach their cap within 2 s (the script's 10 s
+    # covers the slowest start of the seeds)
     ops = ({k: module.filters(k)[0] for k in (n, n + 1)},
            {k: module.filters(k)[1] for k in (n, n + 1)})
     return module, ops
