@@ -13,8 +13,8 @@ bounds, in three readings: `without_reset`, the score as it is (sample 0 left ou
 `with_reset`, the filters seeing the car's acceleration at reset as the series' first value
 (nuPlan's history starts with the initial state); `raw`, the score as it is and, besides, the
 unfiltered a_lon within nuPlan's a_lon bounds and its jerk, (a_k - a_{k-1}) / dt from the
-reset value on, within the lon-jerk bound: a profile a passenger would call comfortable
-without the filters' help (the filters can only pass more).
+reset value on, within the lon-jerk bound (``--raw-jerk`` sets another): a profile a
+passenger would call comfortable without the filters' help (the filters can only pass more).
 
 It is a linear programme per start and horizon, on a point mass along the centre line
 (trapezoidal v and s, dt = 0.1 s, 8 s): the smoothed a_lon > -4.05 and the filtered lon jerk
@@ -48,6 +48,7 @@ N = 100  # samples after reset (10 s)
 LON_JERK = sc.COMFORT_BOUNDS["max_abs_lon_jerk"]
 LON_MIN = sc.COMFORT_BOUNDS["min_lon_accel"]
 LON_MAX = sc.COMFORT_BOUNDS["max_lon_accel"]
+RAW_JERK = [LON_JERK]  # [m/s^3] the raw reading's jerk bound (--raw-jerk)
 
 
 def filters(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +115,7 @@ def reachable(s0: float, v0: float, a_reset: float, point: tuple[float, float],
         first = np.zeros(N)
         first[0] = a_reset
         a_ub += [diff, -diff]
-        b_ub += [LON_JERK * DT + first, LON_JERK * DT - first]
+        b_ub += [RAW_JERK[0] * DT + first, RAW_JERK[0] * DT - first]
     a_ub, b_ub = np.vstack(a_ub), np.concatenate(b_ub)
     # v1's car: mu g of braking, its full drive; raw: nuPlan's a_lon bounds on the raw signal
     bounds = [(LON_MIN, LON_MAX) if raw else (-9.8, 5.4)] * N
@@ -144,7 +145,13 @@ def main() -> None:
                     help="an evaluate --json of the same seeds: split its comfort-feasible "
                          "episodes by the bound and count the comfortable ones")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--raw-jerk", type=float, default=LON_JERK,
+                    help="the raw reading's bound on (a_k - a_{k-1}) / dt [m/s^3], in (0, 100]; "
+                         "default nuPlan's lon-jerk bound 4.13")
     args = ap.parse_args()
+    if not 0.0 < args.raw_jerk <= 100.0:
+        ap.error(f"--raw-jerk must be in (0, 100] m/s^3, got {args.raw_jerk}")
+    RAW_JERK[0] = args.raw_jerk
     lo, hi = (int(x) for x in args.seeds.split("-"))
     env = gym.make("merge_env/RightTurn-v1", scenario="random")
     base = env.unwrapped
@@ -163,7 +170,8 @@ def main() -> None:
                 reachable(s0, v0, a0, p, with_reset, ops, raw) for p in points))
         rows.append(row)
     env.close()
-    out: dict = {"seeds": [lo, hi], "check_points": points, "n": len(rows),
+    out: dict = {"seeds": [lo, hi], "check_points": points, "raw_jerk": RAW_JERK[0],
+                 "n": len(rows),
                  **{key: sum(r[key] for r in rows) for key, _, _ in READINGS}}
     if args.records is not None:
         eps = {e["seed"]: e for e in json.loads(args.records.read_text())["episodes"]}
