@@ -265,6 +265,20 @@ def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: 
     return s, h
 
 
+@nb.njit(cache=True, inline="always")  # per copied step of the hot loop: no call
+def _copy_samples(dst: int, src: int, lo: int, hi: int, states: np.ndarray, acc: np.ndarray,
+                  route_s: np.ndarray, region: np.ndarray, applied: np.ndarray,
+                  heading_ref: np.ndarray) -> None:
+    """Proposal ``dst``'s samples lo .. hi - 1 of every per-sample series from ``src``'s (the
+    twin's and the sibling's copies of :func:`simulate_proposals`)."""
+    states[dst, lo:hi] = states[src, lo:hi]
+    acc[dst, lo:hi] = acc[src, lo:hi]
+    route_s[dst, lo:hi] = route_s[src, lo:hi]
+    region[dst, lo:hi] = region[src, lo:hi]
+    applied[dst, lo:hi] = applied[src, lo:hi]
+    heading_ref[dst, lo:hi] = heading_ref[src, lo:hi]
+
+
 @nb.njit(cache=True)
 def simulate_proposals(
     x0: np.ndarray, applied0: np.ndarray, p: np.ndarray, offsets: np.ndarray,
@@ -323,12 +337,8 @@ def simulate_proposals(
             start = min(int(math.ceil(targets[modes[pi], TG_CLEAR] / dt - 1e-9)), n_ctrl)
             start = max(start, 0)
         if start > 0:
-            states[pi, :start + 1] = states[tw, :start + 1]
-            acc[pi, :start + 1] = acc[tw, :start + 1]
-            route_s[pi, :start + 1] = route_s[tw, :start + 1]
-            region[pi, :start + 1] = region[tw, :start + 1]
-            applied[pi, :start + 1] = applied[tw, :start + 1]
-            heading_ref[pi, :start + 1] = heading_ref[tw, :start + 1]
+            _copy_samples(pi, tw, 0, start + 1, states, acc, route_s, region, applied,
+                          heading_ref)
             first_cmd[pi] = first_cmd[tw]
             first_applied[pi] = first_applied[tw]
             x[:] = states[pi, start]
@@ -360,12 +370,8 @@ def simulate_proposals(
                 if i == 0:
                     first_cmd[pi] = first_cmd[sb]
                     first_applied[pi] = first_applied[sb]
-                states[pi, i + 1] = states[sb, i + 1]
-                acc[pi, i + 1] = acc[sb, i + 1]
-                route_s[pi, i + 1] = route_s[sb, i + 1]
-                region[pi, i + 1] = region[sb, i + 1]
-                applied[pi, i + 1] = applied[sb, i + 1]
-                heading_ref[pi, i + 1] = heading_ref[sb, i + 1]
+                _copy_samples(pi, sb, i + 1, i + 2, states, acc, route_s, region, applied,
+                              heading_ref)
                 x[:] = states[pi, i + 1]
                 u[:] = applied[pi, i + 1]
                 s_ego, h_ref = route_s[pi, i + 1], heading_ref[pi, i + 1]
