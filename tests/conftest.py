@@ -101,9 +101,9 @@ def env_id(request: pytest.FixtureRequest) -> str:
 #
 # Where PYTHONDONTWRITEBYTECODE is set (this machine's environment sets it), no process writes
 # the packages' .pyc files, so every process the suite starts (the xdist workers, the CLI runs,
-# the Ctrl-C checks, pool workers and Ray actors: several dozen) compiled the packages' ~100
-# modules from source again, about 0.9 s of CPU each (measured: importing merge_eval.cli and the
-# agents takes 3.3 s from source, 2.4 s from bytecode). The controller writes them once, before
+# the Ctrl-C checks, pool workers and Ray actors) compiled the packages' ~100 modules from
+# source again (measured: importing merge_eval.cli and the agents takes 3.3 s from source, 2.4 s
+# from bytecode). The controller writes them once, before
 # it starts the workers; reading a .pyc is allowed under PYTHONDONTWRITEBYTECODE, and Python
 # recompiles one whose source changed, as always.
 
@@ -112,8 +112,9 @@ _PACKAGES = ("merge_env", "merge_agents", "merge_eval")
 
 def _rewrite_test_modules(config: pytest.Config) -> None:
     """The test modules' assertion-rewritten code, written once where pytest caches it (each
-    worker rewrote every module itself: about 3 s of CPU per worker). pytest's own cache
-    format and functions; on any failure the workers rewrite as before."""
+    worker rewrote every module itself; measured, collection with two workers took 15.1-15.4 s
+    before and 13.0-13.5 s after). pytest's own cache format and functions; on any failure the
+    workers rewrite as before."""
     try:
         from _pytest.assertion.rewrite import (
             PYC_TAIL,

@@ -48,7 +48,6 @@ N = 100  # samples after reset (10 s)
 LON_JERK = sc.COMFORT_BOUNDS["max_abs_lon_jerk"]
 LON_MIN = sc.COMFORT_BOUNDS["min_lon_accel"]
 LON_MAX = sc.COMFORT_BOUNDS["max_lon_accel"]
-RAW_JERK = [LON_JERK]  # [m/s^3] the raw reading's jerk bound (--raw-jerk)
 
 
 def filters(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -68,10 +67,12 @@ def check_points(comfort_accel: float, speed_limit: float) -> list[tuple[float, 
 
 
 def reachable(s0: float, v0: float, a_reset: float, point: tuple[float, float],
-              with_reset: bool, ops: tuple[np.ndarray, np.ndarray], raw: bool = False) -> bool:
+              with_reset: bool, ops: tuple[np.ndarray, np.ndarray], raw: bool = False,
+              raw_jerk: float = LON_JERK) -> bool:
     """Whether some profile from (s0, v0) is at most the point's cap by the point's s. With
-    ``raw``, the unfiltered a_lon and its jerk from the reset value on must stay within nuPlan's
-    bounds as well (the filters can only pass more)."""
+    ``raw``, the unfiltered a_lon must stay within nuPlan's a_lon bounds and its jerk from the
+    reset value on within ``raw_jerk`` (default nuPlan's lon-jerk bound) as well (the filters
+    can only pass more)."""
     s_c, v_c = point
     if v0 <= v_c:
         return True
@@ -115,7 +116,7 @@ def reachable(s0: float, v0: float, a_reset: float, point: tuple[float, float],
         first = np.zeros(N)
         first[0] = a_reset
         a_ub += [diff, -diff]
-        b_ub += [RAW_JERK[0] * DT + first, RAW_JERK[0] * DT - first]
+        b_ub += [raw_jerk * DT + first, raw_jerk * DT - first]
     a_ub, b_ub = np.vstack(a_ub), np.concatenate(b_ub)
     # v1's car: mu g of braking, its full drive; raw: nuPlan's a_lon bounds on the raw signal
     bounds = [(LON_MIN, LON_MAX) if raw else (-9.8, 5.4)] * N
@@ -151,7 +152,6 @@ def main() -> None:
     args = ap.parse_args()
     if not 0.0 < args.raw_jerk <= 100.0:
         ap.error(f"--raw-jerk must be in (0, 100] m/s^3, got {args.raw_jerk}")
-    RAW_JERK[0] = args.raw_jerk
     lo, hi = (int(x) for x in args.seeds.split("-"))
     env = gym.make("merge_env/RightTurn-v1", scenario="random")
     base = env.unwrapped
@@ -167,10 +167,10 @@ def main() -> None:
         row = {"seed": seed, "s0": s0, "v0": v0, "a_reset": a0}
         for key, with_reset, raw in READINGS:
             row[key] = bool(s0 > 0.0 or all(
-                reachable(s0, v0, a0, p, with_reset, ops, raw) for p in points))
+                reachable(s0, v0, a0, p, with_reset, ops, raw, args.raw_jerk) for p in points))
         rows.append(row)
     env.close()
-    out: dict = {"seeds": [lo, hi], "check_points": points, "raw_jerk": RAW_JERK[0],
+    out: dict = {"seeds": [lo, hi], "check_points": points, "raw_jerk": args.raw_jerk,
                  "n": len(rows),
                  **{key: sum(r[key] for r in rows) for key, _, _ in READINGS}}
     if args.records is not None:
