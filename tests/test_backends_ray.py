@@ -91,13 +91,18 @@ def cluster() -> Iterator[str]:
     temp = tempfile.mkdtemp(prefix="mr", dir="/tmp")
     port = _free_port()
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    common = ["--num-cpus", "1", "--disable-usage-stats", "--block"]
+    # Neither node needs a log monitor (the drivers run with log_to_driver=False) nor the head
+    # the autoscaler's monitor (a fixed cluster): measured, the two nodes' processes take
+    # about 13 s of CPU to start, of which these three are 2.8 s.
+    common = ["--num-cpus", "1", "--disable-usage-stats", "--include-log-monitor=false",
+              "--block"]
     popens: list[subprocess.Popen] = []
     address = f"127.0.0.1:{port}"
     try:
         popens.append(subprocess.Popen(
             [_ray_cli(), "start", "--head", "--port", str(port), "--temp-dir", temp,
-             "--node-ip-address", "127.0.0.1", "--include-dashboard=false", *common], env=env,
+             "--node-ip-address", "127.0.0.1", "--include-dashboard=false", "--no-monitor",
+             *common], env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         _wait_for_port(port, time.time() + 60)
         popens.append(subprocess.Popen(

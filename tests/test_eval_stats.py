@@ -30,6 +30,20 @@ def test_rate_and_mean_summaries() -> None:
     assert mean_summary([None])["mean"] is None
 
 
+def test_mean_interval_uses_students_t_quantile() -> None:
+    # t_{0.975, df} for df = 9, 29, 999 (scipy.stats.t.ppf; the module takes it from
+    # scipy.special.stdtrit, the function t.ppf calls): the interval's half-width is t s / sqrt(n).
+    for df, t975 in ((9, 2.262157162798205), (29, 2.045229642132703),
+                     (999, 1.9623414611334493)):
+        values = [0.0, 2.0] * ((df + 1) // 2)
+        n = len(values)
+        assert n == df + 1
+        m = mean_summary(values)
+        s = math.sqrt(sum((v - 1.0) ** 2 for v in values) / (n - 1))
+        assert m["ci95"] == pytest.approx([1.0 - t975 * s / math.sqrt(n),
+                                           1.0 + t975 * s / math.sqrt(n)], rel=1e-14)
+
+
 def test_wilson_stays_in_unit_interval() -> None:
     for n in (1, 2, 7, 100):
         for k in range(n + 1):

@@ -56,6 +56,11 @@ def forecast_constant_velocity(targets: np.ndarray, n_samples: int, dt: float) -
     return out
 
 
+# nuPlan's relevant-target selection for the TTC term. A literal True would compile ttc_series a
+# second time beside the score's (numba specialises a callee on a literal argument).
+_RELEVANT_ONLY = np.bool_(True)
+
+
 @nb.njit(cache=True)
 def _hard_terms(states: np.ndarray, route_s: np.ndarray, region: np.ndarray,
                 forecast: np.ndarray, e_l: float, e_w: float, t_l: float, t_w: float,
@@ -86,8 +91,8 @@ def _hard_terms(states: np.ndarray, route_s: np.ndarray, region: np.ndarray,
         out[p, 2] = sc.driving_direction_compliance(route_s[p])
         out[p, 3] = route_s[p, n_s - 1] - route_s[p, 0]
         if n_t:
-            ttc = ss.ttc_series(states[p], forecast, e_l, e_w, t_l, t_w, sc.TTC_BOUND_S, True,
-                                region[p])
+            ttc = ss.ttc_series(states[p], forecast, e_l, e_w, t_l, t_w, sc.TTC_BOUND_S,
+                                _RELEVANT_ONLY, region[p])
             out[p, 4] = 1.0 if np.min(ttc) > sc.TTC_BOUND_S else 0.0
         else:
             out[p, 4] = 1.0

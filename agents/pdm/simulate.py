@@ -249,6 +249,11 @@ def pursuit_steer(x: np.ndarray, s_ego: float, heading_ref: float, offset: float
     return min(max(delta, -sp.steer_max), sp.steer_max)
 
 
+# Sample 0 passed as a literal 0 would compile _sample a second time (numba specialises a callee
+# on a literal argument); this global's value shares the one compiled for i + 1.
+_FIRST = np.int64(0)
+
+
 @nb.njit(cache=True)
 def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: np.ndarray,
             acc: np.ndarray, route_s: np.ndarray, region: np.ndarray, i: int, pi: int,
@@ -351,7 +356,8 @@ def simulate_proposals(
             x[:] = x0
             u[:] = applied0
             s0 = geo.route_features(x0[3], x0[4])[4]
-            s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, 0, pi, s0, route)
+            s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, _FIRST, pi, s0,
+                                   route)
             applied[pi, 0] = u
             heading_ref[pi, 0] = h_ref
             if sb >= 0:  # the same start state, input and route coordinate

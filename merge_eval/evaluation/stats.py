@@ -13,7 +13,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats as sps
+from scipy.special import stdtrit  # t.ppf's own function; scipy.stats: see mean_summary
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 
@@ -48,7 +48,10 @@ def mean_summary(values: Sequence[float | None]) -> dict[str, object]:
     mean = float(vals.mean())
     ci: list[float] | None = None
     if n >= 2:
-        half = float(sps.t.ppf(0.975, n - 1) * vals.std(ddof=1) / math.sqrt(n))
+        # t_{0.975, n-1} from scipy.special.stdtrit, the function scipy.stats' t.ppf calls:
+        # importing scipy.stats costs ~0.9 s in every evaluating process (the CLI, each pool
+        # worker and Ray actor), which need only this quantile.
+        half = float(stdtrit(n - 1, 0.975) * vals.std(ddof=1) / math.sqrt(n))
         ci = [mean - half, mean + half]
     return {"mean": mean, "ci95": ci, "n": n, "min": float(vals.min()), "max": float(vals.max())}
 
