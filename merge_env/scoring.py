@@ -170,6 +170,28 @@ class Trajectory:
 # --------------------------------------------------------------------------- comfort
 
 
+def _savgol_coeffs(window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
+    """``scipy.signal.savgol_coeffs(window, poly, deriv=deriv, delta=delta)`` (centred, for a
+    convolution): the least-squares solution c of A c = e_deriv deriv! / delta^deriv, where A's
+    rows are the powers 0..poly of the window's sample offsets from its centre, last sample
+    first (Savitzky & Golay 1964; Luo et al. 2005 for even windows). The same LAPACK solve with
+    the same cutoff as scipy 1.17's (scipy.linalg.lstsq, gelsd): the same coefficients to the
+    bit there (tests/test_scoring.py compares). Not scipy.signal itself: importing it costs
+    ~1.5 s (it loads scipy.stats), paid by every process that scores an episode (CLI runs,
+    pool workers, Ray actors), while scipy.linalg is loaded already (numba's BLAS bindings)."""
+    from scipy.linalg import lstsq
+
+    if deriv > poly:
+        return np.zeros(window)
+    half, odd = divmod(window, 2)
+    centre = half if odd else half - 0.5
+    offsets = np.arange(-centre, window - centre, dtype=float)[::-1]
+    a = offsets ** np.arange(poly + 1, dtype=float).reshape(-1, 1)
+    rhs = np.zeros(poly + 1)
+    rhs[deriv] = float(math.factorial(deriv)) / delta ** deriv
+    return lstsq(a, rhs, cond=np.finfo(float).eps * max(a.shape))[0]
+
+
 @functools.lru_cache(maxsize=64)
 def _savgol_operators(window: int, poly: int, deriv: int, dt: float
                       ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
@@ -180,14 +202,10 @@ def _savgol_operators(window: int, poly: int, deriv: int, dt: float
     last ``window`` samples. Cached, so a call costs a correlation instead of savgol_filter's
     fresh least-squares fits (tests/test_scoring.py checks the two agree, even windows
     included)."""
-    # Imported here: scipy.signal costs ~0.6 s to import, and every `import merge_env` (the
-    # env, the MPC's set-up) would pay it before the first episode's metrics need it.
-    from scipy.signal import savgol_coeffs
-
     # scipy convolves with these coefficients (scipy.ndimage.convolve1d, whose even-length
     # kernels are centred one tap to the left): as a correlation, the taps run from
     # window // 2 - 1 (even) or window // 2 (odd) samples before the output sample.
-    kernel = savgol_coeffs(window, poly, deriv=deriv, delta=dt)[::-1].copy()
+    kernel = _savgol_coeffs(window, poly, deriv, dt)[::-1].copy()
     first = window // 2 - (1 if window % 2 == 0 else 0)
     x = np.arange(window, dtype=float)
     fit = np.linalg.pinv(np.vander(x, poly + 1, increasing=True))  # coefficients c_0..c_poly

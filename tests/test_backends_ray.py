@@ -156,6 +156,9 @@ def test_ray_gives_the_same_mpc_episodes_as_local(cluster: str) -> None:
 
 
 def test_a_killed_ray_worker_reruns_its_episodes(cluster: str) -> None:
+    """One actor, killed after its first episode while it still holds queued seeds: Ray
+    restarts it (a new process) and its outstanding episodes re-run there. (One actor, not
+    two: each actor process costs about 3.5 s of CPU to start; the CLI case runs two.)"""
     seeds = list(range(10, 18))
     reference = evaluate("rule", "random", len(seeds), seed=10, workers=1, progress=False)
     killed: list[str] = []
@@ -166,15 +169,16 @@ def test_a_killed_ray_worker_reruns_its_episodes(cluster: str) -> None:
             killed.append(record["_worker"])
 
     with RayBackend(cluster) as backend:
-        records, _ = backend.run(TaskSpec("rule", "random", 10), seeds, 2, kill_one)
+        records, _ = backend.run(TaskSpec("rule", "random", 10), seeds, 1, kill_one)
     assert killed
     assert [r["seed"] for r in records] == seeds  # never a shorter list
     from merge_eval.evaluation.episode import EPISODE_FIELDS
 
     got = [{k: r[k] for k in EPISODE_FIELDS} for r in records]
     assert json.dumps(got) == _episodes(reference)
-    # Some episodes ran on the restarted actor (a new process).
-    assert len({r["_worker"] for r in records}) == 3
+    # The first episode ran on the killed actor, the others on its restart (a new process).
+    assert {r["_worker"] for r in records} - set(killed)
+    assert len({r["_worker"] for r in records}) == 2
 
 
 def test_interrupting_a_ray_run_frees_its_workers(cluster: str) -> None:
@@ -182,11 +186,11 @@ def test_interrupting_a_ray_run_frees_its_workers(cluster: str) -> None:
         raise KeyboardInterrupt
 
     with RayBackend(cluster) as backend, pytest.raises(KeyboardInterrupt):
-        backend.run(TaskSpec("rule", "random"), list(range(200)), 2, interrupt)
+        backend.run(TaskSpec("rule", "random"), list(range(200)), 1, interrupt)
     deadline = time.time() + 20
     while ray.available_resources().get("CPU", 0) < 2 and time.time() < deadline:
         time.sleep(0.2)
-    assert ray.available_resources().get("CPU", 0) == 2  # the actors are gone
+    assert ray.available_resources().get("CPU", 0) == 2  # the actor is gone
 
 
 def test_an_unreachable_address_is_one_line_exit_2(tmp_path: Path, capsys) -> None:

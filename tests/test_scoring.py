@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.signal import savgol_filter
 
 from merge_env import geometry as geo
 from merge_env import metrics as met
@@ -222,8 +221,25 @@ def test_jerky_run_is_uncomfortable_and_a_smooth_one_is_not():
         assert not sc.is_comfortable(terms), key
 
 
+def test_savitzky_golay_coefficients_are_scipys():
+    # The same solve as scipy's (with scipy 1.17 bit for bit, measured); other scipy versions
+    # have used another singular-value cutoff, which can move the last bits.
+    from scipy.signal import savgol_coeffs
+
+    for window in range(1, 32):
+        for poly in range(min(window, 5)):
+            for deriv in range(4):
+                for delta in (DT, 0.05, 1.0):
+                    expected = savgol_coeffs(window, poly, deriv=deriv, delta=delta)
+                    got = sc._savgol_coeffs(window, poly, deriv, delta)
+                    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 / delta
+                                               ** deriv, err_msg=f"{window, poly, deriv}")
+
+
 @pytest.mark.parametrize("n", [3, 4, 9, 15, 16, 31, 200])
 def test_cached_savitzky_golay_matches_scipy(n):
+    from scipy.signal import savgol_filter
+
     y = np.random.default_rng(n).standard_normal(n)
     # nuPlan's four filters: window min(w, n), even windows included (scipy accepts them).
     for window, poly, deriv in ((8, 2, 0), (15, 2, 1), (5, 2, 1), (5, 3, 2)):
