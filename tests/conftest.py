@@ -6,11 +6,13 @@ that the test modules need not import this file.
 
 from __future__ import annotations
 
+import atexit
 import compileall
 import contextlib
 import fcntl
 import math
 import os
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -138,8 +140,34 @@ def _rewrite_test_modules(config: pytest.Config) -> None:
         return
 
 
+# --------------------------------------------------------------------------- the end
+#
+# After its last test an xdist worker spent about 4 s before the controller could report
+# (measured with stack samples at session end, two workers, the whole suite): pytest's
+# unraisable-exception check runs gc.collect() five times over the worker's large heap (torch,
+# numba, Ray; 1.2-1.6 s), and the interpreter's finalisation after the exit handlers (module
+# teardown, C++ destructors) took another 2 s. A worker has sent every report by then.
+
+
+def _end_workers_quickly(config: pytest.Config) -> None:
+    try:  # one collection, not five (pytest's own knob, a stash key, for its pytester)
+        from _pytest.unraisableexception import gc_collect_iterations_key
+
+        config.stash[gc_collect_iterations_key] = 1
+    except Exception:  # noqa: BLE001  (an optimisation only)
+        pass
+
+    def exit_now() -> None:  # registered first, so it runs after every other exit handler
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+    atexit.register(exit_now)
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller did the rest
+        _end_workers_quickly(config)
         return
     import importlib.util
 
