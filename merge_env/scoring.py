@@ -177,8 +177,9 @@ def _savgol_coeffs(window: int, poly: int, deriv: int, delta: float) -> np.ndarr
     first (Savitzky & Golay 1964; Luo et al. 2005 for even windows). The same LAPACK solve with
     the same cutoff as scipy 1.17's (scipy.linalg.lstsq, gelsd): the same coefficients to the
     bit there (tests/test_scoring.py compares). Not scipy.signal itself: importing it costs
-    ~1.5 s (it loads scipy.stats), paid by every process that scores an episode (CLI runs,
-    pool workers, Ray actors), while scipy.linalg is loaded already (numba's BLAS bindings)."""
+    0.6-1.3 s (it loads scipy.stats; measured, the range is the machine's), paid by every
+    process that scores an episode (CLI runs, pool workers, Ray actors), while scipy.linalg is
+    loaded already (numba's BLAS bindings)."""
     from scipy.linalg import lstsq
 
     if deriv > poly:

@@ -157,7 +157,10 @@ def _end_workers_quickly(config: pytest.Config) -> None:
     except Exception:  # noqa: BLE001  (an optimisation only)
         pass
 
-    def exit_now() -> None:  # registered first, so it runs after every other exit handler
+    # Registered at configure, so it runs after the exit handlers of everything imported later
+    # (the tests' torch, Ray, numba, tensorboard); the few registered before it (pytest's own,
+    # logging's) are skipped, with nothing left to do in a worker whose reports are sent.
+    def exit_now() -> None:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)

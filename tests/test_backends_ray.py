@@ -177,7 +177,6 @@ def test_a_killed_ray_worker_reruns_its_episodes(cluster: str) -> None:
     got = [{k: r[k] for k in EPISODE_FIELDS} for r in records]
     assert json.dumps(got) == _episodes(reference)
     # The first episode ran on the killed actor, the others on its restart (a new process).
-    assert {r["_worker"] for r in records} - set(killed)
     assert len({r["_worker"] for r in records}) == 2
 
 

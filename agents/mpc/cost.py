@@ -431,10 +431,10 @@ def input_terms(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
 
 
 # A literal True or False would compile input_terms once more for each (numba specialises a
-# callee on a literal argument): passed as this global's value, and its negation, both callers
-# share the objective's compiled version (measured, 2 of input_terms' 3 compilations, about 2.5 s
-# of a cold start).
-_NO = np.bool_(False)
+# callee on a literal argument). Passed as these globals' values, both callers share the
+# objective's compiled version (measured: 2 of input_terms' 3 compilations; the MPC's warm-up
+# 20.6 -> 18.4 s with an empty cache).
+_WITHOUT_HESSIAN, _WITH_HESSIAN = np.bool_(False), np.bool_(True)
 
 
 @nb.njit(cache=True)
@@ -442,7 +442,8 @@ def effort_cost(u_blocks: np.ndarray, prev_delta: float, prev_force: float, cp: 
                 g: np.ndarray) -> float:
     """g_eff (15) and the soft input bounds (:func:`input_terms`); writes d/d(u_blocks)
     [per N, per rad] into ``g`` (M, 2)."""
-    return input_terms(u_blocks, prev_delta, prev_force, cp, g, np.empty((0, 0)), _NO)
+    return input_terms(u_blocks, prev_delta, prev_force, cp, g, np.empty((0, 0)),
+                       _WITHOUT_HESSIAN)
 
 
 @nb.njit(cache=True)
@@ -452,4 +453,5 @@ def effort_hessian(u_blocks: np.ndarray, prev_delta: float, prev_force: float, c
     F_1, ...) [per N^2, per rad^2], written into ``hu`` (2M, 2M): constant for the effort
     alone, piecewise constant with the soft input bounds."""
     hu[:, :] = 0.0
-    input_terms(u_blocks, prev_delta, prev_force, cp, np.zeros(u_blocks.shape), hu, not _NO)
+    input_terms(u_blocks, prev_delta, prev_force, cp, np.zeros(u_blocks.shape), hu,
+                _WITH_HESSIAN)

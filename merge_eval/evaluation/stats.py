@@ -49,7 +49,7 @@ def mean_summary(values: Sequence[float | None]) -> dict[str, object]:
     ci: list[float] | None = None
     if n >= 2:
         # t_{0.975, n-1} from scipy.special.stdtrit, the function scipy.stats' t.ppf calls:
-        # importing scipy.stats costs ~0.9 s in every evaluating process (the CLI, each pool
+        # importing scipy.stats costs 0.5-1.2 s in every evaluating process (the CLI, each pool
         # worker and Ray actor), which need only this quantile.
         half = float(stdtrit(n - 1, 0.975) * vals.std(ddof=1) / math.sqrt(n))
         ci = [mean - half, mean + half]
