@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Train an RL agent (RightTurn-v1 by default): ``python train.py --config ppo``.
+"""Train an RL agent (RightTurn-v2 by default): ``python train.py --config ppo``.
 
 The same as ``merge-env train ...`` (see ``python train.py --help`` and docs/rl-training.md).
 """

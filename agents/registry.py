@@ -117,16 +117,18 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
     """A fresh policy for ``spec``; ``seed`` seeds stochastic policies (``random``).
     ``vehicle`` is the env's car (its command bounds and geometry; default the paper's).
     A ``+shield`` spec needs the env's ``EnvConfig`` (``env_config``: its car, step and sensors;
-    default v1's) and the scenario's ``TrafficConfig`` (``traffic``: the noise model the
-    occupancy follows; default the paper's); ``inner`` is an already built policy to shield
-    (e.g. an MPC with overrides)."""
+    default the default world's) and the scenario's ``TrafficConfig`` (``traffic``: the noise
+    model the occupancy follows; default the paper's); ``inner`` is an already built policy to
+    shield (e.g. an MPC with overrides)."""
     check_policy_spec(spec)
     base_spec, shielded = split_shield(spec)
     if shielded:
         from merge_agents.shield import ShieldedPolicy
         from merge_env.config import load_env_config
+        from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
 
-        cfg = env_config if env_config is not None else load_env_config(None, version=1)
+        cfg = (env_config if env_config is not None
+               else load_env_config(None, ENV_IDS.index(DEFAULT_ENV_ID)))
         wrapped = inner if inner is not None else make_policy(
             base_spec, road_map, seed, vehicle=vehicle or cfg.vehicle)
         return ShieldedPolicy(wrapped, cfg, traffic, road_map=road_map)

@@ -9,7 +9,13 @@ RightTurn-v1's observation gained three fields after the target slots (issue 20:
 actuator state and a friction estimate). A model trained on the earlier layout (the shipped
 ``ppo``/``sac`` v1 agents, 62 entries) is fed that layout, the new fields dropped
 (:func:`merge_env.observation.legacy_observation`); any other size mismatch is a ValueError
-naming the change. Retraining on the new layout is the next issue's.
+naming the change.
+
+RightTurn-v2 sees 8 slots to 150 m (81 entries). An agent trained on v1 sees v2 through its own
+sight line: its slots, holding only the targets within the sensing radius it was trained with
+(``normalize.json``'s ``env.env_config.sensing_radius``, 35 m for every shipped v1 agent), which
+is the observation its own sensor would give of the same scene. The world behind it is v2's
+(targets that brake within friction); retraining on v2 is issue 35's.
 """
 
 from __future__ import annotations
@@ -106,6 +112,10 @@ class RLPolicy(Policy):
         self.epsilon = float(stats["epsilon"])
         n_obs = model.observation_space.shape[0]
         self.n_obs = n_obs  # the layout it was trained on (legacy_observation adapts newer ones)
+        # the sight line it was trained with (None: unknown, so no narrower view is made)
+        trained = (stats.get("env") or {}).get("env_config") or {}
+        radius = trained.get("sensing_radius")
+        self.sensing_radius = float(radius) if radius is not None else None
         if self.mean.shape != (n_obs,) or self.var.shape != (n_obs,):
             raise ValueError(f"normalisation statistics have shape {self.mean.shape}, the model "
                              f"expects observations of shape ({n_obs},)")
@@ -131,11 +141,11 @@ class RLPolicy(Policy):
         obs = np.asarray(observation)
         for row in np.atleast_2d(obs):  # the base class's checks, before torch sees a NaN
             self.check_observation(row)
-        # A v1 agent trained before v1's observation gained the actuator and friction fields
-        # sees the layout it was trained on (the new fields dropped); other mismatches raise
-        # a ValueError naming the observation change.
+        # An agent trained on an earlier layout sees the one it was trained on (v1's new fields
+        # dropped; v2's wider view narrowed to its slots and radius); other mismatches raise a
+        # ValueError naming the observation change.
         try:
-            obs = legacy_observation(obs, self.n_obs)
+            obs = legacy_observation(obs, self.n_obs, self.sensing_radius)
         except ValueError as exc:
             raise ValueError(f"{self.name}: {exc}") from None
         action, _ = self.model.predict(self.normalize(obs), state=None,

@@ -239,7 +239,8 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Simulation, sensing, map and reward settings of RightTurn-v0 and -v1.
+    """Simulation, sensing, map and reward settings of RightTurn-v0, -v1 and -v2 (the defaults
+    below are v0's and v1's; :data:`VERSION_DEFAULTS` lists v2's differences).
 
     ``vehicle`` defaults to the paper's car. RightTurn-v1 resolves the config with
     :func:`load_env_config`: there the default car becomes v1's saturating-tyre,
@@ -265,6 +266,10 @@ class EnvConfig:
     # How the score counts a collision: "any" contact scores 0 (the benchmark's default), or
     # only one nuPlan holds the ego "at_fault" for (merge_env/scoring.py, docs/metrics.md).
     collision_scoring: str = "any"  # one of COLLISION_SCORING
+    # Targets' speed changes within the tyres' limit, mu g of the episode's road: IDM braking
+    # at most min(max_decel, mu g), and the driven speed W_x moving by at most mu g dt a step
+    # (RightTurn-v2; docs/world-v2.md). v1's IDM brakes at 12.6 m/s^2 > 1.0 g.
+    targets_within_friction: bool = False
 
     def __post_init__(self) -> None:
         _finite("dt", self.dt, 0.0, 1.0, lo_open=True)
@@ -415,13 +420,27 @@ def load_scenario(spec: str | Path | Scenario | dict) -> Scenario:
     return load_yaml(Scenario, path, "scenario")
 
 
-ENV_VERSIONS = (0, 1)
+ENV_VERSIONS = (0, 1, 2)
+# Where a world version's defaults differ from EnvConfig's own (v0's and v1's): v2 sees 150 m
+# (AASHTO's right-turn sight distance, 97.5 m at 15 m/s, with room for the speed noise and
+# the phantom), holds every target of the shipped scenarios (8 for `random`) and has targets
+# that brake within friction (docs/world-v2.md).
+VERSION_DEFAULTS: dict[int, dict[str, Any]] = {
+    0: {},
+    1: {},
+    2: {"sensing_radius": 150.0, "n_target_slots": 8, "targets_within_friction": True},
+}
 
 
 def default_vehicle(version: int) -> VehicleParams:
-    """The car of RightTurn-v{version}: 0 the paper's, 1 the physically honest one."""
+    """The car of RightTurn-v{version}: 0 the paper's; 1 and 2 the physically honest one."""
     _require(version in ENV_VERSIONS, "version", f"one of {list(ENV_VERSIONS)}", version)
     return VehicleParams() if version == 0 else v1_vehicle()
+
+
+def version_defaults(version: int) -> EnvConfig:
+    """RightTurn-v{version}'s default config: its car and VERSION_DEFAULTS on EnvConfig's."""
+    return EnvConfig(vehicle=default_vehicle(version), **VERSION_DEFAULTS[version])
 
 
 def _merge(base: Any, override: Any) -> Any:
@@ -439,20 +458,29 @@ def load_env_config(spec: str | Path | EnvConfig | dict | None, version: int = 0
     """The env's config with its ``vehicle`` resolved for RightTurn-v{version}.
 
     A mapping or YAML file overrides fields of the version's defaults (so ``vehicle: {mu:
-    0.5}`` on v1 is v1's car on a wet road); an ``EnvConfig`` is taken as it is, except that on
-    v1 the default (paper) car becomes v1's car: the paper's car on v1 would be v0."""
+    0.5}`` on v1 is v1's car on a wet road, and ``sensing_radius: 35`` on v2 is v2 with the
+    paper's sight line); an ``EnvConfig`` is taken as it is, except that its fields left at
+    EnvConfig's defaults take the version's (:data:`VERSION_DEFAULTS`; on v1 and v2 the
+    default, paper's, car becomes v1's: the paper's car on v1 would be v0). To set such a
+    field to EnvConfig's default on v2 explicitly, pass a mapping."""
     base = default_vehicle(version)
     if spec is None:
-        return EnvConfig() if version == 0 else EnvConfig(vehicle=base)
+        return version_defaults(version)
     if isinstance(spec, EnvConfig):
         if version != 0 and spec.vehicle == VehicleParams():
             spec = dataclasses.replace(spec, vehicle=base)
+        plain = EnvConfig()
+        left = {k: v for k, v in VERSION_DEFAULTS[version].items()
+                if getattr(spec, k) == getattr(plain, k)}
+        if left:
+            spec = dataclasses.replace(spec, **left)
         return _check_version_options(spec, version)
     if not isinstance(spec, dict):
         with open(spec, encoding="utf-8") as fh:
             spec = yaml.safe_load(fh) or {}
     if not isinstance(spec, dict):
         raise ValueError(f"env_config: must be a mapping, got {type(spec).__name__}")
+    spec = {**VERSION_DEFAULTS[version], **spec}
     vehicle = spec.get("vehicle")
     if isinstance(vehicle, dict) or "vehicle" not in spec:
         spec = {**spec, "vehicle": _merge(dataclasses.asdict(base), vehicle or {})}

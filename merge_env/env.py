@@ -1,7 +1,9 @@
-"""RightTurn-v0 and -v1: the Huang & Panagou (ACC 2017) right-turn and merge as a Gymnasium env.
+"""RightTurn-v0, -v1 and -v2: the Huang & Panagou (ACC 2017) right-turn and merge as a
+Gymnasium env.
 
 v0 is the paper's model; v1 the same world with saturating tyres and actuator limits
-(docs/model.md §8).
+(docs/model.md §8); v2 v1's physics with a 150 m sight line and targets that brake within
+friction (docs/world-v2.md).
 """
 
 from __future__ import annotations
@@ -32,12 +34,14 @@ from merge_env.dynamics import (
     VR_UTIL_F,
     VR_UTIL_R,
     VR_YAW_ACC,
+    G,
     integrate_actuated,
     integrator_code,
     vehicle_report,
 )
 from merge_env.observation import (
     FORCE_FIELD_BOUND,
+    WORLD_LAYOUT,
     ObservationLayout,
     build_observation,
     observation_table,
@@ -71,7 +75,7 @@ class RightTurnEnv(gym.Env):
     selectable). Targets keep their lane and follow the paper's Gaussian velocity model,
     seeded from ``reset(seed=...)``. One step is 0.1 s (10 Hz). See docs/model.md.
 
-    Two worlds share this class (``version``; one registered id each):
+    Three worlds share this class (``version``; one registered id each):
 
     * ``merge_env/RightTurn-v0``: the paper's model exactly (linear tyres without a friction
       limit, instantaneous actuators, the paper's input bounds). For reproduction.
@@ -80,7 +84,14 @@ class RightTurnEnv(gym.Env):
       brush tyres (the paper's cornering stiffness at zero slip, friction μ = 1, static axle
       loads, friction ellipse), braking on both axles (65 % front),
       driving on the front axle, and actuator limits: |δ_f| ≤ 0.6 rad, |δ̇_f| ≤ 0.6 rad/s and
-      |Ḟ_l| ≤ 55.5 kN/s, applied every 0.005 s substep (docs/dynamics.md).
+      |Ḟ_l| ≤ 55.5 kN/s, applied every 0.005 s substep (docs/dynamics.md). The paper's
+      35 m sight line.
+    * ``merge_env/RightTurn-v2``: the benchmark, the default of every tool. v1's physics and
+      observation fields, seen to 150 m (AASHTO's intersection sight distance for a right
+      turn from a stop is 97.5 m at 15 m/s) with 8 target slots, so every target of the
+      shipped scenarios within the radius is observed; targets brake within friction: the
+      driven speed changes by at most μ g per second and the IDM brakes at most
+      min(``max_decel``, μ g), μ the episode's road (docs/world-v2.md).
 
     ## Action Space
 
@@ -111,8 +122,9 @@ class RightTurnEnv(gym.Env):
 
     {observation_table}
 
-    Target slots hold the targets inside the sensing radius (35 m), nearest first; empty slots
-    are all zeros. Target velocity is the tracker's estimate of the target's mean velocity W′
+    v2 has the same fields with 8 slots (81 entries). Target slots hold the targets inside the
+    sensing radius (35 m on v0 and v1, 150 m on v2), nearest first (by distance from the ego's
+    centre); empty slots, after the filled ones, are all zeros. Target velocity is the tracker's estimate of the target's mean velocity W′
     (lane-aligned), heading the lane tangent. ``actuator.force`` and ``actuator.steer`` (v1)
     are the applied F_l and δ_f after the actuators' rate limits, as ``info["input"]`` reports
     them (the command is not the state); ``friction.mu_hat`` is the episode's μ as the ego
@@ -161,8 +173,8 @@ class RightTurnEnv(gym.Env):
     ``gym.make("merge_env/RightTurn-v1", scenario="paper-1", render_mode=None,
     env_config=None)``: ``scenario`` is a name, a YAML path, a mapping or a ``Scenario``;
     ``env_config`` an ``EnvConfig``, mapping or YAML path (a mapping's ``vehicle:`` overrides
-    fields of the id's car, see ``merge_env.config.load_env_config``); ``version`` (0 or 1)
-    is set by the registered id. ``reset(options={"scenario": ...})`` switches scenario.
+    fields of the id's defaults, see ``merge_env.config.load_env_config``); ``version`` (0, 1
+    or 2) is set by the registered id. ``reset(options={"scenario": ...})`` switches scenario.
     Friction: a scenario's ``mu`` (e.g. ``random-wet``, μ = 0.5) wins over
     ``EnvConfig.mu_range`` (μ ~ U(range) per episode, from the seeded generator), which wins
     over ``vehicle.mu``.
@@ -180,6 +192,14 @@ class RightTurnEnv(gym.Env):
       unchanged. ``merge_env.observation.legacy_observation`` drops the new fields for a
       consumer of the earlier layout (the v1 RL agents trained before the change). v0's
       observation is unchanged.
+    * v2: v1's physics, car, actuators, metrics and observation fields, with a 150 m sensing
+      radius (v1: 35 m, shorter than the ≈ 70 m stopping sight distance at 15 m/s; from it
+      no merge could be proven safe against traffic that does not brake), 8 target slots
+      (81 entries; every target of ``random`` fits) and targets that brake within friction
+      (v1's IDM braked at up to 12.6 m/s², beyond any tyre). The paper's safe region (η)
+      uses the same min(``max_decel``, μ g) as the targets' braking. v0 and v1 are unchanged,
+      episode for episode (tests/test_env_v2.py). ``merge_env.observation.legacy_observation``
+      shows a v2 observation to a v1 agent through its own 6 slots and 35 m.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -212,7 +232,7 @@ class RightTurnEnv(gym.Env):
         self._mu_rng = np.random.default_rng(0)  # mu_hat's noise; replaced at every reset
         self._method = integrator_code(cfg.integrator)
         self._n_sub = cfg.substeps_per_step
-        self.observation_layout = ObservationLayout(cfg.n_target_slots, version)
+        self.observation_layout = ObservationLayout(cfg.n_target_slots, WORLD_LAYOUT[version])
         if self.observation_layout.tail_fields():  # v1 observes the applied force
             for name in ("force_min", "force_max"):
                 value = getattr(veh, name)
@@ -250,6 +270,7 @@ class RightTurnEnv(gym.Env):
         self._sigma = (math.sqrt(tr.sigma_x2), math.sqrt(tr.sigma_y2))
         i = tr.idm
         self._idm = np.array([i.a_max, i.b_comf, i.headway, i.s0, i.delta, tr.max_decel])
+        self._speed_rate = math.inf  # set per episode by _limit_targets (its mu)
         mp = np.zeros(met.N_METRIC_PARAMS)
         mp[met.M_EGO_L], mp[met.M_EGO_W] = cfg.vehicle.half_length, cfg.vehicle.half_width
         mp[met.M_T_L], mp[met.M_T_W] = tr.half_length, tr.half_width
@@ -305,6 +326,7 @@ class RightTurnEnv(gym.Env):
             self._mu_rng = self._spawn_option_rng()  # the next child: a stream of its own
         self._params = self._base_params.copy()
         self._params[P_MU] = self._episode_mu()
+        self._limit_targets()
         self._applied = np.zeros(2)
         self._time, self._steps = 0.0, 0
         self.overlay = {}
@@ -344,7 +366,8 @@ class RightTurnEnv(gym.Env):
             traffic_step(self._targets, noise, cfg.dt, self._sigma[0], self._sigma[1],
                          geo.GAMMA_Y, self.scenario.traffic.lane_keeping_gain, self._behaviour,
                          self._idm, ego[3], ego[4], speed, in_lane,
-                         self.scenario.traffic.half_length + cfg.vehicle.half_length)
+                         self.scenario.traffic.half_length + cfg.vehicle.half_length,
+                         self._speed_rate)
         self._time += cfg.dt
         self._steps += 1
 
@@ -391,6 +414,17 @@ class RightTurnEnv(gym.Env):
             return np.random.default_rng(int(self.np_random.integers(2**63)))
         return np.random.default_rng(seed_seq.spawn(1)[0])
 
+    def _limit_targets(self) -> None:
+        """With ``targets_within_friction`` (v2), this episode's targets brake at most mu g of
+        its road: the IDM's braking cap, the driven speed's rate bound and the braking a_j,max
+        of the paper's safe region (eta) all become min(max_decel, mu g)."""
+        max_decel = self.scenario.traffic.max_decel
+        if self.config.targets_within_friction:
+            self._speed_rate = float(self._params[P_MU]) * G
+            max_decel = min(max_decel, self._speed_rate)
+        self._idm[5] = max_decel
+        self._metric_params[met.M_A_T] = max_decel
+
     def _episode_mu(self) -> float:
         """Friction of this episode: the scenario's, else drawn from ``mu_range``, else the
         car's."""
@@ -408,7 +442,8 @@ class RightTurnEnv(gym.Env):
         tail = self._no_tail
         if self._has_tail:  # v1: the applied actuator state and the friction estimate
             mu_hat = sense_friction(float(self._params[P_MU]), cfg.sensors, self._mu_rng)
-            tail = observation_tail(self.version, self._applied, mu_hat, self._tail)
+            tail = observation_tail(self.observation_layout.version, self._applied, mu_hat,
+                                    self._tail)
         return build_observation(self._ego, targets, cfg.n_target_slots,
                                  cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
                                  route, tail)

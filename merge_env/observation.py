@@ -9,7 +9,8 @@ with rate limits the command is not the state, and on v1 friction limits the car
 v0 keeps the paper's layout. Everything before the tail is the same in both versions, so an
 index into the ego, route or target fields means the same on v0 and v1. Values are clipped
 into the documented bounds. :class:`ObservationLayout` is the layout of one version and slot
-count.
+count. RightTurn-v2 observes in v1's layout (:data:`WORLD_LAYOUT`), with 8 slots and a 150 m
+sensing radius by default (merge_env.config.VERSION_DEFAULTS): 81 entries.
 """
 
 from __future__ import annotations
@@ -74,6 +75,9 @@ TAIL_GROUPS: dict[int, tuple[tuple[str, tuple], ...]] = {
     0: (),
     1: (("actuator", ACTUATOR_FIELDS), ("friction", FRICTION_FIELDS)),
 }
+# The observation layout of each world version (RightTurnEnv's ``version``): v2 is v1's physics
+# seen further, so it keeps v1's fields and only its default slot count and radius differ.
+WORLD_LAYOUT = {0: 0, 1: 1, 2: 1}
 N_EGO, N_ROUTE, N_TARGET = len(EGO_FIELDS), len(ROUTE_FIELDS), len(TARGET_FIELDS)
 N_TAIL = {v: sum(len(f) for _, f in groups) for v, groups in TAIL_GROUPS.items()}
 # ObservationLayout.from_size tells the versions apart by the tail's length modulo a slot.
@@ -199,27 +203,62 @@ def observation_bounds(n_slots: int, version: int = 0) -> tuple[np.ndarray, np.n
     return ObservationLayout(n_slots, version).bounds()
 
 
-def legacy_observation(obs: np.ndarray, n_obs: int) -> np.ndarray:
+def legacy_observation(obs: np.ndarray, n_obs: int, sensing_radius: float | None = None
+                       ) -> np.ndarray:
     """``obs`` (one observation or a batch, the last axis the fields) as a consumer built for
-    ``n_obs`` entries reads it: unchanged if the sizes match; a v1 observation without its tail
-    (the actuator and friction fields) if ``n_obs`` is the layout before v1 gained them, as
-    the v1 RL agents trained before issue 20 expect. Anything else is a ValueError naming the
-    change."""
+    ``n_obs`` entries reads it:
+
+    * unchanged if the sizes match;
+    * a v1-layout observation without its tail (the actuator and friction fields) if
+      ``n_obs`` is the layout before v1 gained them, as the v1 RL agents trained before
+      issue 20 expect;
+    * a v1-layout observation with more slots than the consumer (RightTurn-v2's 8 slots seen
+      to 150 m, for an agent trained on v1's 6 slots at 35 m): the consumer's slots, holding
+      only the targets within its ``sensing_radius`` (required then). The slots are nearest
+      first, so this is the observation the consumer's own sensor would give of the same
+      scene (up to float32 rounding of the distance at the edge).
+
+    Anything else is a ValueError naming the change."""
     obs = np.asarray(obs)
     size = obs.shape[-1]
     if size == n_obs:
         return obs
     layout = ObservationLayout.from_size(size)
-    if layout.version >= 1 and n_obs == layout.base_size:
-        return obs[..., :n_obs]
+    if layout.version >= 1:
+        n_tail = N_TAIL[layout.version]
+        for tail in (0, n_tail):
+            k, rem = divmod(n_obs - TARGETS_START - tail, N_TARGET)
+            if rem or not 0 <= k <= layout.n_slots:
+                continue
+            if k == layout.n_slots:  # the same slots, the tail dropped
+                return obs[..., :n_obs]
+            if sensing_radius is None:
+                break
+            return _narrowed(obs, layout, k, sensing_radius, tail > 0)
     v1_tail = ", ".join(f[0] for f in ObservationLayout(0, 1).tail_fields())
     raise ValueError(
-        f"observation of {size} entries (RightTurn-v{layout.version}, {layout.n_slots} target "
-        f"slots) does not fit a consumer of {n_obs} entries: RightTurn-v1's observation gained "
-        f"{N_TAIL[1]} fields after the target slots ({v1_tail}; "
+        f"observation of {size} entries ({layout.n_slots} target slots, layout "
+        f"v{layout.version}) does not fit a consumer of {n_obs} entries: RightTurn-v1's "
+        f"observation gained {N_TAIL[1]} fields after the target slots ({v1_tail}; "
         f"v1 is {TARGETS_START + N_TAIL[1]} + {N_TARGET} k entries, v0 {TARGETS_START} + "
-        f"{N_TARGET} k); only a consumer of the layout before them ({layout.base_size}) is "
-        "adapted")
+        f"{N_TARGET} k), and RightTurn-v2's has 8 slots seen to 150 m (81 entries); only a "
+        f"consumer of the layout before the tail ({layout.base_size}) or of fewer slots with a "
+        "known sensing radius is adapted")
+
+
+def _narrowed(obs: np.ndarray, layout: ObservationLayout, k: int, sensing_radius: float,
+              keep_tail: bool) -> np.ndarray:
+    """The first ``k`` slots of ``obs`` with the targets beyond ``sensing_radius`` emptied,
+    and the tail if ``keep_tail`` (legacy_observation's narrower consumer)."""
+    head = obs[..., :TARGETS_START + N_TARGET * k].copy()
+    slots = head[..., TARGETS_START:].reshape(*head.shape[:-1], k, N_TARGET)
+    dist = np.hypot(slots[..., TARGET_INDEX["rel_x"]].astype(np.float64),
+                    slots[..., TARGET_INDEX["rel_y"]].astype(np.float64))
+    slots[dist > sensing_radius] = 0.0
+    head[..., TARGETS_START:] = slots.reshape(*head.shape[:-1], k * N_TARGET)
+    if not keep_tail:
+        return head
+    return np.concatenate([head, obs[..., layout.tail_start:]], axis=-1)
 
 
 @nb.njit(cache=True)

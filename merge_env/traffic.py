@@ -13,6 +13,12 @@ sigma_y^2), and held over the step (zero-order hold). The mean W' is
 and v_y' = -k_lat * e_y, a lane-keeping pull towards the centre line (k_lat = 0 gives the
 paper's pure random walk). The prediction below uses the same step T = 0.1 s, so the
 propagated covariance is that of the simulated process (see docs/traffic-noise.md).
+
+With a finite ``speed_rate`` (RightTurn-v2: mu g of the episode's road) the driven speed
+W_x moves by at most ``speed_rate * dt`` a step, up or down: a car brakes within friction.
+The bound is symmetric because a one-sided one would bias the paper's noise upwards (+0.76 m/s
+on the mean speed, docs/world-v2.md); the IDM mean brakes at most min(max_decel, speed_rate),
+which the env passes in ``idm[5]``.
 """
 
 from __future__ import annotations
@@ -47,11 +53,13 @@ def traffic_step(
     ego_speed: float,
     ego_in_lane: bool,
     vehicle_length: float,
+    speed_rate: float,
 ) -> None:
     """Advance every target by one environment step, in place.
 
     ``noise`` holds standard normal draws, shape (n, 2); ``idm`` = [a_max, b_comf, T_headway,
-    s0, delta, max_decel].
+    s0, delta, max_decel]; ``speed_rate`` [m/s^2] bounds the driven speed's change per second
+    (``math.inf``: no bound, v0 and v1).
     """
     n = targets.shape[0]
     if behaviour == BEHAVIOUR_IDM:
@@ -87,6 +95,9 @@ def traffic_step(
         wy = -k_lat * e_y + sigma_y * noise[j, 1]
         if wx < 0.0:
             wx = 0.0  # a stopped target does not jitter backwards
+        if speed_rate < math.inf:  # within friction (v2); W_x >= 0 stays so
+            step = speed_rate * dt
+            wx = min(max(wx, targets[j, T_WX] - step), targets[j, T_WX] + step)
         c, s = math.cos(heading), math.sin(heading)
         targets[j, T_X] += (c * wx - s * wy) * dt  # eq (1a), W rotated by R
         targets[j, T_Y] += (s * wx + c * wy) * dt  # eq (1b)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from merge_env.registration import ENV_IDS, RIGHT_TURN_V1
 from merge_eval.cli import main
 
 
@@ -25,6 +26,12 @@ def test_benchmark_env_json(tmp_path, capsys, monkeypatch):
     assert data["merge_env"]["steps_per_s"] > 0 and data["highway_env"]["steps_per_s"] > 0
     ratio = data["merge_env"]["sim_seconds_per_s"] / data["highway_env"]["sim_seconds_per_s"]
     assert abs(data["ratio_sim_seconds"] - ratio) < 1e-9
+    # every world timed in the same run, each against v1
+    worlds = data["worlds"]
+    assert set(worlds) == set(ENV_IDS)
+    assert worlds[RIGHT_TURN_V1]["ratio_to_v1"] == 1.0
+    for figures in worlds.values():
+        assert len(figures["rounds"]) == 3 and figures["steps_per_s"] > 0
     assert json.loads(capsys.readouterr().out) == data
 
 

@@ -66,7 +66,7 @@ def _rollout(env: gym.Env, seed: int, n_steps: int = 200) -> list:
 
 
 def test_both_ids_are_registered_and_v1_is_the_honest_car():
-    assert ENV_IDS == (RIGHT_TURN_V0, RIGHT_TURN_V1) == merge_env.ENV_IDS
+    assert ENV_IDS[:2] == (RIGHT_TURN_V0, RIGHT_TURN_V1) and ENV_IDS == merge_env.ENV_IDS
     v0 = gym.make(RIGHT_TURN_V0).unwrapped
     v1 = gym.make(RIGHT_TURN_V1).unwrapped
     assert v0.config == EnvConfig() and v0.config.vehicle == VehicleParams()
@@ -444,7 +444,7 @@ def test_mu_hat_noise_leaves_the_target_sensor_noise_of_a_seed_alone():
         o2, *_ = more.step(np.zeros(2))
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("env_id", [RIGHT_TURN_V0, RIGHT_TURN_V1])  # v2's: tests/test_env_v2.py
 @pytest.mark.parametrize("scenario", ["paper-1", "random"])
 def test_observation_before_the_tail_is_the_papers_layout(env_id, scenario):
     """v0's observation is the paper's layout (no tail); v1's first 62 entries are the same

@@ -158,17 +158,17 @@ def test_demo_writes_table_and_figures(tmp_path: Path, capsys,
     names = {p.name for p in tmp_path.iterdir()}
     assert {"metrics.json", "metrics.md"} <= names
     assert not any(":" in n for n in names)
-    for world in ("v0", "v1"):
+    for world in ("v0", "v2"):
         for sc in ("paper-1", "paper-2"):
             for kind in ("snapshots", "speed", "eta", "inputs"):
                 assert f"rule-{world}-{sc}-{kind}.png" in names
     out = capsys.readouterr().out
     # Progress lines, then one table with a world column and a row per world and scenario.
-    assert "[1/6] v0 paper-1 ..." in out and "[6/6] v1 paper-1-empty" in out
-    table = [line for line in out.splitlines() if line.startswith(("world", "v0 ", "v1 "))]
+    assert "[1/6] v0 paper-1 ..." in out and "[6/6] v2 paper-1-empty" in out
+    table = [line for line in out.splitlines() if line.startswith(("world", "v0 ", "v2 "))]
     assert table[0].split()[:2] == ["world", "scenario"]
     assert max(len(line) for line in table) <= 100  # fits a 100-column terminal
-    assert sum(line.startswith("v1  ") and "paper-2" in line for line in table) == 1
+    assert sum(line.startswith("v2  ") and "paper-2" in line for line in table) == 1
     assert len(table) == 1 + 6
 
 

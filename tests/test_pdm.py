@@ -551,4 +551,4 @@ def test_benchmark_times_every_step_and_reports_outcomes() -> None:
     for clock in ("wall", "cpu"):
         f = pdm[clock]
         assert 0.0 < f["median_ms"] <= f["p95_ms"] <= f["p99_ms"] <= f["max_ms"]
-    assert "mpc" not in out and out["env_id"] == "merge_env/RightTurn-v1"
+    assert "mpc" not in out and out["env_id"] == "merge_env/RightTurn-v2"

@@ -11,7 +11,7 @@ import pytest
 
 import merge_env  # noqa: F401
 from merge_env.config import RewardConfig, from_dict
-from merge_env.registration import ENV_IDS, RIGHT_TURN_V0, RIGHT_TURN_V1
+from merge_env.registration import ENV_IDS, RIGHT_TURN_V0, RIGHT_TURN_V1, RIGHT_TURN_V2
 from merge_env.reward import TERMS, reward_terms
 from merge_eval.training.config import load_train_config
 
@@ -89,16 +89,18 @@ def test_bad_rule_weights_name_the_field(data: dict, field: str) -> None:
         from_dict(RewardConfig, data, "reward")
 
 
-def test_v1_is_the_training_default_and_the_shipped_models_say_their_world() -> None:
-    """ppo/sac are the v1 agents; ppo-v0/sac-v0 the first release's v0 agents."""
+def test_v2_is_the_training_default_and_the_shipped_models_say_their_world() -> None:
+    """Training's configs are v2's; the shipped ppo/sac are the v1 agents (until issue 35
+    retrains them), ppo-v0/sac-v0 the first release's v0 agents."""
     import yaml
 
     from merge_env.resources import shipped_model
 
     for algo in ("ppo", "sac"):
         cfg = load_train_config(algo)
-        assert cfg.env.id == RIGHT_TURN_V1
-        assert cfg.env.env_config.vehicle == merge_env.config.default_vehicle(1)
+        assert cfg.env.id == RIGHT_TURN_V2
+        assert cfg.env.env_config.vehicle == merge_env.config.default_vehicle(2)
+        assert cfg.env.env_config.sensing_radius == 150.0
         assert all(getattr(cfg.env.env_config.reward, k) > 0 for k in RULE_TERMS)
         for name, world in ((algo, RIGHT_TURN_V1), (f"{algo}-v0", RIGHT_TURN_V0)):
             shipped = shipped_model(name)

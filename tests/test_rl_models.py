@@ -61,7 +61,7 @@ def test_shipped_v1_model_runs_on_v1s_new_observation(name: str) -> None:
     batch, _ = policy.predict(np.stack([obs, obs]))
     assert batch.shape == (2, 2)
     with pytest.raises(ValueError, match=f"{algo}: .*RightTurn-v1's observation gained 3"):
-        policy.predict(np.zeros(14 + 8 * 7 + 3, dtype=np.float32))  # 7 slots: no adapter
+        policy.predict(np.zeros(14 + 8 * 5 + 3, dtype=np.float32))  # 5 slots: no adapter
     record, _ = run_episode(env, policy, seed=3)
     assert record["steps"] > 0
     env.close()

@@ -8,6 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from merge_env.registration import RIGHT_TURN_V1
 from merge_eval.training.config import (
     EnvSection,
     EvalConfig,
@@ -179,6 +180,7 @@ def test_warm_start_from_a_62_input_model_acts_as_it_did() -> None:
 
     src = "models/ppo-v0.zip"
     cfg = train_config_from_dict({"algo": "ppo", "n_timesteps": 1000, "n_envs": 1,
+                                  "env": {"id": RIGHT_TURN_V1},
                                   "hyperparameters": {"net_arch": [128, 128],
                                                       "activation_fn": "tanh"}})
     venv = wrap_normalize(cfg, make_vec_env(cfg, 0), None)
@@ -187,7 +189,7 @@ def test_warm_start_from_a_62_input_model_acts_as_it_did() -> None:
     info = warm_start(model, vn, src, "ppo")
     assert info["inputs"] == [62, 65] and len(info["widened"]) == 2
     old = load_rl_policy(src)
-    env = make_env_fn(EnvSection())()
+    env = make_env_fn(EnvSection(id=RIGHT_TURN_V1))()
     obs, _ = env.reset(seed=3)
     for _ in range(20):
         vn.training = False

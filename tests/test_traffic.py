@@ -41,7 +41,7 @@ def _targets(n: int, speed: float = 15.0, heading: float = 0.0, x0: float = -50.
 def _step(targets: np.ndarray, noise: np.ndarray, k_lat: float = 0.0,
           behaviour: int = BEHAVIOUR_PAPER) -> None:
     traffic_step(targets, noise, DT, math.sqrt(SIGMA_X2), math.sqrt(SIGMA_Y2), geo.GAMMA_Y,
-                 k_lat, behaviour, IDM, 0.0, -50.0, 0.0, False, 5.0)
+                 k_lat, behaviour, IDM, 0.0, -50.0, 0.0, False, 5.0, math.inf)
 
 
 def test_empirical_velocity_variance_matches_sigma_squared():

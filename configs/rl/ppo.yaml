@@ -1,4 +1,4 @@
-# PPO on merge_env/RightTurn-v1, scenario `random` (rl-zoo style; docs/rl-training.md).
+# PPO on merge_env/RightTurn-v2, scenario `random` (rl-zoo style; docs/rl-training.md).
 # Every key is validated (merge_eval.training.config.TrainConfig); unknown keys are errors.
 algo: ppo
 seed: 0
@@ -13,7 +13,7 @@ checkpoint_freq: 100000   # [env steps]
 keep_checkpoints: 2
 log_interval_s: 30
 env:
-  id: merge_env/RightTurn-v1   # merge_env.registration.ENV_IDS; v0 agents: models/
+  id: merge_env/RightTurn-v2   # merge_env.registration.ENV_IDS; v0 and v1 agents: models/
   scenario: random
   env_config:              # EnvConfig overrides; RL reward weights (docs/reward.md)
     reward:

@@ -1,4 +1,4 @@
-# SAC on merge_env/RightTurn-v1, scenario `random` (rl-zoo style; docs/rl-training.md).
+# SAC on merge_env/RightTurn-v2, scenario `random` (rl-zoo style; docs/rl-training.md).
 algo: sac
 seed: 0
 n_envs: 8
@@ -12,7 +12,7 @@ checkpoint_freq: 50000
 keep_checkpoints: 2
 log_interval_s: 30
 env:
-  id: merge_env/RightTurn-v1   # merge_env.registration.ENV_IDS; v0 agents: models/
+  id: merge_env/RightTurn-v2   # merge_env.registration.ENV_IDS; v0 and v1 agents: models/
   scenario: random
   env_config:
     reward:

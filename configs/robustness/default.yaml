@@ -2,13 +2,13 @@
 # same seeds (seed .. seed + episodes - 1) under every condition; a condition changes the base
 # scenario (`scenario`, `scenario_overrides`) and/or the env config (`env_config`), nothing else.
 # Validated by merge_eval.studies.robustness.load_conditions: unknown keys are errors naming the field.
-env: merge_env/RightTurn-v1
+env: merge_env/RightTurn-v2
 scenario: random          # the base scenario (training's)
 episodes: 100
 seed: 0                   # the benchmark's random seeds (0..199 in the README table)
 conditions:
   - name: nominal
-    description: "random on v1, as trained"
+    description: "random on v2 (the default world)"
   - name: wet
     description: "wet road, mu = 0.5"
     scenario: random-wet

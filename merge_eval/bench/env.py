@@ -1,9 +1,11 @@
-"""Env throughput: a merge_env id (RightTurn-v1 by default, or -v0) vs highway-env's
+"""Env throughput: a merge_env id (RightTurn-v2 by default, -v1 or -v0) vs highway-env's
 intersection-v0, same process.
 
 Both run random actions from a seeded generator, resetting on episode end; the figure of merit
 is simulated seconds per wall second (our step is 0.1 s; highway-env's step is
-1 / policy_frequency s of simulation).
+1 / policy_frequency s of simulation). ``worlds`` times every registered world in the same run,
+in alternating rounds (the machine's speed drifts between runs), and gives each one's median
+steps/s and its ratio to v1's: what a world version costs against another.
 """
 
 from __future__ import annotations
@@ -49,8 +51,24 @@ def _time_env(env: gym.Env, steps: int, seed: int, warmup: int) -> tuple[float, 
     return steps / wall, wall
 
 
+def _time_worlds(steps: int, seed: int, rounds: int = 3) -> dict:
+    """Median steps/s of every registered world over ``rounds`` alternating rounds of ``steps``
+    steps each, and each one's ratio to RightTurn-v1's."""
+    envs = {env_id: gym.make(env_id, scenario="random") for env_id in ENV_IDS}
+    rates: dict[str, list[float]] = {env_id: [] for env_id in ENV_IDS}
+    for r in range(rounds):
+        for env_id, env in envs.items():
+            rates[env_id].append(_time_env(env, steps, seed + 1000 * r, warmup=100)[0])
+    for env in envs.values():
+        env.close()
+    med = {env_id: float(np.median(r)) for env_id, r in rates.items()}
+    v1 = med[ENV_IDS[1]]
+    return {env_id: {"steps_per_s": med[env_id], "rounds": rates[env_id],
+                     "ratio_to_v1": med[env_id] / v1} for env_id in ENV_IDS}
+
+
 def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | None = None,
-                      env_id: str = DEFAULT_ENV_ID) -> dict:
+                      env_id: str = DEFAULT_ENV_ID, worlds: bool = True) -> dict:
     if env_id not in ENV_IDS:
         raise ValueError(f"env id must be one of {list(ENV_IDS)}, got {env_id!r}")
     ours = gym.make(env_id, scenario="random")
@@ -77,4 +95,6 @@ def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | No
     }
     result["ratio_sim_seconds"] = (result["merge_env"]["sim_seconds_per_s"]
                                    / result["highway_env"]["sim_seconds_per_s"])
+    if worlds:
+        result["worlds"] = _time_worlds(max(100, steps // 4), seed)
     return result

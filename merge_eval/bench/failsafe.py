@@ -3,7 +3,7 @@
     merge-env benchmark failsafe [--version 1] [--episodes 5] [--repeats 5]; also part of
     merge-env benchmark mpc's JSON (its "failsafe" entry)
 
-States come from closed-loop episodes of RightTurn-v0 or -v1 on ``random`` (seeds 0..N-1)
+States come from closed-loop episodes of RightTurn-v0, -v1 or -v2 on ``random`` (seeds 0..N-1)
 driven by the verifier's own fail-safes (clear when verified, else stop), so they cover the
 approach, the turn and road gamma with real traffic. The targets are the Kalman tracker's
 estimates (merge_env/perception.py). Every recorded state is then timed ``repeats`` times, each
@@ -35,16 +35,16 @@ def _figures(times_s: list[float]) -> dict:
             "max_us": float(us.max())}
 
 
-def run_failsafe_benchmark(version: int = 1, episodes: int = 5, repeats: int = 5) -> dict:
+def run_failsafe_benchmark(version: int = 2, episodes: int = 5, repeats: int = 5) -> dict:
     """Timing figures of the verifier on recorded closed-loop states (module docstring)."""
     import gymnasium as gym
 
     import merge_env  # noqa: F401  (registers the env ids)
     from merge_env import failsafe as fs
     from merge_env.perception import TargetTracker, TrackerConfig
-    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+    from merge_env.registration import ENV_IDS
 
-    env_id = RIGHT_TURN_V1 if version == 1 else RIGHT_TURN_V0
+    env_id = ENV_IDS[version]
     env = gym.make(env_id, scenario="random")
     inner = env.unwrapped
     ver = fs.FailSafeVerifier.from_env_config(inner.config, inner.scenario.traffic)

@@ -1,5 +1,5 @@
 """``merge-env demo``: the paper's two scenarios end to end (docs/model.md §7), on the paper's
-world (RightTurn-v0) and on RightTurn-v1.
+world (RightTurn-v0) and on the benchmark's, RightTurn-v2.
 
 Per world, runs the policy (the MPC by default) on ``paper-1`` and ``paper-2`` and, for the
 speed comparison of Figs 7a/9a, on ``paper-1-empty``; prints one metrics table with a column
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from merge_env.config import load_scenario
-from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V2
 from merge_eval.evaluation.fanout import build_result
 from merge_eval.evaluation.report import COLUMNS, markdown_table, summary_row, text_table
 from merge_eval.evaluation.runner import EpisodeRunner
@@ -27,7 +27,7 @@ from merge_eval.media.plots import paper_figures
 from merge_eval.media.video import annotate_frames, write_video
 
 SCENARIOS = ("paper-1", "paper-2")
-WORLDS = (RIGHT_TURN_V0, RIGHT_TURN_V1)
+WORLDS = (RIGHT_TURN_V0, RIGHT_TURN_V2)
 TABLE_COLUMNS = ("world", *COLUMNS)  # metrics.md: every column
 # The terminal table: one episode per row, so single values (no intervals), within 100 columns.
 DEMO_COLUMNS = ("world", "scenario", "success", "collision", "ahead", "min_eta", "score",
@@ -52,7 +52,7 @@ def demo_row(world: str, result: dict[str, Any]) -> dict[str, str]:
 
 
 def world_tag(env_id: str) -> str:
-    """``merge_env/RightTurn-v1`` -> ``v1`` (the table's world column, the file names)."""
+    """``merge_env/RightTurn-v2`` -> ``v2`` (the table's world column, the file names)."""
     return env_id.rsplit("-", 1)[-1]
 
 

@@ -16,12 +16,13 @@ import yaml
 
 from merge_agents.rl import ALGOS
 from merge_env.config import EnvConfig, from_dict, load_env_config, load_scenario
-from merge_env.registration import ENV_IDS, RIGHT_TURN_V1
+from merge_env.registration import DEFAULT_ENV_ID as _DEFAULT_WORLD
+from merge_env.registration import ENV_IDS
 from merge_env.resources import config_file, config_names
 
 OFF_POLICY = ("sac", "td3")
 # The env trained on unless the config's ``env.id`` says otherwise.
-DEFAULT_ENV_ID = RIGHT_TURN_V1
+DEFAULT_ENV_ID = _DEFAULT_WORLD
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 

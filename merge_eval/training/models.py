@@ -123,7 +123,10 @@ def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> No
     """Set the bias of the policy's last layer so the untrained mean action is ``action``.
 
     PPO's Gaussian mean is linear (``action_net``); SAC's is squashed by tanh (``mu``) and
-    TD3's actor ends in tanh, so those get atanh(action)."""
+    TD3's actor ends in tanh, so those get atanh(action). SAC's and TD3's last layer also has
+    its weights scaled by 0.01, as SB3 initialises PPO's ``action_net`` (orthogonal, gain
+    0.01): with their default init the mean moved by up to 0.09 from the bias on v2's
+    81-entry observation, so the bias alone did not set it."""
     import torch
 
     a = torch.as_tensor(action, dtype=torch.float32)
@@ -135,10 +138,12 @@ def set_initial_action(model: Any, algo: str, action: tuple[float, float]) -> No
             layer = model.policy.actor.mu
             if isinstance(layer, torch.nn.Sequential):  # gSDE: Linear then a Hardtanh clip
                 layer = [m for m in layer if isinstance(m, torch.nn.Linear)][-1]
+            layer.weight.mul_(0.01)
             layer.bias.copy_(torch.atanh(a))
         else:
             for actor in (model.policy.actor, model.policy.actor_target):
                 last = [m for m in actor.mu if isinstance(m, torch.nn.Linear)][-1]
+                last.weight.mul_(0.01)
                 last.bias.copy_(torch.atanh(a))
 
 

@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     env.add_argument("--steps", type=int, default=20000, help="env steps to time (default 20000)")
     env.add_argument("--seed", type=int, default=0)
     env.add_argument("--id", default=None, metavar="ID",
-                     help="env id to time: merge_env/RightTurn-v1 (default) or -v0")
+                     help="env id to time: merge_env/RightTurn-v2 (default), -v1 or -v0")
     env.set_defaults(func=_run_env)
     mpc = which.add_parser("mpc", help="closed-loop MPC solve times on paper-1 and paper-2")
     mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
@@ -34,12 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     fs = which.add_parser("failsafe", help="the fail-safe verifier's and the tracker's time "
                           "per call on RightTurn `random` states (docs/failsafe.md)")
     fs.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
-    fs.add_argument("--version", type=int, default=1, choices=(0, 1), help="env version")
+    fs.add_argument("--version", type=int, default=2, choices=(0, 1, 2), help="env version")
     fs.add_argument("--episodes", type=int, default=5, help="random seeds 0..N-1 (default 5)")
     fs.add_argument("--repeats", type=int, default=5, help="timed calls per state (default 5)")
     fs.set_defaults(func=_run_failsafe)
     pdm = which.add_parser("pdm", help="the pdm planner's time per step, and the MPC's on the "
-                           "same RightTurn-v1 episodes (paper-1, paper-2, random seeds)")
+                           "same episodes of the default world (paper-1, paper-2, random seeds)")
     pdm.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
     pdm.add_argument("--episodes", type=int, default=5, help="random seeds 0..N-1 (default 5)")
     pdm.add_argument("--no-mpc", action="store_true", help="time pdm alone")

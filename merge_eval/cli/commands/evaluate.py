@@ -7,7 +7,7 @@
 * ``demo [--out DIR]``: the MPC on paper-1 and paper-2 on v0 and v1 (or ``--env``), one metrics
   table with a world column, the paper's figures and videos (the README's main job).
 
-``--env ID`` picks the world: ``merge_env/RightTurn-v1`` (default of evaluate and compare) or
+``--env ID`` picks the world: ``merge_env/RightTurn-v2`` (default of evaluate and compare), -v1 or
 ``-v0`` (the paper's model); the demo runs both unless given one. Result JSON records
 ``env_id``.
 
@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="policy to demonstrate (default mpc; any evaluate --policy value)")
     demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     demo.add_argument("--no-video", action="store_true", help="skip the videos")
-    _env_arg(demo, "both, merge_env/RightTurn-v0 (the paper's world) and -v1")
+    _env_arg(demo, "both, merge_env/RightTurn-v0 (the paper's world) and -v2")
     demo.set_defaults(func=_run_demo)
 
 
@@ -82,15 +82,16 @@ def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     from merge_eval.cli.checks import resume_arg
 
     resume_arg(p)
-    _env_arg(p, "v1, the benchmark")
+    _env_arg(p, "v2, the benchmark")
 
 
 def _env_arg(p: argparse.ArgumentParser, default: str) -> None:
-    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1, RIGHT_TURN_V2
 
     p.add_argument("--env", metavar="ID", default=None,
-                   help=f"env id: {RIGHT_TURN_V0} (the paper's model) or {RIGHT_TURN_V1} (the "
-                        f"physically honest world); default {default}")
+                   help=f"env id: {RIGHT_TURN_V0} (the paper's model), {RIGHT_TURN_V1} (the "
+                        f"physically honest world at the paper's 35 m) or {RIGHT_TURN_V2} "
+                        f"(v1 with a 150 m sight line); default {default}")
 
 
 def _env_id(args: argparse.Namespace, default: str | None = None) -> str:

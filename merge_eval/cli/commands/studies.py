@@ -20,7 +20,7 @@ from merge_eval.cli.errors import CliError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1
+    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V1, RIGHT_TURN_V2
     from merge_env.scoring import COMFORT_BOUNDS  # nuPlan's comfort box: the bound's defaults
 
     pc = sub.add_parser("paper-check", help="The paper's decision in one command: paper-1, "
@@ -35,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     pc.add_argument("--seed", type=int, default=0, help="episode seed (the targets' noise)")
     pc.add_argument("--env", default=RIGHT_TURN_V0,
                     help=f"env id (default {RIGHT_TURN_V0}, the paper's model; "
-                         f"{RIGHT_TURN_V1} the saturating-tyre world)")
+                         f"{RIGHT_TURN_V1} the saturating-tyre world, {RIGHT_TURN_V2} "
+                         "the benchmark)")
     pc.set_defaults(func=_run_paper_check)
 
     mw = sub.add_parser("merge-window", help="The earliest merge a comfortable car can make: "

@@ -1,4 +1,4 @@
-"""``merge-env train``: train PPO / SAC / TD3 (RightTurn-v1 by default; ``python train.py``)."""
+"""``merge-env train``: train PPO / SAC / TD3 (RightTurn-v2 by default; ``python train.py``)."""
 
 from __future__ import annotations
 
