@@ -126,9 +126,9 @@ class Trajectory:
     ``ego`` (N, 6) and ``targets`` (N, n, 7) are simulator states; ``route_s``, ``speed`` and
     ``region`` the env's info; ``accel_lon``, ``accel_lat``, ``yaw_accel`` (N,) and
     ``tyre_utilisation`` (N, 2) the info's vehicle metrics (sample 0, taken before any input is
-    applied, is left out of comfort; ``yaw_accel`` only feeds the raw peak, the scored one
-    comes from the heading). ``collision``, ``offroad`` and ``success`` are the final
-    flags.
+    applied, is the car's cruise before reset: a = 0 in the env; ``yaw_accel`` only feeds the
+    raw peak, the scored one comes from the heading). ``collision``, ``offroad`` and
+    ``success`` are the final flags.
     ``ttc``, if given, is the env's ``info["ttc"]``, which :func:`surrogate_safety.ttc_series`
     reproduces (tests/test_scoring.py); passing it saves recomputing it."""
 
@@ -273,14 +273,13 @@ def comfort_terms(traj: Trajectory, dt: float) -> tuple[dict[str, float], dict[s
     Filtered, as state_extractors.py: a_lon, a_lat and |a| = sqrt(a_lon^2 + a_lat^2) smoothed
     (window 8, quadratic); lon_jerk and jerk the window-15 quadratic derivative of the
     smoothed a_lon and |a|; yaw rate and yaw acceleration the window-5 derivatives (quadratic,
-    first; cubic, second) of the unwrapped heading. Accelerations are the env's (state and
-    tyre forces) over the samples after reset (sample 0 is taken before any input is
-    applied); the heading is a state, so its series starts at reset like nuPlan's history.
-    Raw: the accelerations unsmoothed, the jerks the window-15 derivative of them, the yaw
-    rate the state's omega, the yaw acceleration the info's omega-dot."""
-    a_lon, a_lat = traj.accel_lon[1:], traj.accel_lat[1:]
-    if a_lon.size == 0:
-        return dict.fromkeys(COMFORT_TERMS, 0.0), dict.fromkeys(RAW_COMFORT_TERMS, 0.0)
+    first; cubic, second) of the unwrapped heading. Every series starts at reset, like
+    nuPlan's history: the accelerations are the env's (state and tyre forces), whose reset
+    sample is the cruise before any input (a = 0), so a step of the input at t = 0 is a
+    jump the jerk filter sees, as a passenger feels it. Raw: the accelerations unsmoothed,
+    the jerks the window-15 derivative of them, the yaw rate the state's omega, the yaw
+    acceleration the info's omega-dot."""
+    a_lon, a_lat = traj.accel_lon, traj.accel_lat
 
     def smooth(a: np.ndarray) -> np.ndarray:
         return np.round(savgol(a, ACCEL_WINDOW, ACCEL_POLY, 0, dt), ROUND_DECIMALS)
@@ -296,7 +295,7 @@ def comfort_terms(traj: Trajectory, dt: float) -> tuple[dict[str, float], dict[s
         np.round(savgol(heading, YAW_WINDOW, YAW_ACCEL_POLY, 2, dt), ROUND_DECIMALS))
     raw = _extremes(a_lon, a_lat, savgol(a_lon, JERK_WINDOW, JERK_POLY, 1, dt),
                     savgol(np.hypot(a_lon, a_lat), JERK_WINDOW, JERK_POLY, 1, dt),
-                    traj.ego[1:, 2], traj.yaw_accel[1:])
+                    traj.ego[:, 2], traj.yaw_accel)
     return terms, {f"raw_{k}": v for k, v in raw.items()}
 
 
@@ -317,11 +316,12 @@ def _savgol_matrix(n: int, window: int, poly: int, deriv: int, dt: float) -> np.
 
 def comfortable_rows(a_lon: np.ndarray, a_lat: np.ndarray, heading: np.ndarray, dt: float
                      ) -> np.ndarray:
-    """``is_comfortable(comfort_terms(...)[0])`` for each row of (P, N) accelerations after
-    the start and (P, N + 1) headings from the start (what :func:`comfort_terms` takes from a
-    Trajectory): a planner scoring P short predicted trajectories at once (the ``pdm``
-    policy). The same nuPlan filters, applied as their linear maps; only the 8-decimal
-    rounding is left out (tests/test_pdm.py holds the two equal)."""
+    """``is_comfortable(comfort_terms(...)[0])`` for each row of (P, N) accelerations and
+    (P, M) headings, each a series as :func:`comfort_terms` filters it (a Trajectory's, from
+    the start, has M = N): a planner scoring P short predicted trajectories at once (the
+    ``pdm`` policy, which chooses which samples to pass). The same nuPlan filters, applied as
+    their linear maps; only the 8-decimal rounding is left out (tests/test_pdm.py holds the
+    two equal)."""
     a_lon, a_lat = np.atleast_2d(a_lon), np.atleast_2d(a_lat)
     heading = np.atleast_2d(heading)
     n = a_lon.shape[1]

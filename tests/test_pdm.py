@@ -497,7 +497,7 @@ def test_comfortable_rows_equals_comfort_terms_per_row() -> None:
         heading = np.cumsum(rng.normal(0.3 * scale, 0.05 * scale, n)) * 0.1 + 3.0
         rows.append((a_lon, a_lat, np.angle(np.exp(1j * heading))))
     a_lon, a_lat, hd = (np.stack(r) for r in zip(*rows, strict=True))
-    got = sc.comfortable_rows(a_lon[:, 1:], a_lat[:, 1:], hd, 0.1)
+    got = sc.comfortable_rows(a_lon, a_lat, hd, 0.1)  # comfort_terms' series, from reset
     for i in range(len(rows)):
         ego = np.zeros((n, 6))
         ego[:, 5] = hd[i]

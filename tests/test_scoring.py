@@ -201,18 +201,18 @@ def test_jerky_run_is_uncomfortable_and_a_smooth_one_is_not():
     assert smooth_raw["raw_max_abs_lon_jerk"] == pytest.approx(0.3)
     assert 0.3 < smooth["max_abs_lon_jerk"] < 0.35
     # The edges of the smoothing are exact on a ramp: the minimum is the first sample's.
-    assert smooth["min_lon_accel"] == pytest.approx(smooth_a[1:].min())
+    assert smooth["min_lon_accel"] == pytest.approx(smooth_a.min())
     assert sc.is_comfortable(smooth)
     assert jerky_raw["raw_max_abs_lon_jerk"] == pytest.approx(5.0)
     assert jerky_raw["raw_max_abs_jerk"] == pytest.approx(5.0)
     assert jerky["max_abs_lon_jerk"] > 5.0 and jerky["max_abs_jerk"] > 5.0
     assert not sc.is_comfortable(jerky)
     assert not sc.is_comfortable(dict(smooth, max_abs_lon_jerk=jerky["max_abs_lon_jerk"]))
-    # Nine samples (eight after reset): one window, a single exact quadratic fit.
-    ramp, _ = sc.comfort_terms(_traj(ego[:9], a_lon=1.0 + 5.0 * t[:9]), DT)
+    # Eight samples from reset: one window, a single exact quadratic fit.
+    ramp, _ = sc.comfort_terms(_traj(ego[:8], a_lon=1.0 + 5.0 * t[:8]), DT)
     assert ramp["max_abs_lon_jerk"] == pytest.approx(5.0)
     assert ramp["max_abs_jerk"] == pytest.approx(5.0)  # |a| = a_lon here
-    lat, _ = sc.comfort_terms(_traj(ego[:9], a_lat=1.0 + 2.0 * t[:9]), DT)
+    lat, _ = sc.comfort_terms(_traj(ego[:8], a_lat=1.0 + 2.0 * t[:8]), DT)
     assert lat["max_abs_jerk"] == pytest.approx(2.0) and lat["max_abs_lon_jerk"] == 0.0
     # Each bound on its own.
     for key, bad in (("max_abs_lat_accel", 5.0), ("max_lon_accel", 2.5),

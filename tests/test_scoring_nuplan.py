@@ -88,7 +88,7 @@ def test_smoothed_lon_accel_bound_on_a_one_sample_spike():
     # S2 = 42, S4 = 388.5: (388.5 - 42 x^2) / 1344 = 0.28125, 0.21875, 0.09375, -0.09375.
     # The spike (2 m/s^2 above the rest, far from both edges) peaks at 1 + 2 * 0.28125 and
     # dips to 1 - 2 * 0.09375.
-    n = 41  # 40 samples after reset, the spike at the 16th
+    n = 41  # 41 samples from reset, the spike at the 17th
     a = np.ones(n)
     a[16] = 3.0
     ego = _gamma_ego(20.0 + 10.0 * np.arange(n) * DT, 10.0)
@@ -120,12 +120,12 @@ def test_jerk_is_the_derivative_of_the_smoothed_acceleration():
     a = 1.5 * np.sin(1.3 * t) + 0.5 * t ** 2 / 3.0
     ego = _gamma_ego(20.0 + 5.0 * t, 5.0)
     terms, raw = sc.comfort_terms(_traj(ego, a_lon=a), DT)
-    smoothed = np.round(savgol_filter(a[1:], 8, 2), 8)
+    smoothed = np.round(savgol_filter(a, 8, 2), 8)
     jerk = savgol_filter(smoothed, 15, 2, deriv=1, delta=DT)
     assert terms["max_abs_lon_jerk"] == pytest.approx(np.max(np.abs(jerk)), abs=1e-7)
     assert terms["max_abs_jerk"] == pytest.approx(np.max(np.abs(jerk)), abs=1e-7)  # a_lat = 0
     assert raw["raw_max_abs_lon_jerk"] == pytest.approx(
-        np.max(np.abs(savgol_filter(a[1:], 15, 2, deriv=1, delta=DT))), abs=1e-9)
+        np.max(np.abs(savgol_filter(a, 15, 2, deriv=1, delta=DT))), abs=1e-9)
     # On a ramp the smoothing's even window shifts the interior by half a sample (a(t + 0.05))
     # but not the four edge samples; the derivative sees the step: a 5 m/s^3 ramp reads 5.63.
     ramp, ramp_raw = sc.comfort_terms(_traj(ego[:41], a_lon=1.0 + 5.0 * t[:41]), DT)
