@@ -1,28 +1,99 @@
-"""docs/analysis/comfort_onset_bound.py: the linear programme behind docs/pdm.md's comfort
-ceiling. Without the reset sample it admits what `comfort_feasible` admits (braking at the
-bound from the first instant); with nuPlan's bounds on the raw signal too, a start that needs
-that braking from t = 0 has no comfortable profile, and a gentle one still has."""
+"""Comfort as a passenger feels it: the score's filters see the reset sample (a = 0 before
+t = 0), and `comfort_feasible` is read from the raw signal (merge_env.comfort_feasibility, and
+docs/analysis/comfort_onset_bound.py, its thin caller)."""
 
 from __future__ import annotations
 
 import importlib.util
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from merge_env import comfort_feasibility as cf
+from merge_env import scoring as sc
+
 _PATH = Path(__file__).resolve().parents[1] / "docs" / "analysis" / "comfort_onset_bound.py"
+DT = 0.1
+V_CAP = cf.check_points(3.0, 15.0)[1][1]  # the turn's tightest cap at the default alpha
 
 
 @pytest.fixture(scope="module")
-def bound():
+def script():
     spec = importlib.util.spec_from_file_location("comfort_onset_bound", _PATH)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    module.N = n = 50  # 5 s: these starts reach their cap within 2 s (the script's 10 s
-    # covers the slowest start of the seeds)
-    ops = ({k: module.filters(k)[0] for k in (n, n + 1)},
-           {k: module.filters(k)[1] for k in (n, n + 1)})
-    return module, ops
+    return module
+
+
+def _approach(a_lon: np.ndarray) -> sc.Trajectory:
+    """A straight run on road zeta with the given a_lon per sample (sample 0 at reset)."""
+    n = a_lon.size
+    v = np.maximum(12.0 + np.concatenate([[0.0], np.cumsum(0.5 * DT * (a_lon[1:] + a_lon[:-1]))]),
+                   0.0)
+    ego = np.zeros((n, 6))
+    ego[:, 0] = v
+    ego[:, 4] = -60.0 + np.concatenate([[0.0], np.cumsum(0.5 * DT * (v[1:] + v[:-1]))])
+    ego[:, 5] = 0.5 * math.pi
+    zeros = np.zeros(n)
+    return sc.Trajectory(time=np.arange(n) * DT, ego=ego, targets=np.zeros((n, 0, 7)),
+                         route_s=ego[:, 4], speed=v, region=np.ones(n, dtype=np.int64),
+                         accel_lon=a_lon, accel_lat=zeros, yaw_accel=zeros,
+                         tyre_utilisation=np.zeros((n, 2)), collision=False, offroad=False)
+
+
+def test_a_brake_step_at_reset_is_not_comfortable() -> None:
+    # The car cruises (a = 0 at reset), then brakes at -3.5 m/s^2 from the first step on: in
+    # nuPlan's box, but a jump of 35 m/s^3 the jerk filter sees from the reset sample.
+    step = np.full(40, -3.5)
+    step[0] = 0.0
+    terms, raw = sc.comfort_terms(_approach(step), DT)
+    assert terms["max_abs_lon_jerk"] > sc.COMFORT_BOUNDS["max_abs_lon_jerk"]
+    assert raw["raw_max_abs_lon_jerk"] > sc.COMFORT_BOUNDS["max_abs_lon_jerk"]
+    assert not sc.is_comfortable(terms)
+    # The same braking without the step (already braking at reset) is comfortable: the step
+    # is what fails.
+    assert sc.is_comfortable(sc.comfort_terms(_approach(np.full(40, -3.5)), DT)[0])
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.5])
+def test_a_brake_ramped_in_from_reset_is_comfortable(rate: float) -> None:
+    ramp = np.maximum(-rate * np.arange(40) * DT, -3.0)
+    terms, _ = sc.comfort_terms(_approach(ramp), DT)
+    assert terms["max_abs_lon_jerk"] < sc.COMFORT_BOUNDS["max_abs_lon_jerk"]
+    assert sc.is_comfortable(terms)
+
+
+def test_nuplans_constants_are_unchanged() -> None:
+    assert sc.COMFORT_BOUNDS == {"max_abs_lat_accel": 4.89, "min_lon_accel": -4.05,
+                                 "max_lon_accel": 2.40, "max_abs_lon_jerk": 4.13,
+                                 "max_abs_jerk": 8.37, "max_abs_yaw_rate": 0.95,
+                                 "max_abs_yaw_accel": 1.93}
+    assert (sc.ACCEL_WINDOW, sc.ACCEL_POLY, sc.JERK_WINDOW, sc.JERK_POLY) == (8, 2, 15, 2)
+    assert (sc.YAW_WINDOW, sc.YAW_RATE_POLY, sc.YAW_ACCEL_POLY) == (5, 2, 3)
+    assert sc.ROUND_DECIMALS == 8
+    assert (cf.A_MIN, cf.A_MAX, cf.JERK) == (-4.05, 2.40, 4.13)
+
+
+@pytest.mark.parametrize("v0", [5.0, 9.0, 14.0])
+def test_the_jerk_limited_ramp_is_the_lps_least_distance(v0: float) -> None:
+    closed = cf.reach_distance(v0, V_CAP, 0.0, DT, horizon=50)
+    assert math.isfinite(closed)
+    assert closed == pytest.approx(cf.reach_distance_lp(v0, V_CAP, 0.0, DT, horizon=50),
+                                   abs=1e-6)
+    a, v, _ = cf.brake_envelope(v0, 0.0, DT, 50)
+    assert a[0] == 0.0 and np.all(np.diff(a) >= -cf.JERK * DT - 1e-12) and a.min() == cf.A_MIN
+    # Too short a horizon: no profile in either.
+    assert cf.reach_distance(v0, V_CAP, 0.0, DT, horizon=3) == math.inf
+    assert cf.reach_distance_lp(v0, V_CAP, 0.0, DT, horizon=3) == math.inf
+
+
+@pytest.mark.slow
+def test_the_bisection_is_the_exhaustive_lp() -> None:
+    for v0 in (6.0, 12.0):
+        assert cf.reach_distance_lp(v0, V_CAP, 0.0, DT, horizon=40) == pytest.approx(
+            cf.reach_distance_lp(v0, V_CAP, 0.0, DT, horizon=40, exhaustive=True), abs=1e-6)
 
 
 def _start_needing(decel: float, v0: float, v_cap: float) -> float:
@@ -30,28 +101,32 @@ def _start_needing(decel: float, v0: float, v_cap: float) -> float:
     return -(v0 * v0 - v_cap * v_cap) / (2.0 * decel)
 
 
-@pytest.mark.parametrize("reading", ["without_reset", "with_reset", "raw"])
-def test_a_start_below_the_cap_is_reachable_in_every_reading(bound, reading) -> None:
-    module, ops = bound
-    _, with_reset, raw = next(r for r in module.READINGS if r[0] == reading)
-    assert module.reachable(-10.0, 3.5, 0.0, (0.0, 4.0), with_reset, ops, raw)
+def test_braking_at_the_box_from_reset_is_not_raw_feasible() -> None:
+    v0 = 11.0
+    # the box-only reading's profile, -3.95 m/s^2 from the first instant: no raw profile
+    assert not cf.brake_feasible(_start_needing(3.95, v0, V_CAP), v0, 0.0, 3.0, 15.0, DT)
+    # a gentle start, and one already below the cap, have one; so has a start in the turn
+    assert cf.brake_feasible(_start_needing(2.0, v0, V_CAP), v0, 0.0, 3.0, 15.0, DT)
+    assert cf.brake_feasible(-1.0, 0.9 * V_CAP, 0.0, 3.0, 15.0, DT)
+    assert cf.brake_feasible(1.0, 14.0, 0.0, 3.0, 15.0, DT)
+    # a reset sample off the cruise (a jump from a = 0 above the jerk bound): none
+    assert cf.reach_distance(v0, V_CAP, -1.0, DT) == math.inf
 
 
-def test_braking_at_the_bound_from_t0_passes_the_filters_but_not_a_raw_onset(bound) -> None:
-    module, ops = bound
-    v0, v_cap = 11.0, 4.0
-    s0 = _start_needing(3.95, v0, v_cap)  # comfort_feasible's profile: -3.95 from the start
-    assert module.reachable(s0, v0, 0.0, (0.0, v_cap), False, ops, False)
-    # from the reset acceleration (0) at most 4.13 m/s^3 of raw jerk: the onset's lost
-    # distance leaves no comfortable profile
-    assert not module.reachable(s0, v0, 0.0, (0.0, v_cap), False, ops, True)
-    # harder than the bound: no profile in any reading the score uses
-    assert not module.reachable(_start_needing(4.6, v0, v_cap), v0, 0.0, (0.0, v_cap), False,
-                                ops, False)
+def _package_equals_script(script, seeds: range, horizon: int) -> None:
+    rows = script.rows(seeds, lp=True, horizon=horizon)
+    assert [r["raw"] for r in rows] == [r["raw_lp"] for r in rows]
+    assert any(r["raw"] for r in rows) and not all(r["raw"] for r in rows)
+    assert all(r["a_reset"] == 0.0 for r in rows)  # the env's reset sample is the cruise
 
 
-def test_a_gentle_start_has_a_raw_comfortable_profile(bound) -> None:
-    module, ops = bound
-    v0, v_cap = 9.0, 4.0
-    s0 = _start_needing(2.0, v0, v_cap)
-    assert module.reachable(s0, v0, 0.0, (0.0, v_cap), False, ops, True)
+def test_the_package_equals_the_script_on_20_seeds(script) -> None:
+    # horizon 50 (5 s) covers these starts and keeps the LPs cheap
+    _package_equals_script(script, range(20), 50)
+    full = script.rows(range(20))
+    assert [r["raw"] for r in full] == [r["raw"] for r in script.rows(range(20), horizon=50)]
+
+
+@pytest.mark.slow
+def test_the_package_equals_the_script_on_200_seeds(script) -> None:
+    _package_equals_script(script, range(200), cf.HORIZON)

@@ -24,6 +24,8 @@ RUN_FIELDS = (
     # Decision layer: steps whose action was the fail-safe (None: the policy does not report
     # it); whether the start state permits a comfortable run (comfort_feasible below).
     "failsafe_steps", "comfort_feasible",
+    # The reading that made it so (comfort_feasibility: in_turn, raw; box_only or None: not).
+    "comfort_feasible_reading",
 )
 # The shield's steps that replaced the policy's action (merge_agents.shield): None for an
 # unshielded policy.
@@ -113,38 +115,56 @@ def _shield_of(policy: Any) -> dict[str, Any] | None:
     return dec.as_dict() if dec is not None else None
 
 
-def comfort_feasible(ego0: np.ndarray, targets0: np.ndarray, ahead_at_merge: int | None,
-                     comfort_accel: float, speed_limit: float) -> bool:
-    """Whether the start state permits a comfortable run into the gap the episode took, by
-    merge_window's minimum-time bound (docs/comfort.md): the pointwise-fastest profile within
-    nuPlan's a_lon bounds and v_cap at ``comfort_accel`` exists from the start, and keeps a
-    non-negative bumper gap to the first start-time target on road gamma left behind the ego
-    (constant speed, as the bound's). paper-2's merge between fails it (-3.4 m): exempt."""
+def comfort_feasibility(ego0: np.ndarray, targets0: np.ndarray, ahead_at_merge: int | None,
+                        comfort_accel: float, speed_limit: float, a_reset: float = 0.0,
+                        dt: float = 0.1) -> str | None:
+    """The reading by which the start state permits a comfortable run into the gap the
+    episode took (:data:`COMFORT_READINGS`), or None if none does.
+
+    ``raw`` (the record's ``comfort_feasible``): a profile whose unfiltered a_lon stays in
+    nuPlan's box and its jerk within +-4.13 m/s^3 from the reset sample ``a_reset`` on (a = 0
+    before t = 0) brakes to the turn's caps in time
+    (:func:`merge_env.comfort_feasibility.brake_feasible`), and the pointwise-fastest profile
+    within nuPlan's a_lon bounds and v_cap at ``comfort_accel`` (merge_window's minimum-time
+    bound, docs/comfort.md) keeps a non-negative bumper gap to the first start-time target on
+    road gamma left behind the ego (constant speed, as the bound's). That gap test ignores the
+    jerk bound, so it can only admit more. ``box_only``: only that box-bounded profile, which
+    brakes at -4.05 m/s^2 from the first instant, gets there: not feasible, since that
+    braking is a step at t = 0 (docs/metrics.md). ``in_turn``: the start is past C1, nothing
+    to bound. paper-2's merge between fails the gap (-3.4 m): exempt."""
+    from merge_env.comfort_feasibility import brake_feasible
     from merge_env.failsafe import ego_on_route
     from merge_env.scoring import COMFORT_BOUNDS
     from merge_env.speed_profile import earliest_profile
 
     s0 = float(ego_on_route(ego0)[0])
     if s0 > 0.0:
-        return True  # already in the turn: nothing to bound
+        return "in_turn"
+    v0 = float(math.hypot(ego0[0], ego0[1]))
     try:
-        prof = earliest_profile(s0, float(math.hypot(ego0[0], ego0[1])), comfort_accel,
-                                COMFORT_BOUNDS["max_lon_accel"], -COMFORT_BOUNDS["min_lon_accel"],
-                                speed_limit, ds=0.05)
+        prof = earliest_profile(s0, v0, comfort_accel, COMFORT_BOUNDS["max_lon_accel"],
+                                -COMFORT_BOUNDS["min_lon_accel"], speed_limit, ds=0.05)
     except ValueError:
-        return False
+        return None
+    reading = "raw" if brake_feasible(s0, v0, a_reset, comfort_accel, speed_limit,
+                                      dt) else "box_only"
     if ahead_at_merge is None:
-        return True
+        return reading
     lane = [t for t in targets0 if abs(t[1] - geo.GAMMA_Y) < 2.5 and t[0] < geo.C2[0]]
     lane.sort(key=lambda t: -t[0])
     if ahead_at_merge >= len(lane):
-        return True  # no start-time target behind the ego at the merge
+        return reading  # no start-time target behind the ego at the merge
     back = lane[ahead_at_merge]
     on_gamma = prof.s >= geo.ARC_LENGTH
     x_ego = geo.C2[0] + (prof.s[on_gamma] - geo.ARC_LENGTH)
     speed = float(back[T_VMEAN])
     gap = x_ego - (back[0] + speed * prof.t[on_gamma]) - 5.0  # two 2.5 m half-lengths
-    return bool(np.min(gap) >= 0.0)
+    return reading if np.min(gap) >= 0.0 else None
+
+
+# comfort_feasibility's readings; the record's comfort_feasible is True for the first two.
+COMFORT_READINGS = ("in_turn", "raw", "box_only")
+FEASIBLE_READINGS = ("in_turn", "raw")
 
 
 def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
@@ -168,6 +188,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     obs, info = env.reset(seed=seed)
     env_time = time.perf_counter() - t_env
     ego0, targets0 = np.array(base.ego_state), np.array(base.target_states)
+    a_reset = float(info["accel_lon"])
     failsafe_steps: int | None = None
     t_met = time.perf_counter()
     rec = _Recorder()
@@ -238,6 +259,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     if tr is not None and frames:
         base.set_overlay(None)
         tr.frames.append(env.render())  # the final state
+    reading = comfort_feasibility(ego0, targets0, ahead_at_merge, comfort,
+                                  base.config.speed_limit, a_reset, dt)
     t_met = time.perf_counter()
     scores = episode_metrics(rec.trajectory(info["collision"], info["offroad"], info["success"]),
                              ScoringParams.from_env_config(base.config, base.scenario))
@@ -267,8 +290,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         "steps": int(steps),
         "return": float(reward_sum),
         "failsafe_steps": failsafe_steps,
-        "comfort_feasible": comfort_feasible(ego0, targets0, ahead_at_merge, comfort,
-                                             base.config.speed_limit),
+        "comfort_feasible": reading in FEASIBLE_READINGS,
+        "comfort_feasible_reading": reading,
         **{k: scores[k] for k in METRIC_FIELDS},
         **shield_fields(policy),
         "solve_time_ms": percentiles_ms(compute),
