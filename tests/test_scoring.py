@@ -364,6 +364,11 @@ def test_collision_offroad_and_idle_episodes_score_zero(make_env, lane_keeping_a
     assert set(EPISODE_FIELDS) <= set(rec)
     assert set(rec["comfort_terms"]) == set(sc.COMFORT_TERMS)
     assert set(rec["score_terms"]) == set(sc.SCORE_TERMS)
+    # The reading that decided comfort_feasible, and the key's meaning: the corrected one.
+    from merge_eval.evaluation.episode import COMFORT_READINGS, FEASIBLE_READINGS
+
+    assert rec["comfort_feasible_reading"] in (*COMFORT_READINGS, None)
+    assert rec["comfort_feasible"] == (rec["comfort_feasible_reading"] in FEASIBLE_READINGS)
 
 
 @pytest.mark.slow
