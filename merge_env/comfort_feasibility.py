@@ -7,15 +7,15 @@ m/s^2 and its jerk (a_k - a_{k-1}) / dt within +-4.13 m/s^3 from the reset sampl
 a = 0 before t = 0 (the car cruised at its start speed before reset). The start is feasible
 when such a profile, on a point mass along the centre line, is down to the turn's speed cap
 (eq 17 at the env's comfort_accel) by the cap's route coordinate, at C1 and at the turn's
-tightest cap (:func:`check_points`). The samples are the env's (dt apart); v and s integrate
-by the trapezoidal rule, as the env's accelerations are sampled at the step's end.
+tightest cap (:func:`check_points`). The samples are the env's, dt apart, with a linear
+a_lon between them: v and s by the trapezoidal rule.
 
 The fastest-braking raw-comfortable profile is the jerk-limited ramp :func:`brake_envelope`:
 every feasible profile's a_k is at least max(a_min, a_0 - k J dt), the envelope reaches that
 bound at every sample at once, so its v and s are the pointwise least; it is down to a cap
 at its first sample K with v_K <= cap, at the least distance any profile can be
 (:func:`reach_distance`; :func:`reach_distance_lp` solves the same question as a linear
-programme, tests/test_comfort_feasibility.py holds the two equal).
+programme, tests/test_comfort_bound.py holds the two equal).
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def brake_feasible(s0: float, v0: float, a0: float, comfort_accel: float, speed_
 def reach_distance_lp(v0: float, v_cap: float, a0: float, dt: float,
                       horizon: int = HORIZON, exhaustive: bool = False) -> float:
     """:func:`reach_distance` as linear programmes (a check on it, tests/
-    test_comfort_feasibility.py): the free samples a_1..a_horizon in the box, |a_k - a_{k-1}|
+    test_comfort_bound.py): the free samples a_1..a_horizon in the box, |a_k - a_{k-1}|
     <= JERK dt from a_0 = ``a0``, v_k >= 0 at every sample; for each K, f(K) = the least s_K
     subject to v_K <= v_cap; the least f(K) over K.
 
