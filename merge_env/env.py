@@ -124,8 +124,9 @@ class RightTurnEnv(gym.Env):
 
     v2 has the same fields with 8 slots (81 entries). Target slots hold the targets inside the
     sensing radius (35 m on v0 and v1, 150 m on v2), nearest first (by distance from the ego's
-    centre); empty slots, after the filled ones, are all zeros. Target velocity is the tracker's estimate of the target's mean velocity W′
-    (lane-aligned), heading the lane tangent. ``actuator.force`` and ``actuator.steer`` (v1)
+    centre); empty slots, after the filled ones, are all zeros. Target velocity is the
+    tracker's estimate of the target's mean velocity W′ (lane-aligned), heading the lane
+    tangent. ``actuator.force`` and ``actuator.steer`` (v1)
     are the applied F_l and δ_f after the actuators' rate limits, as ``info["input"]`` reports
     them (the command is not the state); ``friction.mu_hat`` is the episode's μ as the ego
     estimates it. ``merge_env.decode_observation`` names the fields

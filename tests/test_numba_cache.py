@@ -42,3 +42,22 @@ def test_redirected_cache_is_left_to_numba(tmp_path, monkeypatch):
     pkg, dep = _package(tmp_path)
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
     assert not purge_stale_cache(pkg, [dep])
+
+
+def test_a_subpackage_is_part_of_its_packages_sources(tmp_path, monkeypatch):
+    """merge_env.safety's kernels inline merge_env's and the other way round: editing either
+    drops both caches."""
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    pkg, dep = _package(tmp_path)
+    sub = pkg / "sub"
+    (sub / "__pycache__").mkdir(parents=True)
+    (sub / "kernels.py").write_text("y = 1\n")
+    purge_stale_cache(pkg, [dep])
+    outer = pkg / "__pycache__" / "mod.f-1.py311.nbi"
+    inner = sub / "__pycache__" / "kernels.g-1.py311.nbi"
+    for path in (outer, inner):
+        path.write_text("index")
+    assert not purge_stale_cache(pkg, [dep])
+    (sub / "kernels.py").write_text("y = 2\n")
+    assert purge_stale_cache(pkg, [dep])
+    assert not outer.exists() and not inner.exists()

@@ -1,0 +1,86 @@
+"""The occupancy's k, calibrated path-wise against the world's own traffic kernel (issue 32,
+item 3, for the non-yielding class; docs/safety-core.md).
+
+The occupancy (:mod:`merge_env.occupancy`) is the target's footprint grown by k sigma on each
+lane axis, sigma from the paper's eq (20) with the lane-keeping pull. A target *leaves* it when,
+at any 0.1 s sample over the horizon, its deviation from the mean path exceeds k sigma on
+either axis. :func:`exit_fraction` counts the targets that ever do, in a Monte Carlo of
+``traffic_step`` itself: the paper's behaviour (constant mean speed, nobody yields) with the
+world's noise, and on RightTurn-v2 the world's bound on speed changes (mu g). The bar is at most
+0.2 % of the targets, along the whole path (not per sample).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from merge_env.occupancy import NOISE_STEP, lateral_process_variance
+from merge_env.traffic import (
+    BEHAVIOUR_PAPER,
+    N_TARGET_COLS,
+    T_HEADING,
+    T_V0,
+    T_VMEAN,
+    T_WX,
+    T_X,
+    T_Y,
+    traffic_step,
+)
+
+EXIT_BAR = 0.002  # at most this share of the targets may ever leave the occupancy
+# k for non-yielding targets, path-wise (the module docstring): the least k with at most
+# EXIT_BAR exits is 4.20 on v1 and 4.30-4.33 on v2 (20 000 targets, 8 s, two seeds each);
+# rounded up so that held-out seeds stay below the bar (v2 dry: 0.105-0.115 % exits).
+K_NON_YIELDING = 4.5
+
+
+def simulate_deviations(n: int, steps: int, speed: float, sigma_x2: float, sigma_y2: float,
+                        k_lat: float, speed_rate: float, rng: np.random.Generator,
+                        lane_y: float = 7.0) -> tuple[np.ndarray, np.ndarray]:
+    """(along, across) [m], each (steps, n): non-yielding targets' deviations from their mean
+    path at t = 0.1, 0.2, ... s, simulated with the world's kernel from a perfectly known start
+    (``speed_rate`` = math.inf: v0/v1; mu g: v2)."""
+    targets = np.zeros((n, N_TARGET_COLS))
+    targets[:, T_Y] = lane_y
+    targets[:, T_HEADING] = 0.0
+    targets[:, T_VMEAN] = targets[:, T_V0] = targets[:, T_WX] = speed
+    along = np.empty((steps, n))
+    across = np.empty((steps, n))
+    idm = np.zeros(6)
+    for i in range(steps):
+        noise = rng.standard_normal((n, 2))
+        traffic_step(targets, noise, NOISE_STEP, math.sqrt(sigma_x2), math.sqrt(sigma_y2),
+                     lane_y, k_lat, BEHAVIOUR_PAPER, idm, -1e9, 0.0, 0.0, False, 5.0,
+                     speed_rate)
+        along[i] = targets[:, T_X] - speed * NOISE_STEP * (i + 1)
+        across[i] = targets[:, T_Y] - lane_y
+    return along, across
+
+
+def occupancy_sigmas(steps: int, sigma_x2: float, sigma_y2: float, k_lat: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(sigma_along, sigma_across) [m] of the occupancy at the same samples (the module
+    docstring of merge_env.occupancy: eq (20) and its lane-keeping recursion)."""
+    t = NOISE_STEP * np.arange(1, steps + 1)
+    s_l = np.sqrt(sigma_x2 * NOISE_STEP * t)
+    s_c = np.sqrt([lateral_process_variance(float(x), sigma_y2, k_lat, NOISE_STEP) for x in t])
+    return s_l, s_c
+
+
+def exit_fraction(along: np.ndarray, across: np.ndarray, sigma_along: np.ndarray,
+                  sigma_across: np.ndarray, k: float) -> float:
+    """Share of the targets whose deviation ever exceeds k sigma on either axis."""
+    out = (np.abs(along) > k * sigma_along[:, None]) | (np.abs(across)
+                                                        > k * sigma_across[:, None])
+    return float(out.any(axis=0).mean())
+
+
+def path_wise_k(along: np.ndarray, across: np.ndarray, sigma_along: np.ndarray,
+                sigma_across: np.ndarray, bar: float = EXIT_BAR) -> float:
+    """The least k with :func:`exit_fraction` <= ``bar``: the (1 - bar) quantile over targets
+    of each one's largest deviation in sigmas along its path."""
+    worst = np.maximum(np.abs(along) / sigma_along[:, None],
+                       np.abs(across) / sigma_across[:, None]).max(axis=0)
+    return float(np.quantile(worst, 1.0 - bar, method="higher"))
