@@ -101,3 +101,41 @@ def test_the_occupancy_holds_non_yielding_targets_path_wise(speed_rate: float) -
     assert exit_fraction(along, across, s_l, s_c, K_NON_YIELDING) <= EXIT_BAR
     assert path_wise_k(along, across, s_l, s_c) <= K_NON_YIELDING
     assert exit_fraction(along, across, s_l, s_c, 3.0) > 0.05
+
+
+def _band_exits(env_id: str, scenario: str, seeds: range, k: float) -> tuple[float, float, int]:
+    from merge_env.occupancy import NOISE_STEP
+    from merge_env.safety.calibration import idm_paths
+    from merge_env.safety.reachable import band_edges
+
+    x0, v0, future, mu = idm_paths(env_id, seeds, scenario)
+    b_max = min(12.6, mu * 9.81) if env_id.endswith("v2") else 12.6
+    times = NOISE_STEP * np.arange(1, future.shape[1] + 1)
+    reach = const = 0
+    for j in range(len(x0)):
+        rear, front = band_edges(x0[j], v0[j], times, k, 0.0, 3.0, NOISE_STEP, 1.5, 4.0,
+                                 15.0, b_max)
+        reach += bool(np.any((future[j] > front) | (future[j] < rear)))
+        const += bool(np.any(np.abs(future[j] - x0[j] - v0[j] * times)
+                             > k * np.sqrt(3.0 * NOISE_STEP * times)))
+    return reach / len(x0), const / len(x0), len(x0)
+
+
+def test_the_reachable_band_holds_the_worlds_idm_targets_path_wise() -> None:
+    """v2 `random`: IDM targets that follow each other stay inside the reachable band at
+    K_NON_YIELDING along their whole 8 s paths (at most 0.2 %), where the constant-speed box
+    that covers non-yielding targets loses several per cent of them."""
+    reach, const, n = _band_exits("merge_env/RightTurn-v2", "random", range(910000, 910030),
+                                  K_NON_YIELDING)
+    assert n > 3000
+    assert reach <= EXIT_BAR
+    assert const > 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id, scenario", [("merge_env/RightTurn-v1", "random"),
+                                              ("merge_env/RightTurn-v2", "random-wet")])
+def test_the_reachable_band_holds_idm_targets_on_v1_and_on_the_wet_road(env_id: str,
+                                                                       scenario: str) -> None:
+    reach, _, n = _band_exits(env_id, scenario, range(920000, 920100), K_NON_YIELDING)
+    assert n > 10000 and reach <= EXIT_BAR

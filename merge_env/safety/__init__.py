@@ -6,8 +6,10 @@
 * :mod:`merge_env.safety.capability`: the ego's *clear* at its real capability, rolled out with
   the world's own dynamics and actuator limits at mu_hat with one stated margin, and the
   distance a merge in front of a non-yielding target needs (issue 32, items 2 and 5).
-* :mod:`merge_env.safety.occupancy`: the non-yielding targets' occupancy, calibrated by Monte
-  Carlo against the world's own traffic kernel, path-wise.
+* :mod:`merge_env.safety.calibration`: the occupancy's k, calibrated path-wise by Monte Carlo
+  against the world's own traffic kernel (non-yielding targets) and episodes (IDM targets).
+* :mod:`merge_env.safety.reachable`: the IDM class's occupancy, the band of positions its mean
+  speed can reach.
 
 The shared fail-safe verifier (*stop* / *clear*, ``TargetSet``, ``Verdict``, the phantom) is still
 :mod:`merge_env.failsafe`; docs/safety-core.md says what moves here next and in which order.

@@ -84,3 +84,39 @@ def path_wise_k(along: np.ndarray, across: np.ndarray, sigma_along: np.ndarray,
     worst = np.maximum(np.abs(along) / sigma_along[:, None],
                        np.abs(across) / sigma_across[:, None]).max(axis=0)
     return float(np.quantile(worst, 1.0 - bar, method="higher"))
+
+
+def idm_paths(env_id: str, seeds: range, scenario: str = "random", horizon_steps: int = 80,
+              start_every: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Paths of the world's IDM targets for the reachable-band calibration: episodes of
+    ``env_id`` (``scenario``'s IDM stream) in which the ego brakes to a stop on road zeta and
+    never enters the lane, so the targets only follow each other. Returns (x0, v0, future, mu):
+    for each target and each start sample every ``start_every`` steps with ``horizon_steps``
+    samples after it, the centre x and mean speed at the start, the centre x at the 0.1 s
+    samples after it (n, horizon_steps), and the episodes' friction (one value)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id, scenario=scenario)
+    brake = np.array([-1.0, 0.0], dtype=np.float32)
+    x0s, v0s, futures, mus = [], [], [], set()
+    for seed in seeds:
+        _, info = env.reset(seed=seed)
+        mus.add(info["mu"])
+        xs, vs = [], []
+        done = False
+        while not done:
+            states = env.unwrapped.target_states
+            xs.append(states[:, T_X])
+            vs.append(states[:, T_VMEAN])
+            _, _, term, trunc, info = env.step(brake)
+            done = term or trunc
+        x, v = np.array(xs), np.array(vs)
+        for i0 in range(0, x.shape[0] - horizon_steps, start_every):
+            x0s.append(x[i0])
+            v0s.append(v[i0])
+            futures.append(x[i0 + 1:i0 + 1 + horizon_steps].T)
+    env.close()
+    if len(mus) != 1:
+        raise ValueError(f"the episodes' friction differs ({sorted(mus)}): one mu per call")
+    return (np.concatenate(x0s), np.concatenate(v0s), np.concatenate(futures),
+            float(mus.pop()))
