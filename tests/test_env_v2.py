@@ -10,7 +10,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 from world_fingerprint import episode_fingerprint
 
 import merge_env
@@ -56,10 +55,8 @@ def test_v2_is_registered_beside_v0_and_v1_and_is_the_default() -> None:
     env.close()
 
 
-def test_v2_passes_gymnasiums_env_checker() -> None:
-    env = gym.make(RIGHT_TURN_V2, scenario="random")
-    check_env(env.unwrapped, skip_render_check=True)
-    env.close()
+# Gymnasium's and SB3's env checkers run on v2 with every scenario in tests/test_env_api.py
+# (its env_id fixture covers every registered id).
 
 
 def test_a_mapping_overrides_v2s_defaults_and_an_instance_keeps_them() -> None:
