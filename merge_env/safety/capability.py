@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from merge_env import geometry as geo
@@ -73,6 +74,38 @@ def route_state(s: float, speed: float) -> np.ndarray:
     return np.array([speed, 0.0, 0.0, x, y, heading])
 
 
+@nb.njit(cache=True)
+def _clear_kernel(ego0: np.ndarray, applied0: np.ndarray, p: np.ndarray, fp: np.void,
+                  mu: float, budget: float, substep: float, n_sub: int, method: int,
+                  egos: np.ndarray, applied: np.ndarray, s_arr: np.ndarray,
+                  v_arr: np.ndarray) -> float:
+    """:func:`clear_rollout`'s loop, compiled: fills the sample arrays, returns the peak tyre
+    utilisation."""
+    envelope = clear_envelope(mu, fp)
+    ego, u = ego0.copy(), applied0.copy()
+    command = np.zeros(2)
+    peak = 0.0
+    n = egos.shape[0]
+    for i in range(n):
+        s, _, _, speed, _ = ego_on_route(ego)
+        egos[i], applied[i], s_arr[i], v_arr[i] = ego, u, s, speed
+        if i == n - 1:
+            break
+        # the cap a little ahead: the speed loop's lag and the car's length
+        cap = min(clear_speed_cap(s, envelope, mu, fp),
+                  clear_speed_cap(s + speed * 2.0 * CHECK_DT, envelope, mu, fp))
+        if speed < cap:  # a deadbeat speed loop: reach the cap within about one interval
+            a = min(traction_accel(s, speed, mu, fp), (cap - speed) / CHECK_DT)
+        else:
+            a = -min((speed - cap) / CHECK_DT, budget * mu * G)
+        command[0] = min(max(0.5 * fp.mass * a, fp.force_min), fp.force_max)
+        command[1] = pursuit_steer(ego, fp)
+        ego, u = integrate_actuated(ego, u, command, p, substep, n_sub, method)
+        rep = vehicle_report(ego, u, p)
+        peak = max(peak, rep[VR_UTIL_F], rep[VR_UTIL_R])
+    return peak
+
+
 def clear_rollout(verifier: FailSafeVerifier, params: np.ndarray, ego0: np.ndarray,
                   applied0: np.ndarray, mu_hat: float, *, margin: float = MU_MARGIN,
                   horizon: float = HORIZON, substep: float = 0.005, integrator: str = "rk4"
@@ -83,7 +116,8 @@ def clear_rollout(verifier: FailSafeVerifier, params: np.ndarray, ego0: np.ndarr
     accelerating with the drive's full force within the driven axle's remainder of the
     ellipse, integrated with ``params`` (the env's car: :meth:`VehicleParams.as_array`) on
     a road of friction (1 - margin) mu_hat, the worst that mu_hat's error allows. Every
-    budget is CONTROL_HEADROOM of that road's ellipse.
+    budget is CONTROL_HEADROOM of that road's ellipse. ``substep`` is the integration step
+    (the env's 5 ms by default; a coarser one is cheaper, docs/safety-core.md).
 
     The command is held for CHECK_DT, as the verifier's own controllers are."""
     # The margin is on the road: the car is rolled out on the worst road mu_hat's error
@@ -101,33 +135,15 @@ def clear_rollout(verifier: FailSafeVerifier, params: np.ndarray, ego0: np.ndarr
     fp["traction_frac"] = budget * veh.b / veh.wheelbase
     p = params.copy()
     p[P_MU] = mu
-    envelope = clear_envelope(mu, fp)
-    method = integrator_code(integrator)
     n_sub = max(1, int(round(CHECK_DT / substep)))
     n = int(round(horizon / CHECK_DT)) + 1
     t = CHECK_DT * np.arange(n)
     egos, applied = np.empty((n, 6)), np.empty((n, 2))
     s_arr, v_arr = np.empty(n), np.empty(n)
-    ego, u = np.asarray(ego0, dtype=float).copy(), np.asarray(applied0, dtype=float).copy()
-    peak = 0.0
-    for i in range(n):
-        s, _, _, speed, _ = ego_on_route(ego)
-        egos[i], applied[i], s_arr[i], v_arr[i] = ego, u, s, speed
-        if i == n - 1:
-            break
-        # the cap a little ahead: the speed loop's lag (CHECK_DT) and the car's length
-        cap = min(clear_speed_cap(s, envelope, mu, fp),
-                  clear_speed_cap(s + speed * 2.0 * CHECK_DT, envelope, mu, fp))
-        if speed < cap:  # a deadbeat speed loop: reach the cap within about one interval
-            a = min(traction_accel(s, speed, mu, fp), (cap - speed) / CHECK_DT)
-        else:
-            a = -min((speed - cap) / CHECK_DT, budget * mu * G)
-        force = min(max(0.5 * fp["mass"] * a, fp["force_min"]), fp["force_max"])
-        command = np.array([force, pursuit_steer(ego, fp)])
-        ego, u = integrate_actuated(ego, u, command, p, substep, n_sub, method)
-        rep = vehicle_report(ego, u, p)
-        peak = max(peak, float(rep[VR_UTIL_F]), float(rep[VR_UTIL_R]))
-    return ClearRollout(t, egos, applied, s_arr, v_arr, peak)
+    peak = _clear_kernel(np.asarray(ego0, dtype=np.float64), np.asarray(applied0, dtype=np.float64),
+                         p, fp, mu, budget, CHECK_DT / n_sub, n_sub,
+                         integrator_code(integrator), egos, applied, s_arr, v_arr)
+    return ClearRollout(t, egos, applied, s_arr, v_arr, float(peak))
 
 
 def _target(x0: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
