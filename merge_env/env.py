@@ -6,15 +6,13 @@ v0 is the paper's model; v1 the same world with saturating tyres and actuator li
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from merge_env import geometry as geo
-from merge_env import metrics as met
+from merge_env import world as wd
 from merge_env.actions import ActionMap
 from merge_env.config import (
     ENV_VERSIONS,
@@ -24,18 +22,7 @@ from merge_env.config import (
     load_env_config,
     load_scenario,
 )
-from merge_env.dynamics import (
-    N_STATE,
-    P_MU,
-    VR_A_LAT,
-    VR_A_LON,
-    VR_UTIL_F,
-    VR_UTIL_R,
-    VR_YAW_ACC,
-    integrate_actuated,
-    integrator_code,
-    vehicle_report,
-)
+from merge_env.dynamics import N_STATE, P_MU
 from merge_env.observation import (
     FORCE_FIELD_BOUND,
     ObservationLayout,
@@ -45,18 +32,8 @@ from merge_env.observation import (
     sense_friction,
     sense_targets,
 )
-from merge_env.reward import reward_terms, speed_target
-from merge_env.traffic import (
-    BEHAVIOURS,
-    N_TARGET_COLS,
-    T_HEADING,
-    T_V0,
-    T_VMEAN,
-    T_WX,
-    T_X,
-    T_Y,
-    traffic_step,
-)
+from merge_env.reward import reward_weights, terms_dict
+from merge_env.traffic import N_TARGET_COLS
 
 
 class RightTurnEnv(gym.Env):
@@ -210,8 +187,6 @@ class RightTurnEnv(gym.Env):
         self._applied = np.zeros(2)  # actuator state: the applied [F_l, delta_f]
         self._option_rng = np.random.default_rng(0)  # replaced at every reset
         self._mu_rng = np.random.default_rng(0)  # mu_hat's noise; replaced at every reset
-        self._method = integrator_code(cfg.integrator)
-        self._n_sub = cfg.substeps_per_step
         self.observation_layout = ObservationLayout(cfg.n_target_slots, version)
         if self.observation_layout.tail_fields():  # v1 observes the applied force
             for name in ("force_min", "force_max"):
@@ -226,63 +201,46 @@ class RightTurnEnv(gym.Env):
         self._no_tail = np.zeros(0)
         self._tail = np.zeros(len(self.observation_layout.tail_fields()))  # its buffer
         self._s_goal = cfg.s_goal
-        # v_cap at the turn's entry C1 (eq. 17 at k_c = k(t = 0)): the reward's preview target.
-        self._v_cap_entry = float(geo.entry_v_cap(cfg.comfort_accel, cfg.speed_limit))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self._ego = np.zeros(N_STATE)
         self._targets = np.zeros((0, N_TARGET_COLS))
+        self._etas = np.zeros(0)
+        self._no_noise = np.zeros((0, 2))
+        # The world kernels' buffers (merge_env.world): its report of the last reset or step
+        # (which also carries the route coordinate and a_lon into the next step), scratch.
+        self._out = np.zeros(wd.N_OUT)
+        self._work = np.zeros((5, N_STATE))
         self._time = 0.0
         self._steps = 0
-        self._route_s = 0.0
-        self._accel_lon = 0.0  # [m/s^2] previous step's, for the reward's jerk
         self._renderer = None
         self.overlay: dict[str, np.ndarray] = {}  # extra paths to draw (e.g. an MPC plan)
         self._was_reset = False
         self._configure_scenario()
 
+    @property
+    def config(self) -> EnvConfig:
+        return self._config
+
+    @config.setter
+    def config(self, cfg: EnvConfig) -> None:
+        # The compiled step reads the config as packed vectors: re-pack them on every change
+        # (the training curriculum replaces the config between episodes).
+        self._config = cfg
+        self._rw = reward_weights(cfg.reward)
+        if hasattr(self, "scenario"):
+            self._configure_scenario()
+
     # ------------------------------------------------------------------ scenario
 
     def _configure_scenario(self) -> None:
         sc, cfg = self.scenario, self.config
-        tr = sc.traffic
-        self._behaviour = BEHAVIOURS[tr.behaviour]
-        self._sigma = (math.sqrt(tr.sigma_x2), math.sqrt(tr.sigma_y2))
-        i = tr.idm
-        self._idm = np.array([i.a_max, i.b_comf, i.headway, i.s0, i.delta, tr.max_decel])
-        mp = np.zeros(met.N_METRIC_PARAMS)
-        mp[met.M_EGO_L], mp[met.M_EGO_W] = cfg.vehicle.half_length, cfg.vehicle.half_width
-        mp[met.M_T_L], mp[met.M_T_W] = tr.half_length, tr.half_width
-        mp[met.M_TR], mp[met.M_DBC] = cfg.reaction_time, cfg.lateral_braking_space
-        mp[met.M_A_EGO], mp[met.M_A_T] = cfg.vehicle.max_decel, tr.max_decel
-        mp[met.M_SX2], mp[met.M_SY2] = tr.sigma_x2, tr.sigma_y2
-        mp[met.M_DT], mp[met.M_NPRED] = cfg.dt, cfg.prediction_samples
-        mp[met.M_TTC_H] = cfg.ttc_horizon
-        self._metric_params = mp
-        self._max_steps = int(round(sc.time_limit / cfg.dt))
-
-    def _initial_targets(self) -> np.ndarray:
-        sc, rng = self.scenario, self.np_random
-        specs = [(t.x, t.speed) for t in sc.targets]
-        rt = sc.random_traffic
-        if rt is not None and rt.count > 0:
-            x = rng.uniform(*rt.first_x)
-            for _ in range(rt.count):
-                specs.append((x, rng.uniform(*rt.speed)))
-                x -= rng.uniform(*rt.gap)
-        targets = np.zeros((len(specs), N_TARGET_COLS))
-        for j, (x, v) in enumerate(specs):
-            targets[j, T_X], targets[j, T_Y], targets[j, T_HEADING] = x, geo.GAMMA_Y, 0.0
-            targets[j, T_VMEAN] = targets[j, T_V0] = targets[j, T_WX] = v
-        return targets
-
-    def _initial_ego(self) -> np.ndarray:
-        e = self.scenario.ego
-        x, y, v_l = e.x, e.y, e.v_l
-        if e.randomize is not None:
-            r, rng = e.randomize, self.np_random
-            x, y, v_l = rng.uniform(*r.x), rng.uniform(*r.y), rng.uniform(*r.v_l)
-        return np.array([v_l, e.v_c, 0.0, x, y, 0.5 * math.pi])
+        self._wp = wd.world_params(cfg, sc)
+        self._metric_params = wd.metric_params(cfg, sc)
+        self._idm = wd.idm_params(sc)
+        self._start, self._fixed_targets, self._stream = wd.scenario_arrays(sc)
+        self._n_draws = wd.start_draws(self._start, self._stream)
+        self._max_steps = int(self._wp[wd.WP_MAX_STEPS])
 
     # ------------------------------------------------------------------ gym API
 
@@ -296,9 +254,13 @@ class RightTurnEnv(gym.Env):
         if "scenario" in options:
             self.scenario = load_scenario(options["scenario"])
             self._configure_scenario()
-        self._ego = self._initial_ego()
+        # The start's uniform draws, in the order merge_env.world.start_state takes them
+        # (Generator.uniform(lo, hi) is lo + (hi - lo) * random(), so one call of n draws).
+        draws = self.np_random.random(self._n_draws)
+        self._ego = np.zeros(N_STATE)
+        self._targets = wd.new_targets(wd.n_start_targets(self._fixed_targets, self._stream))
+        self._etas = np.zeros(self._targets.shape[0])
         self._was_reset = True
-        self._targets = self._initial_targets()
         if self.config.sensors.active or self.config.mu_range is not None:
             self._option_rng = self._spawn_option_rng()
         if self.config.sensors.mu_noise > 0:
@@ -308,11 +270,11 @@ class RightTurnEnv(gym.Env):
         self._applied = np.zeros(2)
         self._time, self._steps = 0.0, 0
         self.overlay = {}
-        m = self._metrics()
-        self._route_s = m["route_s"]
-        obs = self._observation(m["_route"])
-        info = self._info(m, self._applied, False, {}, False, False, False)
-        self._accel_lon = info["accel_lon"]  # the reward's jerk is its step difference
+        wd.world_reset(self._start, self._fixed_targets, self._stream, draws, self._ego,
+                       self._applied, self._params, self._targets, self._metric_params,
+                       self._wp, self._etas, self._out)
+        obs = self._observation()
+        info = self._info(False, {})
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -332,51 +294,19 @@ class RightTurnEnv(gym.Env):
         clipped = np.minimum(np.maximum(a, -1.0), 1.0)
         input_clipped = bool(np.any(clipped != a))
         u = self.action_map.to_physical(clipped)
-        cfg = self.config
-
-        self._ego, self._applied = integrate_actuated(
-            self._ego, self._applied, u, self._params, cfg.substep, self._n_sub, self._method)
-        ego = self._ego
-        if self._targets.shape[0]:
-            noise = self.np_random.standard_normal((self._targets.shape[0], 2))
-            speed = math.hypot(ego[0], ego[1])
-            in_lane = geo.in_gamma_lane(ego[3], ego[4])
-            traffic_step(self._targets, noise, cfg.dt, self._sigma[0], self._sigma[1],
-                         geo.GAMMA_Y, self.scenario.traffic.lane_keeping_gain, self._behaviour,
-                         self._idm, ego[3], ego[4], speed, in_lane,
-                         self.scenario.traffic.half_length + cfg.vehicle.half_length)
-        self._time += cfg.dt
+        n = self._targets.shape[0]
+        noise = self.np_random.standard_normal((n, 2)) if n else self._no_noise
         self._steps += 1
-
-        m = self._metrics()
-        offset = m["lateral_offset"]
-        collision = m["collision"]
-        offroad = abs(offset) > 0.5 * geo.LANE_WIDTH + cfg.offroad_margin
-        success = (m["region"] == geo.REGION_TARGET_ROAD and ego[3] >= cfg.x_goal
-                   and abs(offset) <= 0.5 * geo.LANE_WIDTH)
-        progress = m["route_s"] - self._route_s
-        self._route_s = m["route_s"]
-        rep = vehicle_report(self._ego, self._applied, self._params)
-        jerk_lon = float(rep[VR_A_LON] - self._accel_lon) / cfg.dt
-        self._accel_lon = float(rep[VR_A_LON])
-        v_target = speed_target(m["v_cap"], m["region"], m["route_s"], self._v_cap_entry,
-                                cfg.reward.speed_preview_decel)
-        terms = reward_terms(
-            cfg.reward, progress_m=progress, speed=m["speed"], v_cap=v_target,
-            speed_limit=cfg.speed_limit, lateral_offset=offset, half_lane=0.5 * geo.LANE_WIDTH,
-            lateral_accel=m["lateral_accel"], comfort_accel=cfg.comfort_accel,
-            min_eta=m["min_eta"], action_sq=float(clipped @ clipped), collision=collision,
-            offroad=offroad, success=success, accel_lon=float(rep[VR_A_LON]),
-            accel_lat=float(rep[VR_A_LAT]),
-            tyre_utilisation=float(max(rep[VR_UTIL_F], rep[VR_UTIL_R])), jerk_lon=jerk_lon)
-        reward = float(sum(terms.values()))
-        terminated = bool(collision or offroad or success)
-        truncated = bool(not terminated and self._steps >= self._max_steps)
-        info = self._info(m, self._applied, input_clipped, terms, collision, offroad, success,
-                          rep)
+        out = self._out
+        wd.world_step(self._ego, self._applied, u, float(clipped @ clipped), self._params,
+                      self._targets, noise, self._steps, self._wp, self._metric_params,
+                      self._idm, self._rw, self._work, self._etas, out)
+        self._time += self.config.dt
+        info = self._info(input_clipped, terms_dict(out[wd.O_TERMS:]))
         if self.render_mode == "human":
             self.render()
-        return self._observation(m["_route"]), reward, terminated, truncated, info
+        return (self._observation(), float(out[wd.O_REWARD]), bool(out[wd.O_TERMINATED]),
+                bool(out[wd.O_TRUNCATED]), info)
 
     # ------------------------------------------------------------------ internals
 
@@ -400,7 +330,13 @@ class RightTurnEnv(gym.Env):
             return float(self._option_rng.uniform(*self.config.mu_range))
         return float(self._base_params[P_MU])
 
-    def _observation(self, route: tuple) -> np.ndarray:
+    def _route(self) -> tuple[float, float, float, float, float, int]:
+        """geometry.route_features of the ego position, as the last world kernel found it."""
+        o = self._out
+        return (float(o[wd.O_OFFSET]), float(o[wd.O_ROUTE_DIST]), float(o[wd.O_REF_HEADING]),
+                float(o[wd.O_KAPPA]), float(o[wd.O_ROUTE_S]), int(o[wd.O_REGION]))
+
+    def _observation(self) -> np.ndarray:
         cfg = self.config
         targets = self._targets
         if cfg.sensors.active and targets.shape[0]:
@@ -411,44 +347,26 @@ class RightTurnEnv(gym.Env):
             tail = observation_tail(self.version, self._applied, mu_hat, self._tail)
         return build_observation(self._ego, targets, cfg.n_target_slots,
                                  cfg.sensing_radius, self._s_goal, self._obs_low, self._obs_high,
-                                 route, tail)
+                                 self._route(), tail)
 
-    def _metrics(self) -> dict[str, Any]:
-        ego, cfg = self._ego, self.config
-        route = geo.route_features(ego[3], ego[4])
-        offset, _, _, kappa, s, region = route
-        speed = math.hypot(ego[0], ego[1])
-        if self._targets.shape[0]:
-            etas, collision, p_col, ttc, ahead = met.safety_metrics(
-                ego, self._targets, self._metric_params)
-            min_eta = float(etas.min())
-        else:
-            etas, collision, p_col, ttc, ahead = np.zeros(0), False, 0.0, math.inf, 0
-            min_eta = math.inf
+    def _info(self, input_clipped: bool, terms: dict[str, float]) -> dict:
+        """The step's info from the world kernel's report (merge_env.world ``O_*``)."""
+        o = self._out.tolist()
         return {
-            "collision": bool(collision), "eta": etas, "min_eta": min_eta,
-            "collision_probability": float(p_col), "ttc": float(ttc),
-            "lateral_offset": float(offset), "lateral_accel": float(ego[2] * speed),
-            "speed": float(speed), "region": int(region), "targets_ahead": int(ahead),
-            "route_s": float(s),
-            "v_cap": float(geo.v_cap(kappa, region, cfg.comfort_accel, cfg.speed_limit)),
-            "_route": route,  # for the observation; not part of info
+            "collision": bool(o[wd.O_COLLISION]), "eta": self._etas.copy(),
+            "min_eta": o[wd.O_MIN_ETA], "collision_probability": o[wd.O_PCOL],
+            "ttc": o[wd.O_TTC], "lateral_offset": o[wd.O_OFFSET],
+            "lateral_accel": o[wd.O_LAT_ACCEL], "speed": o[wd.O_SPEED],
+            "region": int(o[wd.O_REGION]), "targets_ahead": int(o[wd.O_AHEAD]),
+            "route_s": o[wd.O_ROUTE_S], "v_cap": o[wd.O_V_CAP],
+            "accel_lon": o[wd.O_A_LON], "accel_lat": o[wd.O_A_LAT],
+            "yaw_accel": o[wd.O_YAW_ACC],
+            "tyre_utilisation": np.array([o[wd.O_UTIL_F], o[wd.O_UTIL_R]]),
+            "mu": float(self._params[P_MU]),
+            "offroad": bool(o[wd.O_OFFROAD]), "success": bool(o[wd.O_SUCCESS]),
+            "input_clipped": input_clipped, "input": self._applied.copy(),
+            "time": round(self._time, 10), "reward_terms": terms,
         }
-
-    def _info(self, m: dict[str, Any], u: np.ndarray, input_clipped: bool,
-              terms: dict[str, float], collision: bool, offroad: bool, success: bool,
-              rep: np.ndarray | None = None) -> dict:
-        info = {k: v for k, v in m.items() if k != "_route"}
-        if rep is None:
-            rep = vehicle_report(self._ego, u, self._params)
-        info.update(accel_lon=float(rep[VR_A_LON]), accel_lat=float(rep[VR_A_LAT]),
-                    yaw_accel=float(rep[VR_YAW_ACC]),
-                    tyre_utilisation=np.array([rep[VR_UTIL_F], rep[VR_UTIL_R]]),
-                    mu=float(self._params[P_MU]))
-        info.update(collision=bool(collision), offroad=bool(offroad), success=bool(success),
-                    input_clipped=input_clipped, input=np.asarray(u, dtype=np.float64).copy(),
-                    time=round(self._time, 10), reward_terms=terms)
-        return info
 
     # ------------------------------------------------------------------ access for tools
 

@@ -232,8 +232,22 @@ def build_observation(
     which the env has already computed for its metrics (not recomputed on the hot path);
     ``tail`` the values of the version's tail fields, in :meth:`ObservationLayout.tail_fields`
     order (empty on v0)."""
+    out = np.empty(N_EGO + N_ROUTE + N_TARGET * n_slots + tail.shape[0], dtype=np.float32)
+    build_observation_into(out, ego, targets, n_slots, sensing_radius, s_goal, low, high,
+                           route, tail)
+    return out
+
+
+@nb.njit(cache=True)
+def build_observation_into(
+    out: np.ndarray, ego: np.ndarray, targets: np.ndarray, n_slots: int, sensing_radius: float,
+    s_goal: float, low: np.ndarray, high: np.ndarray,
+    route: tuple[float, float, float, float, float, int], tail: np.ndarray,
+) -> None:
+    """:func:`build_observation` written into ``out`` (float32, the layout's size): the
+    batched env (merge_env.vector) fills its observation rows in place."""
     tail_start = N_EGO + N_ROUTE + N_TARGET * n_slots
-    out = np.zeros(tail_start + tail.shape[0], dtype=np.float32)
+    out[:] = 0.0
     for i in range(tail.shape[0]):
         out[tail_start + i] = tail[i]
     ex, ey = ego[3], ego[4]
@@ -275,7 +289,6 @@ def build_observation(
             slot += 1
     for i in range(out.shape[0]):
         out[i] = min(max(out[i], low[i]), high[i])
-    return out
 
 
 def sense_targets(targets: np.ndarray, sensors: SensorConfig, rng: np.random.Generator
