@@ -204,6 +204,14 @@ def _clip_abs(value: float, limit: float) -> float:
     return min(max(value, -limit), limit)
 
 
+@nb.njit(cache=True, inline="always")
+def _brake_fade(r: float) -> float:
+    """tanh(r), r >= 0, without the call where it is 1.0: the C library's tanh returns exactly
+    1.0 from 22 on (glibc: "|x| >= 22, return +-1"; tests/test_vector_env.py checks it), and at
+    speed (v_l >= 2.2 m/s for v_brake = 0.1) the call was a tenth of the integration's time."""
+    return 1.0 if r >= 22.0 else math.tanh(r)
+
+
 # Inlined at the IR level: as separate calls returning tuples they made the linear (v0) path
 # ~50 % slower than the paper-only kernel; inlined it is as fast as before (docs/dynamics.md).
 @nb.njit(cache=True, inline="always")
@@ -218,7 +226,7 @@ def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray, sd: float, cd: float
 
     # Braking holds a stopped car rather than reversing it.
     if f_l < 0.0:
-        f_l = f_l * math.tanh(max(v_l, 0.0) / v_brake)
+        f_l = f_l * _brake_fade(max(v_l, 0.0) / v_brake)
     f_lf, f_lr = f_l, 0.0
     if f_l < 0.0:  # brake balance; driving is on the front axle only
         beta = p[P_BRAKE_FRONT]
@@ -255,10 +263,10 @@ def _tyres(x: np.ndarray, u: np.ndarray, p: np.ndarray, sd: float, cd: float
 
 
 @nb.njit(cache=True, inline="always")
-def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray
+def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray, sd: float, cd: float
                  ) -> tuple[float, float, float, float]:
-    """Per-tyre forces in the body frame, (F_xf, F_yf, F_xr, F_yr), eqs (5b-c)."""
-    sd, cd = math.sin(u[1]), math.cos(u[1])
+    """Per-tyre forces in the body frame, (F_xf, F_yf, F_xr, F_yr), eqs (5b-c); ``sd, cd``
+    are sin and cos of the steer u[1]."""
     f_lf, f_cf, f_lr, f_cr, _, _ = _tyres(x, u, p, sd, cd)
     f_xf = f_lf * cd - f_cf * sd  # (5b)
     f_yf = f_lf * sd + f_cf * cd  # (5c)
@@ -271,9 +279,18 @@ def _body_forces(x: np.ndarray, u: np.ndarray, p: np.ndarray
 def derivatives_into(x: np.ndarray, u: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """:func:`derivatives` written into ``out`` (6,): no allocation, for kernels that integrate
     many trajectories (the ``pdm`` planner's proposals)."""
+    derivatives_sc_into(x, u, p, math.sin(u[1]), math.cos(u[1]), out)
+
+
+@nb.njit(cache=True)
+def derivatives_sc_into(x: np.ndarray, u: np.ndarray, p: np.ndarray, sd: float, cd: float,
+                        out: np.ndarray) -> None:
+    """:func:`derivatives_into` with sin and cos of the steer given: the integrators hold the
+    input over a substep's four RK4 stages and compute them once (the same values, so the
+    same bits)."""
     v_l, v_c, omega, theta = x[VL], x[VC], x[OMEGA], x[THETA]
     a, b, inertia, mass = p[P_A], p[P_B], p[P_I], p[P_M]
-    f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p)
+    f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p, sd, cd)
     st, ct = math.sin(theta), math.cos(theta)
     out[VL] = v_c * omega + (2.0 * f_xf + 2.0 * f_xr) / mass  # (2a)
     out[VC] = -v_l * omega + (2.0 * f_yf + 2.0 * f_yr) / mass  # (2b)
@@ -311,7 +328,7 @@ def accelerations(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     (= (2F_xf + 2F_xr)/m, (2F_yf + 2F_yr)/m, what an accelerometer reads) and yaw
     acceleration [rad/s^2], eq (2c)."""
     a, b, inertia, mass = p[P_A], p[P_B], p[P_I], p[P_M]
-    f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p)
+    f_xf, f_yf, f_xr, f_yr = _body_forces(x, u, p, math.sin(u[1]), math.cos(u[1]))
     out = np.empty(3)
     out[0] = (2.0 * f_xf + 2.0 * f_xr) / mass
     out[1] = (2.0 * f_yf + 2.0 * f_yr) / mass
@@ -432,18 +449,19 @@ def integrate_actuated_into(
     k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
     for _ in range(n_steps):
         _actuate(applied, command, p, dt)
+        sd, cd = math.sin(applied[1]), math.cos(applied[1])
         if method == RK4:
-            derivatives_into(x, applied, p, k1)
+            derivatives_sc_into(x, applied, p, sd, cd, k1)
             _stage_into(x, k1, 0.5 * dt, xs)
-            derivatives_into(xs, applied, p, k2)
+            derivatives_sc_into(xs, applied, p, sd, cd, k2)
             _stage_into(x, k2, 0.5 * dt, xs)
-            derivatives_into(xs, applied, p, k3)
+            derivatives_sc_into(xs, applied, p, sd, cd, k3)
             _stage_into(x, k3, dt, xs)
-            derivatives_into(xs, applied, p, k4)
+            derivatives_sc_into(xs, applied, p, sd, cd, k4)
             for i in range(N_STATE):
                 x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         else:
-            derivatives_into(x, applied, p, k1)
+            derivatives_sc_into(x, applied, p, sd, cd, k1)
             for i in range(N_STATE):
                 x[i] = x[i] + dt * k1[i]
         if x[VL] < 0.0:
