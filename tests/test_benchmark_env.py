@@ -58,3 +58,20 @@ def test_benchmark_backends_pairs_interleaved_runs(monkeypatch):
     assert out["ray_over_local_episodes_per_s"] == 0.8
     assert out["ray_over_local_per_repeat"] == [0.8, 0.8]
     assert len(out["ray"]["runs"]) == 2 and out["identical_episodes"]
+
+
+def test_benchmark_env_batched_json(tmp_path, capsys):
+    """`--batched N,M` adds the batched env's figures: one run per size, the best size, the
+    best size with the info metrics on, the ratio to the single env of the same run."""
+    out = tmp_path / "bench.json"
+    assert main(["benchmark", "env", "--steps", "200", "--batched", "2,3", "--batched-steps",
+                 "1000", "--no-highway", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert "highway_env" not in data
+    b = data["batched"]
+    assert [r["n"] for r in b["runs"]] == [2, 3]
+    assert b["best"]["n"] in (2, 3) and b["best_with_info"]["n"] == b["best"]["n"]
+    assert all(r["steps_per_s"] > 0 and not r["info_metrics"] for r in b["runs"])
+    assert b["over_single_env"] == b["best"]["steps_per_s"] / data["merge_env"]["steps_per_s"]
+    assert json.loads(capsys.readouterr().out) == data
+    assert main(["benchmark", "env", "--batched", "0"]) == 2

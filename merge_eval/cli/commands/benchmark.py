@@ -18,6 +18,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     env.add_argument("--seed", type=int, default=0)
     env.add_argument("--id", default=None, metavar="ID",
                      help="env id to time: merge_env/RightTurn-v1 (default) or -v0")
+    env.add_argument("--batched", default=None, metavar="N[,N...]",
+                     help="also time the batched env (merge_env.vector) with N worlds, at each "
+                          "N given; the best N is reported (docs/benchmarks.md)")
+    env.add_argument("--batched-steps", type=int, default=200_000, metavar="STEPS",
+                     help="env steps (summed over the worlds) per batched timing; the best "
+                          "of 5 timings is reported (default 200000)")
+    env.add_argument("--threads", type=int, default=None,
+                     help="numba threads of the batched env (default: one per core)")
+    env.add_argument("--no-highway", action="store_true", help="leave out highway-env")
     env.set_defaults(func=_run_env)
     mpc = which.add_parser("mpc", help="closed-loop MPC solve times on paper-1 and paper-2")
     mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
@@ -79,7 +88,20 @@ def _run_env(args: argparse.Namespace) -> int:
     env_id = args.id or DEFAULT_ENV_ID
     if env_id not in ENV_IDS:
         raise CliError(f"--id must be one of {list(ENV_IDS)}, got {env_id!r}")
-    return _emit(run_env_benchmark(steps=args.steps, seed=args.seed, env_id=env_id), args.json)
+    sizes = None
+    if args.batched is not None:
+        try:
+            sizes = [int(v) for v in args.batched.split(",") if v.strip()]
+        except ValueError:
+            sizes = []
+        if not sizes or min(sizes) < 1:
+            raise CliError(f"--batched must be a comma-separated list of integers >= 1, got "
+                           f"{args.batched!r}")
+        check_at_least(args, batched_steps=1000, threads=1)
+    return _emit(run_env_benchmark(steps=args.steps, seed=args.seed, env_id=env_id,
+                                   batched=sizes, batched_steps=args.batched_steps,
+                                   threads=args.threads, highway=not args.no_highway),
+                 args.json)
 
 
 def _run_mpc(args: argparse.Namespace) -> int:
