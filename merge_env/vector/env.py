@@ -307,6 +307,13 @@ class RightTurnVectorEnv(VectorEnv):
             infos[f"_{key}"] = mask.copy()
         return infos
 
+    def end_flags(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each world's (collision, offroad, success) after the last step (what ended the
+        episodes that ended), with or without the info metrics."""
+        o = self._out
+        return (o[:, wd.O_COLLISION] != 0.0, o[:, wd.O_OFFROAD] != 0.0,
+                o[:, wd.O_SUCCESS] != 0.0)
+
     @property
     def ego_states(self) -> np.ndarray:
         """Simulator state of every world's ego (n, 6), as RightTurnEnv.ego_state."""

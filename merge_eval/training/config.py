@@ -358,6 +358,9 @@ class DemonstrationConfig:
         _one_of("demonstrations.policy", self.policy, ("rule", "mpc", "pdm", "idle"))
 
 
+VEC_ENVS = ("dummy", "subproc", "batched")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run (rl-zoo style)."""
@@ -367,7 +370,9 @@ class TrainConfig:
     seed: int = 0
     n_envs: int = 8
     policy: str = "MlpPolicy"
-    vec_env: str = "dummy"  # "dummy" (one process) or "subproc" (one process per env)
+    # "dummy" (one process), "subproc" (one process per env) or "batched" (merge_env.vector:
+    # every env in one compiled call; no traffic_mix, no shield)
+    vec_env: str = "dummy"
     torch_threads: int = 1
     device: str = "cpu"
     check_nan: bool = True  # wrap the vec env in VecCheckNan(raise_exception=True)
@@ -394,9 +399,10 @@ class TrainConfig:
         _one_of("algo", self.algo, ALGOS)
         _int_in("n_timesteps", self.n_timesteps, 1, 10**10)
         _int_in("seed", self.seed, 0, 2**31 - 1)
-        _int_in("n_envs", self.n_envs, 1, 256)
+        # the batched env is fastest with hundreds of worlds (docs/benchmarks.md)
+        _int_in("n_envs", self.n_envs, 1, 65536 if self.vec_env == "batched" else 256)
         _one_of("policy", self.policy, ("MlpPolicy",))
-        _one_of("vec_env", self.vec_env, ("dummy", "subproc"))
+        _one_of("vec_env", self.vec_env, VEC_ENVS)
         _int_in("torch_threads", self.torch_threads, 1, 64)
         _one_of("device", self.device, ("cpu", "auto", "cuda"))
         _int_in("checkpoint_freq", self.checkpoint_freq, 1, 10**10)

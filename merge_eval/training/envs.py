@@ -143,9 +143,25 @@ def paper_pattern(mix: TrafficMixConfig, rng: np.random.Generator,
 
 
 def make_vec_env(cfg: TrainConfig, seed: int) -> Any:
-    """n_envs copies of the env in a DummyVecEnv/SubprocVecEnv, monitored (episode stats)."""
+    """n_envs copies of the env in a DummyVecEnv/SubprocVecEnv, or n_envs worlds of the
+    batched env (merge_eval.training.batched), monitored (episode stats)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
+    if cfg.vec_env == "batched":
+        from merge_eval.training.batched import BatchedVecEnv
+
+        mix = cfg.traffic_mix
+        # A mix of the idm stream alone without sensor noise leaves every episode as it is.
+        mixing = mix.active and (mix.weights != (1.0, 0.0, 0.0, 0.0) or mix.sensor_noise > 0)
+        if cfg.shield.enabled or mixing:
+            raise ValueError(
+                "vec_env batched: the " + ("shield" if cfg.shield.enabled else "traffic_mix")
+                + " wraps single envs per episode; use vec_env dummy or subproc for it (or "
+                "turn it off: traffic_mix weights idm 1, nonreactive 0, paper_pattern 0, wet "
+                "0, sensor_noise 0)")
+        venv = BatchedVecEnv(cfg.env.id, cfg.env.scenario, cfg.env.env_config, cfg.n_envs)
+        venv.seed(seed)
+        return VecMonitor(venv, info_keywords=("success", "collision", "offroad"))
     fns = [make_env_fn(cfg.env, shield=cfg.shield, traffic_mix=cfg.traffic_mix)
            for _ in range(cfg.n_envs)]
     if cfg.vec_env == "subproc":

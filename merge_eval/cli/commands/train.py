@@ -27,7 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="override the config's seed")
     p.add_argument("--n-timesteps", type=int, help="override the total env steps")
     p.add_argument("--n-envs", type=int, help="override the number of parallel envs")
-    p.add_argument("--vec-env", choices=("dummy", "subproc"), help="override the vec env class")
+    p.add_argument("--vec-env", "--vec", dest="vec_env", choices=("dummy", "subproc", "batched"),
+                   help="override the vec env class (batched: merge_env.vector, all envs in "
+                        "one compiled call; without traffic_mix and shield)")
     p.add_argument("--max-minutes", type=float,
                    help="stop this session cleanly (with a checkpoint) after this wall time")
     p.add_argument("--export", metavar="ZIP",
@@ -128,9 +130,11 @@ def _benchmark(args: argparse.Namespace) -> int:
         raise CliError("--benchmark needs --config NAME|YAML")
     try:
         cfg = load_train_config(args.config)
-        if args.n_envs is not None:
+        changes = {k: getattr(args, k) for k in ("n_envs", "vec_env")
+                   if getattr(args, k) is not None}
+        if changes:
             data = config_to_dict(cfg)
-            data["n_envs"] = args.n_envs
+            data.update(changes)
             cfg = train_config_from_dict(data, "command line")
         if args.shield:
             cfg = _with_shield(cfg)
