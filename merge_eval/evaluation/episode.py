@@ -147,6 +147,89 @@ def comfort_feasible(ego0: np.ndarray, targets0: np.ndarray, ahead_at_merge: int
     return bool(np.min(gap) >= 0.0)
 
 
+@dataclass
+class StepSeries:
+    """What the record reduces of an episode's steps 1..T (not the reset sample), in order:
+    the single path (run_episode) appends every step's info, the batched one
+    (merge_eval.evaluation.batched) slices its per-world buffers."""
+
+    input_clipped: list[bool] = field(default_factory=list)
+    min_eta: list[float] = field(default_factory=list)
+    collision_probability: list[float] = field(default_factory=list)
+    lateral_accel: list[float] = field(default_factory=list)
+    lateral_offset: list[float] = field(default_factory=list)
+    region: list[int] = field(default_factory=list)
+    targets_ahead: list[int] = field(default_factory=list)
+    reward: list[float] = field(default_factory=list)
+    # the nearest target centre's distance at each step with targets (np.hypot per target)
+    min_distance: list[float] = field(default_factory=list)
+
+    def add(self, info: dict[str, Any], reward: float, min_distance: float | None) -> None:
+        self.input_clipped.append(bool(info["input_clipped"]))
+        self.min_eta.append(info["min_eta"])
+        self.collision_probability.append(info["collision_probability"])
+        self.lateral_accel.append(info["lateral_accel"])
+        self.lateral_offset.append(info["lateral_offset"])
+        self.region.append(int(info["region"]))
+        self.targets_ahead.append(int(info["targets_ahead"]))
+        self.reward.append(float(reward))
+        if min_distance is not None:
+            self.min_distance.append(min_distance)
+
+
+def run_fields(seed: int, series: StepSeries, final: dict[str, Any], terminated: bool,
+               truncated: bool, dt: float, comfort_accel: float, speed_limit: float,
+               ego0: np.ndarray, targets0: np.ndarray) -> dict[str, Any]:
+    """The :data:`RUN_FIELDS` of an episode (but the policy's ``failsafe_steps``) from its
+    step series and final info: the one reduction of both evaluation paths."""
+    def finite(v: float) -> float | None:
+        return float(v) if math.isfinite(v) else None
+
+    min_eta = math.inf
+    for v in series.min_eta:
+        min_eta = min(min_eta, v)
+    max_pcol = 0.0
+    for v in series.collision_probability:
+        max_pcol = max(max_pcol, v)
+    max_alat = 0.0
+    comfort_steps = 0
+    for v in series.lateral_accel:
+        max_alat = max(max_alat, abs(v))
+        comfort_steps += int(abs(v) > comfort_accel)
+    min_dist = math.inf
+    for v in series.min_distance:
+        min_dist = min(min_dist, v)
+    reward_sum = 0.0
+    for r in series.reward:
+        reward_sum += r
+    offsets_sq = [o ** 2 for o in series.lateral_offset]
+    ahead_at_merge = next((int(a) for g, a in zip(series.region, series.targets_ahead,
+                                                   strict=True)
+                           if g == geo.REGION_TARGET_ROAD), None)
+    return {
+        "seed": int(seed),
+        "success": bool(final["success"]),
+        "collision": bool(final["collision"]),
+        "offroad": bool(final["offroad"]),
+        "timeout": bool(truncated and not terminated),
+        "min_eta": finite(min_eta),
+        "targets_ahead_at_merge": ahead_at_merge,
+        "input_bound_violations": int(sum(series.input_clipped)),
+        "final_speed_mps": float(final["speed"]),
+        "min_distance_m": finite(min_dist),
+        "max_collision_probability": float(max_pcol),
+        "time_to_goal_s": float(final["time"]) if final["success"] else None,
+        "rms_lateral_offset_m": float(math.sqrt(np.mean(offsets_sq))) if offsets_sq else 0.0,
+        "max_lateral_accel_mps2": float(max_alat),
+        "comfort_violation_s": float(comfort_steps * dt),
+        "steps": len(series.reward),
+        "return": float(reward_sum),
+        "failsafe_steps": None,
+        "comfort_feasible": comfort_feasible(ego0, targets0, ahead_at_merge, comfort_accel,
+                                             speed_limit),
+    }
+
+
 def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
                 frames: bool = False, step_times: bool = False
                 ) -> tuple[dict[str, Any], Trace | None]:
@@ -176,12 +259,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     tr = Trace() if (trace or frames) else None
     episode_start = np.ones(1, dtype=bool)
     compute: list[float] = []
-    min_eta, min_dist, max_pcol, max_alat = math.inf, math.inf, 0.0, 0.0
-    violations, comfort_steps, steps = 0, 0, 0
-    offsets_sq: list[float] = []
-    ahead_at_merge: int | None = None
+    series = StepSeries()
     terminated = truncated = False
-    reward_sum = 0.0
     while not (terminated or truncated):
         interrupt.check()  # a Ctrl-C deferred out of compiled code stops here
         t0 = time.perf_counter()
@@ -203,25 +282,14 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         t_env = time.perf_counter()
         obs, reward, terminated, truncated, info = env.step(action)
         env_time += time.perf_counter() - t_env
-        reward_sum += float(reward)
-        steps += 1
-        violations += int(info["input_clipped"])
-        min_eta = min(min_eta, info["min_eta"])
-        max_pcol = max(max_pcol, info["collision_probability"])
-        max_alat = max(max_alat, abs(info["lateral_accel"]))
-        comfort_steps += int(abs(info["lateral_accel"]) > comfort)
-        offsets_sq.append(info["lateral_offset"] ** 2)
         ego = base.ego_state
         tstates = base.target_states
         tpos = tstates[:, :2]
         t_met = time.perf_counter()
         rec.add(info, ego, tstates)
         metrics_time += time.perf_counter() - t_met
-        if len(tpos):
-            min_dist = min(min_dist, float(np.min(np.hypot(tpos[:, 0] - ego[3],
-                                                           tpos[:, 1] - ego[4]))))
-        if ahead_at_merge is None and info["region"] == geo.REGION_TARGET_ROAD:
-            ahead_at_merge = int(info["targets_ahead"])
+        series.add(info, reward, float(np.min(np.hypot(tpos[:, 0] - ego[3], tpos[:, 1] - ego[4])))
+                   if len(tpos) else None)
         if tr is not None:
             tr.time.append(info["time"])
             tr.ego.append(ego)
@@ -245,30 +313,10 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
     wall = time.perf_counter() - t_start
     policy_time = float(sum(compute))
 
-    def finite(v: float) -> float | None:
-        return float(v) if math.isfinite(v) else None
-
     record = {
-        "seed": int(seed),
-        "success": bool(info["success"]),
-        "collision": bool(info["collision"]),
-        "offroad": bool(info["offroad"]),
-        "timeout": bool(truncated and not terminated),
-        "min_eta": finite(min_eta),
-        "targets_ahead_at_merge": ahead_at_merge,
-        "input_bound_violations": int(violations),
-        "final_speed_mps": float(info["speed"]),
-        "min_distance_m": finite(min_dist),
-        "max_collision_probability": float(max_pcol),
-        "time_to_goal_s": float(info["time"]) if info["success"] else None,
-        "rms_lateral_offset_m": float(math.sqrt(np.mean(offsets_sq))) if offsets_sq else 0.0,
-        "max_lateral_accel_mps2": float(max_alat),
-        "comfort_violation_s": float(comfort_steps * dt),
-        "steps": int(steps),
-        "return": float(reward_sum),
+        **run_fields(seed, series, info, terminated, truncated, dt, comfort,
+                     base.config.speed_limit, ego0, targets0),
         "failsafe_steps": failsafe_steps,
-        "comfort_feasible": comfort_feasible(ego0, targets0, ahead_at_merge, comfort,
-                                             base.config.speed_limit),
         **{k: scores[k] for k in METRIC_FIELDS},
         **shield_fields(policy),
         "solve_time_ms": percentiles_ms(compute),
