@@ -326,7 +326,14 @@ class RightTurnVectorEnv(VectorEnv):
 
     @property
     def n_targets(self) -> np.ndarray:
+        """Each world's target count this episode."""
         return self._nt.copy()
+
+    @property
+    def was_reset(self) -> np.ndarray:
+        """The worlds the last ``step`` reset (next-step autoreset): their observation and
+        info are the new episode's start."""
+        return self._was_reset.copy()
 
     def close_extras(self, **kwargs: Any) -> None:
         pass

@@ -207,6 +207,59 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
                         execution=execution, env_id=env_id)
 
 
+def evaluate_batched(policy_spec: str, scenario: str, episodes: int, seed: int = 0,
+                     worlds: int = 256, *, env_id: str = ENV_ID,
+                     env_config: dict[str, Any] | None = None, journal: Journal | None = None,
+                     cell: str = "", threads: int | None = None,
+                     progress: bool | None = None) -> dict[str, Any]:
+    """:func:`evaluate` on the batched env (merge_eval.evaluation.batched): the same episode
+    records and result layout, ``worlds`` episodes at a time in this process."""
+    from merge_eval.evaluation.batched import check_batched_spec, run_batched
+
+    check_policy_spec(policy_spec)
+    check_batched_spec(policy_spec)
+    check_env_id(env_id)
+    scen = load_scenario(scenario)
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if worlds < 1:
+        raise ValueError(f"worlds must be >= 1, got {worlds}")
+    seeds = [seed + k for k in range(episodes)]
+    done = journal.done(cell) if journal is not None else {}
+    todo = [s for s in seeds if s not in done]
+    show = sys.stderr.isatty() if progress is None else progress
+    from tqdm import tqdm
+
+    bar = tqdm(total=episodes, initial=episodes - len(todo),
+               desc=f"{policy_label(policy_spec)} on {scen.name} (batched)", unit="ep",
+               disable=not show, file=sys.stderr)
+
+    def collect(rec: dict[str, Any]) -> None:
+        if journal is not None:
+            journal.add(cell, rec)
+        bar.update(1)
+
+    t_start = time.perf_counter()
+    setups: list[tuple[float, float]] = []
+    new: list[dict[str, Any]] = []
+    try:
+        if todo:
+            new, setup = run_batched(policy_spec, scen, todo, env_id, worlds, env_config,
+                                     threads, on_episode=collect)
+            setups.append(setup)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t_start
+    by_seed = {**done, **{int(r["seed"]): round_trip(r) for r in new}}
+    records = [by_seed[s] for s in seeds]
+    execution = {"backend": "batched", "worlds": min(worlds, max(len(todo), 1)),
+                 "backend_startup_s": 0.0, "worker_startup_s": 0.0}
+    if done:
+        execution["resumed_episodes"] = len(seeds) - len(todo)
+    return build_result(policy_spec, scen.name, seed, records, setups, wall, 1,
+                        execution=execution, env_id=env_id)
+
+
 def build_result(policy_spec: str, scenario: str, seed: int, records: list[dict[str, Any]],
                  setups: list[tuple[float, float]], wall: float, workers: int,
                  execution: dict[str, Any] | None = None, env_id: str = ENV_ID

@@ -77,6 +77,10 @@ def _policy_args(p: argparse.ArgumentParser, single: bool) -> None:
     p.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (default 0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--batched", type=int, nargs="?", const=256, default=None, metavar="N",
+                   help="run the episodes N at a time on the batched env (merge_env.vector; "
+                        "N default 256) in this process: the same records; idle, rule and "
+                        "RL models (docs/evaluation.md)")
     backend_args(p)
     p.add_argument("--json", required=True, metavar="FILE", help="result file (atomic)")
     from merge_eval.cli.checks import resume_arg
@@ -134,7 +138,18 @@ def _check_common(args: argparse.Namespace, policies: list[str]) -> str:
     from merge_eval.cli.checks import check_at_least, check_outputs, check_policy_specs
     from merge_eval.cli.errors import CliError
 
-    check_at_least(args, episodes=1, workers=1, seed=0)
+    check_at_least(args, episodes=1, workers=1, seed=0, batched=1)
+    if args.batched is not None:
+        from merge_eval.evaluation.batched import check_batched_spec
+
+        if args.workers != 1 or args.backend != "local":
+            raise CliError("--batched runs in this process (numba threads): leave out "
+                           "--workers and --backend")
+        for spec in policies:
+            try:
+                check_batched_spec(spec)
+            except ValueError as exc:
+                raise CliError(f"--batched: {exc}") from None
     check_backend_args(args)
     args.env = _env_id(args)
     check_outputs(args, "json", "markdown", "plots", "video")
@@ -161,9 +176,12 @@ def _evaluate(spec: str, args: argparse.Namespace, backend: Any, journal: Any = 
               ) -> dict[str, Any]:
     from merge_eval.cli.errors import CliError
     from merge_eval.evaluation.backends import WorkerLost
-    from merge_eval.evaluation.fanout import evaluate
+    from merge_eval.evaluation.fanout import evaluate, evaluate_batched
 
     try:
+        if getattr(args, "batched", None) is not None:
+            return evaluate_batched(spec, args.scenario, args.episodes, args.seed,
+                                    args.batched, env_id=args.env, journal=journal, cell=spec)
         return evaluate(spec, args.scenario, args.episodes, args.seed, args.workers,
                         backend=backend, env_id=args.env, journal=journal, cell=spec)
     except WorkerLost as exc:
