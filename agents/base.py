@@ -100,6 +100,18 @@ class IdlePolicy(Policy):
     def act(self, obs: np.ndarray, slot: Any) -> np.ndarray:
         return np.zeros(2)
 
+    def predict(self, observation: np.ndarray, state: Any = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, Any]:
+        """The base class's predict without its per-row loop (the batched evaluation passes
+        hundreds of rows): the same checks, the same zeros."""
+        batch, single, _ = as_batch(observation, episode_start)
+        if not np.all(np.isfinite(batch)):
+            for row in batch:
+                self.check_observation(row)  # names the entries
+        actions = np.zeros((len(batch), 2), dtype=np.float32)
+        return (actions[0] if single else actions), state
+
 
 class RandomPolicy(Policy):
     """Uniform random actions from an explicit, seeded generator."""

@@ -192,6 +192,17 @@ def curvature_at_s(s: float) -> float:
 
 
 @nb.njit(cache=True)
+def abs_curvature_grid(s: np.ndarray) -> np.ndarray:
+    """|curvature_at_s| at every route coordinate of ``s`` (one compiled loop: the speed
+    profile's grid has thousands of samples, and a Python call per sample was most of an
+    evaluated episode's bookkeeping)."""
+    out = np.empty(s.shape[0])
+    for i in range(s.shape[0]):
+        out[i] = abs(curvature_at_s(s[i]))
+    return out
+
+
+@nb.njit(cache=True)
 def point_at_s(s: float) -> tuple[float, float, float]:
     """Centre-line point and heading at route coordinate s."""
     if s <= 0.0:

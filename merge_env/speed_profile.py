@@ -98,7 +98,7 @@ def earliest_profile(s0: float, v0: float, comfort_accel: float, accel_max: floa
     end = geo.ARC_LENGTH + EXTRA_ROAD_M if s_end is None else s_end
     finite("s_end", end, geo.ARC_LENGTH, 10000.0)
     s = np.arange(s0, end + 0.5 * ds, ds)
-    kappa = np.array([abs(geo.curvature_at_s(float(x))) for x in s])
+    kappa = geo.abs_curvature_grid(s)
     v, t = fastest_profile(speed_caps(kappa, comfort_accel, speed_limit), np.diff(s), v0,
                             accel_max, decel_max)
     return SpeedProfile(s=s, v=v, t=t)
