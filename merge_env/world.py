@@ -25,17 +25,26 @@ from merge_env import geometry as geo
 from merge_env import metrics as met
 from merge_env.config import EnvConfig, Scenario
 from merge_env.dynamics import (
+    P_MU,
     VR_A_LAT,
     VR_A_LON,
     VR_UTIL_F,
     VR_UTIL_R,
     VR_YAW_ACC,
+    G,
     integrate_actuated_into,
     integrator_code,
     vehicle_report,
 )
 from merge_env.pyfloat import py_hypot
-from merge_env.reward import N_TERMS, W_PREVIEW_DECEL, pymax, reward_terms_into, speed_target
+from merge_env.reward import (
+    N_TERMS,
+    W_PREVIEW_DECEL,
+    pymax,
+    pymin,
+    reward_terms_into,
+    speed_target,
+)
 from merge_env.traffic import (
     BEHAVIOURS,
     N_TARGET_COLS,
@@ -51,8 +60,9 @@ from merge_env.traffic import (
 # The world's constants (world_params).
 (WP_DT, WP_SUBSTEP, WP_NSUB, WP_METHOD, WP_SIGMA_X, WP_SIGMA_Y, WP_K_LAT, WP_BEHAVIOUR,
  WP_VEH_LENGTH, WP_OFFROAD, WP_X_GOAL, WP_COMFORT, WP_SPEED_LIMIT, WP_V_CAP_ENTRY,
- WP_MAX_STEPS, WP_SENSING_RADIUS, WP_S_GOAL, WP_N_SLOTS, WP_MU_FACTOR) = range(19)
-N_WORLD_PARAMS = 19
+ WP_MAX_STEPS, WP_SENSING_RADIUS, WP_S_GOAL, WP_N_SLOTS, WP_MU_FACTOR, WP_MAX_DECEL,
+ WP_WITHIN_FRICTION, WP_SPEED_RATE) = range(22)
+N_WORLD_PARAMS = 22
 
 # What world_metrics and world_step report (the single env's info is built from it).
 (O_COLLISION, O_MIN_ETA, O_PCOL, O_TTC, O_OFFSET, O_ROUTE_DIST, O_REF_HEADING, O_KAPPA,
@@ -87,6 +97,9 @@ def world_params(cfg: EnvConfig, scenario: Scenario) -> np.ndarray:
     wp[WP_SENSING_RADIUS], wp[WP_S_GOAL] = cfg.sensing_radius, cfg.s_goal
     wp[WP_N_SLOTS] = cfg.n_target_slots
     wp[WP_MU_FACTOR] = 1.0 + cfg.sensors.mu_bias  # mu_hat = mu (1 + bias), without noise
+    wp[WP_MAX_DECEL] = tr.max_decel
+    wp[WP_WITHIN_FRICTION] = 1.0 if cfg.targets_within_friction else 0.0
+    wp[WP_SPEED_RATE] = math.inf  # this episode's (limit_targets, from its mu)
     return wp
 
 
@@ -219,12 +232,31 @@ def world_report(ego: np.ndarray, applied: np.ndarray, params: np.ndarray,
 
 
 @nb.njit(cache=True)
+def limit_targets(params: np.ndarray, wp: np.ndarray, idm: np.ndarray, mp: np.ndarray) -> None:
+    """This episode's target braking (``params`` holds its mu): with
+    ``targets_within_friction`` (v2) the IDM's braking cap, the driven speed's rate bound and
+    the braking a_j,max of the paper's safe region (eta) all become min(max_decel, mu g)
+    (docs/world-v2.md); otherwise max_decel and no rate bound."""
+    max_decel = wp[WP_MAX_DECEL]
+    rate = math.inf
+    if wp[WP_WITHIN_FRICTION] != 0.0:
+        rate = params[P_MU] * G
+        max_decel = pymin(max_decel, rate)
+    wp[WP_SPEED_RATE] = rate
+    idm[5] = max_decel
+    mp[met.M_A_T] = max_decel
+
+
+@nb.njit(cache=True)
 def world_reset(start: np.ndarray, fixed: np.ndarray, stream: np.ndarray, u: np.ndarray,
                 ego: np.ndarray, applied: np.ndarray, params: np.ndarray, targets: np.ndarray,
-                mp: np.ndarray, wp: np.ndarray, etas: np.ndarray, out: np.ndarray) -> None:
-    """A new episode: the start from the draws ``u``, the applied input zero, and the metrics
-    and vehicle report of the start (what ``reset``'s info holds)."""
+                mp: np.ndarray, wp: np.ndarray, idm: np.ndarray, etas: np.ndarray,
+                out: np.ndarray) -> None:
+    """A new episode (``params`` holds its mu): the start from the draws ``u``, the applied
+    input zero, the targets' braking (:func:`limit_targets`), and the metrics and vehicle
+    report of the start (what ``reset``'s info holds)."""
     start_state(start, fixed, stream, u, ego, targets)
+    limit_targets(params, wp, idm, mp)
     applied[0], applied[1] = 0.0, 0.0
     world_metrics(ego, targets, mp, wp, etas, out)
     world_report(ego, applied, params, out)
@@ -252,7 +284,7 @@ def world_step(ego: np.ndarray, applied: np.ndarray, command: np.ndarray, action
         in_lane = geo.in_gamma_lane(ego[3], ego[4])
         traffic_step(targets, noise, wp[WP_DT], wp[WP_SIGMA_X], wp[WP_SIGMA_Y], geo.GAMMA_Y,
                      wp[WP_K_LAT], int(wp[WP_BEHAVIOUR]), idm, ego[3], ego[4], speed, in_lane,
-                     wp[WP_VEH_LENGTH])
+                     wp[WP_VEH_LENGTH], wp[WP_SPEED_RATE])
     world_metrics(ego, targets, mp, wp, etas, out)
     offset = out[O_OFFSET]
     region = int(out[O_REGION])

@@ -1,4 +1,4 @@
-# PPO on merge_env/RightTurn-v1, scenario `random`, on the batched env (issue 37): ppo.yaml with
+# PPO on merge_env/RightTurn-v2, scenario `random`, on the batched env (issue 37): ppo.yaml with
 # 256 worlds in one compiled call, the rollout of 512 x 8 = 4096 steps as 16 x 256, minibatches
 # of 4096 (docs/rl-training.md, docs/benchmarks.md).
 # Every key is validated (merge_eval.training.config.TrainConfig); unknown keys are errors.
@@ -15,7 +15,7 @@ checkpoint_freq: 100000   # [env steps]
 keep_checkpoints: 2
 log_interval_s: 30
 env:
-  id: merge_env/RightTurn-v1   # merge_env.registration.ENV_IDS; v0 agents: models/
+  id: merge_env/RightTurn-v2   # merge_env.registration.ENV_IDS; v0 and v1 agents: models/
   scenario: random
   env_config:              # EnvConfig overrides; RL reward weights (docs/reward.md)
     reward:

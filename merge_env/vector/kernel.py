@@ -96,7 +96,7 @@ def _reset_world(
         params[i, P_MU] = mu[0]
     steps[i], time[i] = 0, 0.0
     world_reset(start, fixed, stream, draws[i, :n_draws], ego[i], applied[i], params[i],
-                targets[i, :n_t], mp[i], wp[i], etas[i, :n_t], out[i])
+                targets[i, :n_t], mp[i], wp[i], idm[i], etas[i, :n_t], out[i])
 
 
 @nb.njit(cache=True, parallel=True)

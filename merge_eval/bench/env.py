@@ -1,11 +1,14 @@
-"""Env throughput: a merge_env id (RightTurn-v1 by default, or -v0) vs highway-env's
+"""Env throughput: a merge_env id (RightTurn-v2 by default, -v1 or -v0) vs highway-env's
 intersection-v0, same process; and (``--batched N``) the batched env merge_env.vector on the
 same run.
 
 All run random actions from a seeded generator, resetting on episode end; the figure of merit
 is simulated seconds per wall second (our step is 0.1 s; highway-env's step is
-1 / policy_frequency s of simulation). The batched figure is env steps per second summed over
-the worlds (each world steps 0.1 s per call), with and without the per-step info metrics.
+1 / policy_frequency s of simulation). ``worlds`` times every registered world in the same run,
+in alternating rounds (the machine's speed drifts between runs), and gives each one's median
+steps/s and its ratio to v1's: what a world version costs against another. The batched figure
+is env steps per second summed over the worlds (each world steps 0.1 s per call), with and
+without the per-step info metrics.
 """
 
 from __future__ import annotations
@@ -50,6 +53,22 @@ def _time_env(env: gym.Env, steps: int, seed: int, warmup: int) -> tuple[float, 
             env.reset(seed=seed + episode)
     wall = time.perf_counter() - t0
     return steps / wall, wall
+
+
+def _time_worlds(steps: int, seed: int, rounds: int = 3) -> dict:
+    """Median steps/s of every registered world over ``rounds`` alternating rounds of ``steps``
+    steps each, and each one's ratio to RightTurn-v1's."""
+    envs = {env_id: gym.make(env_id, scenario="random") for env_id in ENV_IDS}
+    rates: dict[str, list[float]] = {env_id: [] for env_id in ENV_IDS}
+    for r in range(rounds):
+        for env_id, env in envs.items():
+            rates[env_id].append(_time_env(env, steps, seed + 1000 * r, warmup=100)[0])
+    for env in envs.values():
+        env.close()
+    med = {env_id: float(np.median(r)) for env_id, r in rates.items()}
+    v1 = med[ENV_IDS[1]]
+    return {env_id: {"steps_per_s": med[env_id], "rounds": rates[env_id],
+                     "ratio_to_v1": med[env_id] / v1} for env_id in ENV_IDS}
 
 
 def time_batched(env_id: str, n: int, steps: int, seed: int, *, info_metrics: bool,
@@ -99,10 +118,28 @@ def run_batched_benchmark(sizes: list[int], steps: int = 200_000, seed: int = 0,
             "best_with_info": {"n": with_info["n"], "steps_per_s": with_info["steps_per_s"]}}
 
 
+def _time_highway(result: dict, steps: int, seed: int, highway_steps: int | None) -> None:
+    """highway-env's intersection-v0 on the same run, and our ratio to it, into ``result``."""
+    import highway_env  # noqa: F401  (registers intersection-v0)
+
+    with warnings.catch_warnings():  # "intersection-v0 is out of date": v0 is the reference
+        warnings.simplefilter("ignore", DeprecationWarning)
+        hw = gym.make(HIGHWAY_ID)
+    hw_dt = 1.0 / hw.unwrapped.config["policy_frequency"]
+    # highway-env is ~100x slower per step: time fewer steps, enough for a stable rate.
+    n_hw = highway_steps or max(200, steps // 50)
+    hw_sps, _ = _time_env(hw, n_hw, seed, warmup=20)
+    hw.close()
+    result["highway_env"] = {"id": HIGHWAY_ID, "steps": n_hw, "step_s": hw_dt,
+                             "steps_per_s": hw_sps, "sim_seconds_per_s": hw_sps * hw_dt}
+    result["ratio_sim_seconds"] = (result["merge_env"]["sim_seconds_per_s"]
+                                   / result["highway_env"]["sim_seconds_per_s"])
+
+
 def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | None = None,
                       env_id: str = DEFAULT_ENV_ID, batched: list[int] | None = None,
                       batched_steps: int = 200_000, threads: int | None = None,
-                      highway: bool = True) -> dict:
+                      highway: bool = True, worlds: bool = True) -> dict:
     if env_id not in ENV_IDS:
         raise ValueError(f"env id must be one of {list(ENV_IDS)}, got {env_id!r}")
     ours = gym.make(env_id, scenario="random")
@@ -119,21 +156,8 @@ def run_env_benchmark(steps: int = 20000, seed: int = 0, highway_steps: int | No
         b = run_batched_benchmark(batched, batched_steps, seed, env_id, threads)
         b["over_single_env"] = b["best"]["steps_per_s"] / sps
         result["batched"] = b
-    if not highway:
-        return result
-
-    import highway_env  # noqa: F401  (registers intersection-v0)
-
-    with warnings.catch_warnings():  # "intersection-v0 is out of date": v0 is the reference
-        warnings.simplefilter("ignore", DeprecationWarning)
-        hw = gym.make(HIGHWAY_ID)
-    hw_dt = 1.0 / hw.unwrapped.config["policy_frequency"]
-    # highway-env is ~100x slower per step: time fewer steps, enough for a stable rate.
-    n_hw = highway_steps or max(200, steps // 50)
-    hw_sps, _ = _time_env(hw, n_hw, seed, warmup=20)
-    hw.close()
-    result["highway_env"] = {"id": HIGHWAY_ID, "steps": n_hw, "step_s": hw_dt,
-                             "steps_per_s": hw_sps, "sim_seconds_per_s": hw_sps * hw_dt}
-    result["ratio_sim_seconds"] = (result["merge_env"]["sim_seconds_per_s"]
-                                   / result["highway_env"]["sim_seconds_per_s"])
+    if highway:
+        _time_highway(result, steps, seed, highway_steps)
+    if worlds:
+        result["worlds"] = _time_worlds(max(100, steps // 4), seed)
     return result

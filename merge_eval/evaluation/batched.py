@@ -108,7 +108,7 @@ def _record(buf: _Buffers, i: int, seed: int, nt: int, final: dict[str, Any], te
     ego0 = buf.ego[i, 0].copy()
     targets0 = buf.targets[i, 0, :nt].copy()
     fields = run_fields(seed, series, final, terminated, truncated, cfg.dt, cfg.comfort_accel,
-                        cfg.speed_limit, ego0, targets0)
+                        cfg.speed_limit, ego0, targets0, float(buf.scalars[i, 0, 3]))
     sc = buf.scalars[i, :n]
     traj = Trajectory(time=buf.time[i, :n].copy(), ego=buf.ego[i, :n].copy(),
                       targets=np.ascontiguousarray(buf.targets[i, :n, :nt]),
