@@ -30,3 +30,9 @@ def test_own_policy_example_runs_and_its_policy_drives(capsys) -> None:
 
 def test_environment_example_runs() -> None:
     exec(compile(_python_block("import gymnasium as gym"), "README.md", "exec"), {})  # noqa: S102
+
+
+def test_batched_env_example_runs() -> None:
+    namespace: dict = {}
+    exec(compile(_python_block("# the batched env"), "README.md", "exec"), namespace)  # noqa: S102
+    assert namespace["obs"].shape == (256, 81) and namespace["reward"].shape == (256,)

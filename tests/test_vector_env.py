@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import merge_env  # noqa: F401
-from merge_env.registration import ENV_IDS, RIGHT_TURN_V1
+from merge_env.registration import ENV_IDS, RIGHT_TURN_V1, RIGHT_TURN_V2
 from merge_env.vector import RightTurnVectorEnv
 from merge_env.vector.env import INFO_KEYS
 from merge_env.vector.rng import N_RNG, entropy_words, next_double, seed_into, standard_normal
@@ -109,7 +109,8 @@ def test_worlds_play_the_single_envs_episodes_through_autoresets(env_id: str) ->
 
 def test_paper_scenario_and_per_episode_friction_match_the_single_env() -> None:
     _run_pair(RIGHT_TURN_V1, "paper-2", 2, 5, 120)
-    _run_pair(RIGHT_TURN_V1, "random", 2, 11, 120,
+    # v2: the targets' braking follows each episode's mu
+    _run_pair(RIGHT_TURN_V2, "random", 2, 11, 120,
               env_config={"mu_range": [0.3, 1.0], "sensors": {"mu_bias": 0.1}})
 
 
