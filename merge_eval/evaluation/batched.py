@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from merge_agents.base import IdlePolicy, Policy
 from merge_agents.registry import make_policy, split_shield
 from merge_env.road_map import RoadMap
 from merge_env.scoring import METRIC_FIELDS, ScoringParams, Trajectory, episode_metrics
@@ -160,7 +161,9 @@ def run_batched(policy_spec: str, scenario: Any, seeds: list[int], env_id: str,
     cfg = venv.config
     policy = make_policy(policy_spec, RoadMap.from_env_config(cfg), seeds[0],
                          vehicle=cfg.vehicle, env_config=cfg, traffic=venv.scenario.traffic)
-    rowwise = not hasattr(policy, "new_slot") or type(policy).__name__ == "RLPolicy"
+    # Policy.predict's per-row loop (and idle's zeros) give each row what it would get alone;
+    # any other predict (RLPolicy's torch batch) is called row by row.
+    rowwise = getattr(type(policy), "predict", None) not in (Policy.predict, IdlePolicy.predict)
     policy_setup = time.perf_counter() - t0
     length = int(round(venv.scenario.time_limit / cfg.dt)) + 2
     queue = list(reversed(seeds))
