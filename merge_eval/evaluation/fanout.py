@@ -136,11 +136,8 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     are not run again (``--resume``).
     Returns ``{"policy", "scenario", "seed", "episodes", "summary", "timing"}``. ``progress``
     defaults to a tqdm bar only when stderr is a terminal. ValueError on a bad argument."""
-    check_policy_spec(policy_spec)
-    check_env_id(env_id)
-    scen = load_scenario(scenario)
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    scen, seeds, done, todo = _plan(policy_spec, scenario, episodes, seed, env_id, env_config,
+                                    journal, cell)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if mpc_overrides:
@@ -148,24 +145,12 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
 
         # A bad key fails here, not in a worker.
         mpc_config_with(mpc_config_name(policy_spec), mpc_overrides)
-    if env_config is not None:
-        from merge_env.config import load_env_config
-
-        load_env_config(env_config, ENV_IDS.index(env_id))  # a bad key fails here
-    seeds = [seed + k for k in range(episodes)]
-    done = journal.done(cell) if journal is not None else {}
-    todo = [s for s in seeds if s not in done]
     workers = max(min(workers, len(todo)), 1)
     # The loaded scenario, not its name or path: a worker on another node need not have the
     # YAML file.
     task = TaskSpec(policy_spec, scen, seed, env_id, TaskSpec.overrides(mpc_overrides),
                     env_config)
-    show = sys.stderr.isatty() if progress is None else progress
-    from tqdm import tqdm
-
-    bar = tqdm(total=episodes, initial=episodes - len(todo),
-               desc=f"{policy_label(policy_spec)} on {scen.name}", unit="ep", disable=not show,
-               file=sys.stderr)
+    bar = _progress_bar(policy_spec, scen.name, episodes, len(todo), progress)
 
     def collect(rec: dict[str, Any]) -> None:
         if journal is not None:
@@ -193,10 +178,7 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
-    # Every record through the journal's JSON round trip, resumed or not: the summary and
-    # the result cannot depend on where a record came from.
-    by_seed = {**done, **{int(r["seed"]): round_trip(r) for r in new}}
-    records = [by_seed[s] for s in seeds]
+    records = _in_seed_order(seeds, done, new)
     setups = [tuple(s) for r in records for s in r.pop("_setup", [])]
     name = backend if isinstance(backend, str) else backend.name
     execution = {"backend": name, "backend_startup_s": backend_startup,
@@ -205,6 +187,45 @@ def evaluate(policy_spec: str, scenario: str, episodes: int, seed: int = 0, work
         execution["resumed_episodes"] = len(seeds) - len(todo)
     return build_result(policy_spec, scen.name, seed, records, setups, wall, n_workers,
                         execution=execution, env_id=env_id)
+
+
+def _plan(policy_spec: str, scenario: str, episodes: int, seed: int, env_id: str,
+          env_config: dict[str, Any] | None, journal: Journal | None, cell: str
+          ) -> tuple[Any, list[int], dict[int, dict[str, Any]], list[int]]:
+    """The checks every evaluation path makes before any episode runs (a bad spec, id,
+    scenario, count or env_config key fails here, not in a worker), then (scenario, the run's
+    seeds, the journal's finished records by seed, the seeds still to run)."""
+    check_policy_spec(policy_spec)
+    check_env_id(env_id)
+    scen = load_scenario(scenario)
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if env_config is not None:
+        from merge_env.config import load_env_config
+
+        load_env_config(env_config, ENV_IDS.index(env_id))
+    seeds = [seed + k for k in range(episodes)]
+    done = journal.done(cell) if journal is not None else {}
+    return scen, seeds, done, [s for s in seeds if s not in done]
+
+
+def _progress_bar(policy_spec: str, what: str, episodes: int, n_todo: int,
+                  progress: bool | None) -> Any:
+    """The run's tqdm bar on stderr; ``progress`` None: only when stderr is a terminal."""
+    from tqdm import tqdm
+
+    show = sys.stderr.isatty() if progress is None else progress
+    return tqdm(total=episodes, initial=episodes - n_todo,
+                desc=f"{policy_label(policy_spec)} on {what}", unit="ep", disable=not show,
+                file=sys.stderr)
+
+
+def _in_seed_order(seeds: list[int], done: dict[int, dict[str, Any]],
+                   new: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every record, resumed or new, through the journal's JSON round trip (the summary and the
+    result cannot depend on where a record came from), in seed order."""
+    by_seed = {**done, **{int(r["seed"]): round_trip(r) for r in new}}
+    return [by_seed[s] for s in seeds]
 
 
 def evaluate_batched(policy_spec: str, scenario: str, episodes: int, seed: int = 0,
@@ -216,23 +237,12 @@ def evaluate_batched(policy_spec: str, scenario: str, episodes: int, seed: int =
     records and result layout, ``worlds`` episodes at a time in this process."""
     from merge_eval.evaluation.batched import check_batched_spec, run_batched
 
-    check_policy_spec(policy_spec)
+    scen, seeds, done, todo = _plan(policy_spec, scenario, episodes, seed, env_id, env_config,
+                                    journal, cell)
     check_batched_spec(policy_spec)
-    check_env_id(env_id)
-    scen = load_scenario(scenario)
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
     if worlds < 1:
         raise ValueError(f"worlds must be >= 1, got {worlds}")
-    seeds = [seed + k for k in range(episodes)]
-    done = journal.done(cell) if journal is not None else {}
-    todo = [s for s in seeds if s not in done]
-    show = sys.stderr.isatty() if progress is None else progress
-    from tqdm import tqdm
-
-    bar = tqdm(total=episodes, initial=episodes - len(todo),
-               desc=f"{policy_label(policy_spec)} on {scen.name} (batched)", unit="ep",
-               disable=not show, file=sys.stderr)
+    bar = _progress_bar(policy_spec, f"{scen.name} (batched)", episodes, len(todo), progress)
 
     def collect(rec: dict[str, Any]) -> None:
         if journal is not None:
@@ -250,8 +260,7 @@ def evaluate_batched(policy_spec: str, scenario: str, episodes: int, seed: int =
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
-    by_seed = {**done, **{int(r["seed"]): round_trip(r) for r in new}}
-    records = [by_seed[s] for s in seeds]
+    records = _in_seed_order(seeds, done, new)
     execution = {"backend": "batched", "worlds": min(worlds, max(len(todo), 1)),
                  "backend_startup_s": 0.0, "worker_startup_s": 0.0}
     if done:
