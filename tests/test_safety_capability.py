@@ -104,21 +104,23 @@ def test_the_occupancy_holds_non_yielding_targets_path_wise(speed_rate: float) -
 
 
 def _band_exits(env_id: str, scenario: str, seeds: range, k: float) -> tuple[float, float, int]:
+    """(share outside the reachable band, share outside the constant-speed box, paths)."""
     from merge_env.occupancy import NOISE_STEP
     from merge_env.safety.calibration import idm_paths
     from merge_env.safety.reachable import band_edges
 
-    x0, v0, future, mu = idm_paths(env_id, seeds, scenario)
-    b_max = min(12.6, mu * 9.81) if env_id.endswith("v2") else 12.6
-    times = NOISE_STEP * np.arange(1, future.shape[1] + 1)
+    paths = idm_paths(env_id, seeds, scenario)
+    v0_max = load_env_config(None, 2).speed_limit
+    times = NOISE_STEP * np.arange(1, paths.future.shape[1] + 1)
+    sigma_x2 = TrafficConfig().sigma_x2
     reach = const = 0
-    for j in range(len(x0)):
-        rear, front = band_edges(x0[j], v0[j], times, k, 0.0, 3.0, NOISE_STEP, 1.5, 4.0,
-                                 15.0, b_max)
-        reach += bool(np.any((future[j] > front) | (future[j] < rear)))
-        const += bool(np.any(np.abs(future[j] - x0[j] - v0[j] * times)
-                             > k * np.sqrt(3.0 * NOISE_STEP * times)))
-    return reach / len(x0), const / len(x0), len(x0)
+    for x0, v0, future in zip(paths.x0, paths.v0, paths.future, strict=True):
+        rear, front = band_edges(x0, v0, times, k, 0.0, sigma_x2, NOISE_STEP, paths.a_max,
+                                 paths.delta, v0_max, paths.b_max)
+        reach += bool(np.any((future > front) | (future < rear)))
+        const += bool(np.any(np.abs(future - x0 - v0 * times)
+                             > k * np.sqrt(sigma_x2 * NOISE_STEP * times)))
+    return reach / len(paths.x0), const / len(paths.x0), len(paths.x0)
 
 
 def test_the_reachable_band_holds_the_worlds_idm_targets_path_wise() -> None:

@@ -13,9 +13,11 @@ world's noise, and on RightTurn-v2 the world's bound on speed changes (mu g). Th
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from merge_env.dynamics import G
 from merge_env.occupancy import NOISE_STEP, lateral_process_variance
 from merge_env.traffic import (
     BEHAVIOUR_PAPER,
@@ -86,14 +88,27 @@ def path_wise_k(along: np.ndarray, across: np.ndarray, sigma_along: np.ndarray,
     return float(np.quantile(worst, 1.0 - bar, method="higher"))
 
 
+@dataclass(frozen=True)
+class IdmPaths:
+    """:func:`idm_paths`' samples, with the world's own IDM parameters for the band: for each
+    target and start, the centre x and mean speed at the start and the centre x at the 0.1 s
+    samples after it (n, horizon); ``b_max`` the episodes' braking cap (min(max_decel, mu g)
+    with ``targets_within_friction``, else max_decel)."""
+
+    x0: np.ndarray
+    v0: np.ndarray
+    future: np.ndarray
+    a_max: float
+    delta: float
+    b_max: float
+
+
 def idm_paths(env_id: str, seeds: range, scenario: str = "random", horizon_steps: int = 80,
-              start_every: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+              start_every: int = 10) -> IdmPaths:
     """Paths of the world's IDM targets for the reachable-band calibration: episodes of
     ``env_id`` (``scenario``'s IDM stream) in which the ego brakes to a stop on road zeta and
-    never enters the lane, so the targets only follow each other. Returns (x0, v0, future, mu):
-    for each target and each start sample every ``start_every`` steps with ``horizon_steps``
-    samples after it, the centre x and mean speed at the start, the centre x at the 0.1 s
-    samples after it (n, horizon_steps), and the episodes' friction (one value)."""
+    never enters the lane, so the targets only follow each other; a start every
+    ``start_every`` steps with ``horizon_steps`` samples after it."""
     import gymnasium as gym
 
     env = gym.make(env_id, scenario=scenario)
@@ -115,8 +130,11 @@ def idm_paths(env_id: str, seeds: range, scenario: str = "random", horizon_steps
             x0s.append(x[i0])
             v0s.append(v[i0])
             futures.append(x[i0 + 1:i0 + 1 + horizon_steps].T)
+    traffic, within = env.unwrapped.scenario.traffic, env.unwrapped.config.targets_within_friction
     env.close()
     if len(mus) != 1:
         raise ValueError(f"the episodes' friction differs ({sorted(mus)}): one mu per call")
-    return (np.concatenate(x0s), np.concatenate(v0s), np.concatenate(futures),
-            float(mus.pop()))
+    mu = mus.pop()
+    b_max = min(traffic.max_decel, mu * G) if within else traffic.max_decel
+    return IdmPaths(np.concatenate(x0s), np.concatenate(v0s), np.concatenate(futures),
+                    traffic.idm.a_max, traffic.idm.delta, float(b_max))

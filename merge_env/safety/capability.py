@@ -220,14 +220,7 @@ def occupancy_args(verifier: FailSafeVerifier) -> dict[str, float]:
             "k_lat": float(fp["klat"])}
 
 
-def with_mu(vehicle_params: np.ndarray, mu: float) -> np.ndarray:
-    """A copy of the car's parameter array with friction ``mu``."""
-    p = vehicle_params.copy()
-    p[P_MU] = mu
-    return p
-
-
 __all__ = [
     "CHECK_DT", "HORIZON", "MU_MARGIN", "ClearRollout", "clear_rollout", "merge_holds",
-    "occupancy_args", "required_distance", "route_state", "stop_line_start", "with_mu",
+    "occupancy_args", "required_distance", "route_state", "stop_line_start",
 ]
