@@ -152,16 +152,16 @@ def test_v2_targets_change_speed_within_mu_g_and_v1s_do_not(scenario: str, mu: f
 def test_a_v1_agent_reads_v2_through_its_own_sight_line() -> None:
     env = gym.make(RIGHT_TURN_V2, scenario="random")
     env1 = gym.make(RIGHT_TURN_V1, scenario="random")
-    checked = 0
+    wider = 0
     for seed in range(30):
         obs2, _ = env.reset(seed=seed)
         obs1, _ = env1.reset(seed=seed)  # the same scene (v1 and v2 differ only in sensing)
         np.testing.assert_array_equal(legacy_observation(obs2, obs1.size, 35.0), obs1)
         np.testing.assert_array_equal(legacy_observation(obs2, obs1.size - 3, 35.0),
                                       obs1[:-3])
-        checked += int(np.any(_slots(obs2, 8)[:, 0] > _slots(np.r_[obs1[:-3], [0.0] * 16],
-                                                            8)[:, 0]))
-    assert checked > 10  # v2 saw more than v1 in most of these scenes
+        present = TARGET_INDEX["present"]
+        wider += int(_slots(obs2, 8)[:, present].sum() > _slots(obs1, 6)[:, present].sum())
+    assert wider > 10  # v2 saw more than v1 in most of these scenes, so the adapter narrowed
     with pytest.raises(ValueError, match="sensing radius"):
         legacy_observation(obs2, obs1.size)
     env.close()
