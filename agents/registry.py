@@ -130,7 +130,8 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
         cfg = (env_config if env_config is not None
                else load_env_config(None, ENV_IDS.index(DEFAULT_ENV_ID)))
         wrapped = inner if inner is not None else make_policy(
-            base_spec, road_map, seed, vehicle=vehicle or cfg.vehicle)
+            base_spec, road_map, seed, vehicle=vehicle or cfg.vehicle, env_config=cfg,
+            traffic=traffic)
         return ShieldedPolicy(wrapped, cfg, traffic, road_map=road_map)
     if spec == "rule":
         from merge_agents.rule import RulePolicy
@@ -147,7 +148,8 @@ def make_policy(spec: str, road_map: RoadMap, seed: int = 0,
     if is_mpc_spec(spec):
         from merge_agents.mpc import MPCPolicy
 
-        return MPCPolicy(road_map=road_map, config=mpc_config_name(spec), vehicle=vehicle)
+        return MPCPolicy(road_map=road_map, config=mpc_config_name(spec), vehicle=vehicle,
+                         env_config=env_config, traffic=traffic)
     if spec == "pdm" or spec.startswith("pdm:"):
         from merge_agents.pdm import PDMPolicy
 

@@ -3,11 +3,13 @@
 Each step the shield decodes the observation (the ego state; on v1 the applied actuator state
 and the friction estimate mu_hat, on v0 the last command it executed itself and mu_hat = 1),
 builds the targets' estimates (the observation's slots with the sensor's measurement covariance,
-or the shared Kalman tracker's estimates) and asks the shared fail-safe verifier
-(:class:`merge_env.failsafe.FailSafeVerifier`) whether the proposed action leaves a fail-safe
-manoeuvre from the state it leads to (``check_action``). If it does, the action is executed as
-proposed. If not, the shield executes the fail-safe of the current state, the last safe one:
-*stop* if the ego can still stop before the stop line, else *clear*.
+or the shared Kalman tracker's estimates) and asks the safety core's verifier
+(:class:`merge_env.safety.verifier.FailSafeVerifier`) whether the proposed action leaves a
+fail-safe manoeuvre from the state it leads to (``check_action``). If it does, the action is
+executed as proposed. If not, the shield executes the fail-safe the core chooses
+(:func:`merge_env.safety.choice.choose_failsafe`): the verified one (``prefer``-red if both
+are; *clear* once committed), or, with neither verified, *stop* if the car can still stop
+before road gamma's lane, else *clear*.
 
 Three layers:
 
@@ -32,9 +34,10 @@ import numpy as np
 
 from merge_agents.base import Policy, as_batch
 from merge_env.actions import ActionMap
-from merge_env.failsafe import LANE_LOW_EDGE, FailSafeConfig, FailSafeVerifier, TargetSet
 from merge_env.observation import decode_observation
 from merge_env.road_map import RoadMap
+from merge_env.safety.choice import choose_failsafe
+from merge_env.safety.verifier import FailSafeConfig, FailSafeVerifier, TargetSet
 
 SHIELD_SUFFIX = "+shield"
 
@@ -49,11 +52,8 @@ class ShieldConfig:
     # Which fail-safe the shield executes when both are verified: "stop" keeps the ego behind
     # the stop line (the conservative choice); "clear" continues through the conflict zone.
     prefer: str = "stop"
-    # The verifier's constants. RSS at the end of clear ("terminal") rather than at every
-    # in-lane sample: with "in_lane", ppo+shield succeeded in 29 of 40 fresh random seeds,
-    # with "terminal" in 37 (both without a collision; docs/shield.md).
-    failsafe: FailSafeConfig = field(
-        default_factory=lambda: FailSafeConfig(rss_mode="terminal"))
+    # The verifier's constants (docs/safety-core.md).
+    failsafe: FailSafeConfig = field(default_factory=FailSafeConfig)
 
     def __post_init__(self) -> None:
         if self.prefer not in ("stop", "clear"):
@@ -99,8 +99,6 @@ class Shield:
         self.action_map: ActionMap = verifier.action_map
         self.position_noise = float(position_noise)
         self.velocity_noise = float(velocity_noise)
-        self._measurement_cov = np.diag([self.position_noise ** 2] * 2
-                                        + [self.velocity_noise ** 2] * 2)
         self._tracker = None
         if self.config.track:
             from merge_env.perception import TargetTracker
@@ -125,6 +123,7 @@ class Shield:
 
     def reset(self) -> None:
         self._last_command = np.zeros(2)
+        self._committed = False  # past the point where stop is verified (choose_failsafe)
         if self._tracker is not None:
             self._tracker.reset()
         self.steps = 0
@@ -140,12 +139,7 @@ class Shield:
             return self._tracker.target_set()
         if decoded is None:
             return TargetSet.from_observation(obs, self.position_noise, self.velocity_noise)
-        slots = decoded.targets
-        n = len(slots)
-        means = np.array([[t["x"], t["y"], t["vx"], t["vy"]] for t in slots]).reshape(n, 4)
-        headings = np.array([t["heading"] for t in slots]).reshape(n)
-        return TargetSet.from_arrays(means, np.repeat(self._measurement_cov[None], n, axis=0),
-                                     headings)
+        return TargetSet.from_slots(decoded.targets, self.position_noise, self.velocity_noise)
 
     def decide(self, obs: np.ndarray, proposed: np.ndarray) -> ShieldDecision:
         """The action to execute for ``proposed`` at observation ``obs``."""
@@ -163,40 +157,22 @@ class Shield:
             ok, why = False, "invalid action"
         if ok:
             dec = ShieldDecision(prop.copy(), prop.copy(), False, "policy", "ok", True)
+            self._committed = not chk.verdict.stop_safe
         else:
-            v = ver.verify(ego, applied, targets, mu_hat)
-            action = v.action(self.config.prefer)
-            if action is not None:
-                mode = ("stop" if v.stop_safe and (self.config.prefer == "stop"
-                                                    or not v.clear_safe) else "clear")
-                dec = ShieldDecision(np.asarray(action, dtype=np.float64), prop.copy(), True,
-                                     mode, why, True)
-            else:
-                # No fail-safe is verified from here (a target came into the sensing range
-                # after the ego lost its verified stop, or the noise moved an estimate): the
-                # best remaining manoeuvre. The hardest braking along the path while no part
-                # of the ego is in road gamma's lane (targets never enter road zeta: a car
-                # stopped short of the lane is hit by nobody, whatever the 3-sigma occupancy
-                # says); clear once it is in the lane.
-                can_stop = self._front_edge_y(ego) < LANE_LOW_EDGE
-                mode = "stop" if can_stop else "clear"
-                action = (np.array([-1.0, v.stop_action[1]]) if can_stop
-                          else v.clear_action)
-                dec = ShieldDecision(np.asarray(action, dtype=np.float64), prop.copy(), True,
-                                     mode, f"{why}; no fail-safe verified (stop: "
-                                     f"{v.stop_reason}, clear: {v.clear_reason})", False)
+            pick = choose_failsafe(ver, ego, applied, targets, mu_hat, self._committed,
+                                   self.config.prefer)
+            self._committed = pick.committed
+            v = pick.verdict
+            reason = why if pick.verified else (
+                f"{why}; no fail-safe verified (stop: {v.stop_reason}, clear: "
+                f"{v.clear_reason})")
+            dec = ShieldDecision(pick.action, prop.copy(), True, pick.mode, reason,
+                                 pick.verified)
         self._last_command = self.action_map.to_physical(np.clip(dec.action, -1.0, 1.0))
         self.steps += 1
         self.interventions += int(dec.intervened)
         self.last = dec
         return dec
-
-    def _front_edge_y(self, ego: np.ndarray) -> float:
-        """Highest y [m] of the ego's footprint (its corner nearest road gamma)."""
-        veh = self.verifier.vehicle
-        th = float(ego[5])
-        return float(ego[4] + veh.half_length * abs(np.sin(th))
-                     + veh.half_width * abs(np.cos(th)))
 
     @property
     def stats(self) -> dict[str, Any]:

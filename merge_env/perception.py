@@ -110,7 +110,7 @@ class TargetTracker:
 
     ``reset()`` at every episode start, then ``update(obs)`` once per env step (the first call
     after reset only initialises); ``tracks`` (and ``update``'s return value) are the current
-    tracks, ``target_set()`` the verifier's input (merge_env.failsafe.TargetSet).
+    tracks, ``target_set()`` the verifier's input (merge_env.safety.verifier.TargetSet).
     """
 
     def __init__(self, config: TrackerConfig | None = None) -> None:
@@ -235,7 +235,7 @@ class TargetTracker:
     def target_set(self):
         """The current tracks as the fail-safe verifier's ``TargetSet`` (estimates and
         covariances at the time of the last update)."""
-        from merge_env.failsafe import TargetSet
+        from merge_env.safety.verifier import TargetSet
 
         if not self.tracks:
             return TargetSet.empty()

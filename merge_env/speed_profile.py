@@ -1,8 +1,7 @@
 """Point-mass speed profiles along the route: the forward-backward passes of the classic
 minimum-time problem (docs/comfort.md), and the earliest profile along the centre line
 (:func:`earliest_profile`), shared by ``merge-env merge-window`` (the comfort bound), the
-episode record's ``comfort_feasible``, the MPC's gap ranking and :mod:`merge_env.failsafe`
-(the *clear* manoeuvre's speed envelope).
+episode record's ``comfort_feasible`` and the MPC's gap ranking.
 
 On samples ``i`` of the route with spacing ``h[i] = s[i+1] - s[i]`` and a speed cap
 ``cap[i]``, the forward pass keeps ``v[i] <= sqrt(v[i-1]^2 + 2 a h)`` (accelerating at most

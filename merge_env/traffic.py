@@ -38,6 +38,23 @@ N_TARGET_COLS = 7
 
 
 @nb.njit(cache=True)
+def idm_acceleration(v: float, v0: float, gap: float, v_lead: float, a_max: float,
+                     b_comf: float, headway: float, s0: float, delta: float,
+                     max_decel: float) -> float:
+    """The Intelligent Driver Model (Treiber, Hennecke & Helbing 2000) as the world's targets
+    drive it [m/s^2]: a_max (1 - (v / v0)^delta - (s* / s)^2), s* = s0 + max(0, v T +
+    v (v - v_lead) / (2 sqrt(a_max b))), the bumper gap s floored at 0.1 m (``gap`` = inf or
+    1e9: free road), braking at most ``max_decel``. The one IDM kernel: the traffic, the
+    occupancy's IDM class and the policies that follow a leader use it."""
+    free = 1.0 - (v / v0) ** delta if v0 > 0.0 else -1.0
+    s_star = s0 + max(
+        0.0, v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b_comf)))
+    gap = max(gap, 0.1)
+    acc = a_max * (free - (s_star / gap) ** 2)
+    return max(acc, -max_decel)
+
+
+@nb.njit(cache=True)
 def traffic_step(
     targets: np.ndarray,
     noise: np.ndarray,
@@ -78,13 +95,8 @@ def traffic_step(
                 g = ego_x - xj - vehicle_length
                 if g < gap:
                     gap, v_lead = g, ego_speed
-            v0 = targets[j, T_V0]
-            free = 1.0 - (v / v0) ** delta if v0 > 0.0 else -1.0
-            s_star = s0 + max(
-                0.0, v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b_comf)))
-            gap = max(gap, 0.1)
-            acc = a_max * (free - (s_star / gap) ** 2)
-            acc = max(acc, -max_decel)
+            acc = idm_acceleration(v, targets[j, T_V0], gap, v_lead, a_max, b_comf, headway,
+                                   s0, delta, max_decel)
             new_v[j] = max(v + acc * dt, 0.0)
         for j in range(n):
             targets[j, T_VMEAN] = new_v[j]

@@ -208,18 +208,20 @@ def _warm_env() -> None:
 
 
 def _warm_failsafe() -> None:
-    from merge_env.dynamics import v1_vehicle
-    from merge_env.failsafe import FailSafeVerifier, TargetSet
+    from merge_env.config import load_env_config
+    from merge_env.safety.choice import choose_failsafe
+    from merge_env.safety.verifier import FailSafeVerifier, TargetSet
 
     ego, applied = np.array([6.0, 0.0, 0.0, 0.0, -10.0, 0.5 * math.pi]), np.zeros(2)
     targets = TargetSet.from_arrays([[-31.0, 7.0, 15.0, 0.0]])
-    for vehicle in (VehicleParams(), v1_vehicle()):
-        ver = FailSafeVerifier(vehicle)
-        ver.verify(ego, applied, targets)
-        ver.trace(ego, applied, targets)
-        ver.check_action(ego, applied, np.zeros(2), targets)
-        ver.stop_action(ego)
-        ver.clear_action(ego, targets)
+    ver = FailSafeVerifier.from_env_config(load_env_config(None, 2))
+    ver.verify(ego, applied, targets)
+    ver.trace(ego, applied, targets)
+    ver.check_action(ego, applied, np.zeros(2), targets)
+    ver.stop_action(ego)
+    ver.clear_action(ego, targets)
+    ver.can_stop(ego, applied)
+    choose_failsafe(ver, ego, applied, targets, 1.0, False)
 
 
 def _warm_mpc() -> None:

@@ -16,8 +16,8 @@ from merge_agents.mpc.decision import DecisionConfig, GapDecision
 from merge_agents.mpc.solver import SolveResult
 from merge_agents.registry import make_policy
 from merge_env.config import load_scenario
-from merge_env.failsafe import TargetSet
 from merge_env.road_map import RoadMap
+from merge_env.safety.verifier import TargetSet
 
 START = (-15.5, 9.3)  # paper scenes: route coordinate [m] and speed [m/s] of the ego
 
@@ -129,16 +129,15 @@ def test_decision_config_errors_name_the_field():
         DecisionConfig(k_sigma=-1.0)
     with pytest.raises(ValueError, match="decision_switch_margin"):
         MPCConfig(decision_switch_margin=-1.0)
-    with pytest.raises(ValueError, match="failsafe_rss_mode"):
-        MPCConfig(failsafe_rss_mode="sometimes")
     with pytest.raises(ValueError, match="decision"):
         MPCConfig(decision="yes")
 
 
 def _env_and_policy(scenario, spec="mpc:safe"):
-    env = gym.make("merge_env/RightTurn-v1", scenario=scenario)
+    env = gym.make("merge_env/RightTurn-v2", scenario=scenario)
     base = env.unwrapped
-    pol = make_policy(spec, RoadMap.from_env_config(base.config), vehicle=base.config.vehicle)
+    pol = make_policy(spec, RoadMap.from_env_config(base.config), vehicle=base.config.vehicle,
+                      env_config=base.config, traffic=base.scenario.traffic)
     return env, base, pol
 
 

@@ -94,11 +94,13 @@ def test_mpc_package_never_imports_the_simulator() -> None:
     components of docs/model.md §9: the fail-safe verifier, occupancy, speed profiles and the
     target tracker) may be used: never merge_env.env or its internals."""
     allowed = {"merge_env", "merge_env.dynamics", "merge_env.geometry", "merge_env.safety",
-               "merge_env.failsafe", "merge_env.occupancy", "merge_env.speed_profile",
+               "merge_env.safety.choice", "merge_env.safety.route",
+               "merge_env.safety.occupancy", "merge_env.safety.verifier",
+               "merge_env.speed_profile",
                "merge_env.perception",
                "merge_env.traffic", "merge_env.observation", "merge_env.road_map",
                "merge_env.config", "merge_env.numba_cache", "merge_env.validation",
-               "merge_env.interrupt", "merge_env.resources"}
+               "merge_env.interrupt", "merge_env.resources", "merge_env.registration"}
     for path in MPC_DIR.glob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

@@ -201,13 +201,18 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
 def test_training_evaluation_is_the_evaluation_modules() -> None:
     """The callback's evaluate_suite gives the summary `merge-env evaluate` gives."""
     from merge_agents.registry import make_policy
-    from merge_env.registration import RIGHT_TURN_V0
+    from merge_env.registration import DEFAULT_ENV_ID
     from merge_eval.evaluation.fanout import evaluate
     from merge_eval.training import evaluate_suite, headline
 
-    ref = evaluate("rule", "random", episodes=3, seed=40, progress=False, env_id=RIGHT_TURN_V0)
-    got = evaluate_suite(make_policy("rule", None, 0), "random", range(40, 43),
-                         env_id=RIGHT_TURN_V0)
+    from merge_env.config import load_env_config, load_scenario
+    from merge_env.registration import ENV_IDS
+
+    ref = evaluate("rule", "random", episodes=3, seed=40, progress=False, env_id=DEFAULT_ENV_ID)
+    rule = make_policy("rule", None, 0,
+                       env_config=load_env_config(None, ENV_IDS.index(DEFAULT_ENV_ID)),
+                       traffic=load_scenario("random").traffic)
+    got = evaluate_suite(rule, "random", range(40, 43), env_id=DEFAULT_ENV_ID)
     assert got["summary"] == ref["summary"]
     assert [e["seed"] for e in got["episodes"]] == [40, 41, 42]
     head = got["headline"]

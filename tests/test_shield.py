@@ -14,7 +14,7 @@ from merge_agents.rl import missing_rl_modules
 from merge_agents.rule import RulePolicy
 from merge_agents.shield import Shield, ShieldConfig, ShieldedPolicy, ShieldWrapper
 from merge_env.observation import TARGET_INDEX, TARGETS_START, decode_observation
-from merge_env.registration import RIGHT_TURN_V1
+from merge_env.registration import RIGHT_TURN_V1, RIGHT_TURN_V2
 from merge_env.road_map import RoadMap
 from merge_eval.evaluation.episode import EPISODE_FIELDS, run_episode
 from merge_eval.evaluation.fanout import evaluate
@@ -84,12 +84,12 @@ def _put_target(obs: np.ndarray, x: float, vx: float) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def near_line() -> tuple[gym.Env, np.ndarray]:
-    """v1, empty road, the ego driven by the rule to 3.9 m before C1 at about 7 m/s."""
-    env = gym.make(RIGHT_TURN_V1, scenario="paper-1-empty")
+    """v2, empty road, the ego driven by the rule to 1.9 m before C1 at about 6.3 m/s."""
+    env = gym.make(RIGHT_TURN_V2, scenario="paper-1-empty")
     obs, info = env.reset(seed=0)
     rule = RulePolicy(RoadMap.from_env_config(env.unwrapped.config),
                       env_config=env.unwrapped.config)
-    while info["route_s"] < -4.0:
+    while info["route_s"] < -2.0:
         action, _ = rule.predict(obs)
         obs, _, _, _, info = env.step(action)
     return env, obs

@@ -17,7 +17,6 @@ from merge_env.validation import finite as _check
 from merge_env.validation import integer as _check_int
 
 SOLVER_NAMES = ("newton", "bfgs", "scipy-lbfgsb", "scipy-slsqp")
-RSS_MODES = ("off", "terminal", "in_lane")  # merge_env.failsafe.FailSafeConfig.rss_mode
 PREDICTION_TYRES = ("plant", "linear", "fiala")
 
 
@@ -136,8 +135,6 @@ class MPCConfig:
     stop_line_obstacle: bool = True  # while yielding: the stop line as a virtual obstacle
     hold_decel: float = 3.5  # [m/s^2] a_e of the braking space while holding (comfortable stop)
     tracker: bool = False  # targets from the shared Kalman tracker (merge_env/perception.py)
-    failsafe_rss_mode: str = "off"  # the verifier's RSS check on *clear* (RSS_MODES)
-    failsafe_k_sigma: float = 3.0  # the verifier's occupancy: mean +- k sigma (eqs 19-21's 3 sigma)
     decision_k_sigma: float = 1.0  # occupancy in the gap ranking: mean +- k sigma
     decision_min_follower_gap: float = 0.0  # [m] bumper gap a gap must keep to its follower
     decision_keep_margin: float = 1.0  # [m] hysteresis: keep the gap while slack >= -this
@@ -206,14 +203,10 @@ class MPCConfig:
                                  f"{getattr(self, name)!r}")
         if self.time_budget is not None:
             _check("time_budget", self.time_budget, 0.0, 10.0, lo_open=True)
-        if self.failsafe_rss_mode not in RSS_MODES:
-            raise ValueError(f"failsafe_rss_mode must be one of {list(RSS_MODES)}, got "
-                             f"{self.failsafe_rss_mode!r}")
         for name in ("decision", "tracker", "stop_line_obstacle"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         _check("hold_decel", self.hold_decel, 0.0, 20.0, lo_open=True)
-        _check("failsafe_k_sigma", self.failsafe_k_sigma, 0.0, 10.0)
         _check("decision_k_sigma", self.decision_k_sigma, 0.0, 10.0)
         _check("decision_min_follower_gap", self.decision_min_follower_gap, -10.0, 100.0)
         _check("decision_keep_margin", self.decision_keep_margin, 0.0, 50.0)

@@ -20,7 +20,9 @@ while its slack >= -``keep_margin``; move to an earlier one only with slack >=
 ``switch_margin``), locked once the ego is committed (the caller says when: the last point
 from which *stop* is feasible has been passed).
 
-Pure and cheap: numpy on a fixed route grid plus one numba profile pass per gap.
+Pure and cheap: numpy on a fixed route grid plus one numba profile pass per gap. The ranking
+is the planner's preference, not a safety claim: what the ego may do is decided by the safety
+core's verifier (merge_env.safety), which gates every action the MPC applies.
 """
 
 from __future__ import annotations
@@ -31,16 +33,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from merge_env import geometry as geo
-from merge_env.failsafe import fully_in_lane_s, route_point
-from merge_env.occupancy import NOISE_STEP
+from merge_env.safety.occupancy import NOISE_STEP
+from merge_env.safety.route import fully_in_lane_s, route_point, target_in_gamma_lane
 from merge_env.speed_profile import profile_passes, speed_caps
 from merge_env.validation import finite
 
 ROUTE_START = -80.0  # [m] route grid: far enough up road zeta for every start state
 ROUTE_END = geo.ARC_LENGTH + 120.0  # [m] and along road gamma after C2
 GRID_DS = 0.25  # [m] profile resolution (arrival times within a few ms)
-LANE_HEADING_TOL = 0.5  # [rad] a target whose heading is this close to 0 drives on road gamma
-LANE_Y_TOL = 2.5  # [m] ... and whose y is this close to road gamma's centre line
 
 
 @dataclass(frozen=True)
@@ -228,9 +228,7 @@ class GapDecision:
         it: tuples (id, x, speed, var_x, var_vx)."""
         out = []
         for j in range(len(ids)):
-            if abs(math.remainder(float(headings[j]), 2 * math.pi)) > LANE_HEADING_TOL:
-                continue
-            if abs(float(means[j, 1]) - geo.GAMMA_Y) > LANE_Y_TOL:
+            if not target_in_gamma_lane(float(means[j, 1]), float(headings[j])):
                 continue
             x, vx = float(means[j, 0]), max(float(means[j, 2]), 0.0)
             var_x, var_v = float(covs[j, 0, 0]), float(covs[j, 2, 2])

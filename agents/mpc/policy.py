@@ -29,16 +29,12 @@ from merge_env import (
     interrupt,
 )
 from merge_env.dynamics import P_MU, VehicleParams
-from merge_env.failsafe import (
-    FailSafeConfig,
-    FailSafeVerifier,
-    TargetSet,
-    ego_on_route,
-    route_point,
-)
 from merge_env.observation import decode_observation, non_finite_fields
 from merge_env.perception import TargetTracker, TrackerConfig
 from merge_env.road_map import RoadMap
+from merge_env.safety.choice import choose_failsafe
+from merge_env.safety.route import ego_on_route, route_point, stop_line_s
+from merge_env.safety.verifier import FailSafeVerifier, TargetSet
 from merge_env.traffic import predict_gaussian
 
 
@@ -103,7 +99,8 @@ class MPCPolicy(Policy):
 
     def __init__(self, road_map: RoadMap | None = None,
                  config: MPCConfig | str | Path | None = None,
-                 vehicle: VehicleParams | None = None) -> None:
+                 vehicle: VehicleParams | None = None, *, env_config: Any = None,
+                 traffic: Any = None) -> None:
         super().__init__(road_map)
         t0 = time.perf_counter()
         self.config = load_mpc_config(config)
@@ -128,16 +125,20 @@ class MPCPolicy(Policy):
         self._solver = make_solver(cfg.solver, cfg)
         # Cost records per (mu_hat, directional, comfort box on) of the decision layer.
         self._mode_records: dict[tuple[float, bool, bool, bool], np.ndarray] = {}
-        self.verifier = FailSafeVerifier(
-            veh, FailSafeConfig(rss_mode=cfg.failsafe_rss_mode,
-                                k_sigma=cfg.failsafe_k_sigma), sigma_x2=cfg.sigma_x2,
-            sigma_y2=cfg.sigma_y2, speed_limit=rm.speed_limit, dt=rm.dt)
+        # The safety core's verifier of the env the policy drives (its car, step, integrator,
+        # sensing radius and traffic; the registry passes them, default the default world's).
+        if env_config is None:
+            from merge_env.config import load_env_config
+            from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
+
+            env_config = dataclasses.replace(
+                load_env_config(None, ENV_IDS.index(DEFAULT_ENV_ID)), vehicle=veh)
+        self.verifier = FailSafeVerifier.from_env_config(env_config, traffic)
         self.decision_config = DecisionConfig(
             k_sigma=cfg.decision_k_sigma, min_follower_gap=cfg.decision_min_follower_gap,
             keep_margin=cfg.decision_keep_margin, switch_margin=cfg.decision_switch_margin,
             delayed_entry_speed=cfg.decision_delayed_entry_speed)
-        self._stop_line = self.verifier.stop_line(np.array([9.3, 0.0, 0.0, 0.0, -15.5,
-                                                            0.5 * math.pi]))
+        self._stop_line = float(stop_line_s(veh.half_length, veh.half_width))
         # The virtual obstacle that holds a yielding ego before the stop line: a standing car
         # on road zeta's axis whose safe region's edge at rest (target + ego half-lengths)
         # falls on the ego's centre at the stop line (docs/mpc-design.md).
@@ -452,25 +453,10 @@ class MPCPolicy(Policy):
 
     def _failsafe_action(self, x0: np.ndarray, u_now: np.ndarray, tset: TargetSet,
                          mu: float, slot: _Slot) -> np.ndarray:
-        """The fail-safe of the last safe state: *clear* once committed, else *stop* (or,
-        where stop is no longer verified from here but clear is, clear, which commits)."""
-        v = self.verifier.verify(x0, u_now, tset, mu)
-        if slot.committed:
-            if v.clear_safe:
-                return v.clear_action
-            if v.stop_safe:  # a target sensed late: stopping is verified again
-                slot.committed = False
-                return v.stop_action
-        elif v.stop_safe:
-            return v.stop_action
-        if not v.clear_safe and not v.stop_safe:
-            # Neither is verified (a target beyond the sensing range before the commitment,
-            # now sensed): stop if it only misses the stop line (its footprint stays clear of
-            # every occupancy and lane band), else clear out of the conflict zone.
-            stop_ok = v.stop_reason == "stop line" and v.stop_clearance_m > 0.0
-            return v.stop_action if stop_ok else v.clear_action
-        slot.committed = True
-        return v.clear_action
+        """The safety core's fail-safe choice (merge_env.safety.choice) from here."""
+        pick = choose_failsafe(self.verifier, x0, u_now, tset, mu, slot.committed)
+        slot.committed = pick.committed
+        return pick.action
 
     def _initial_guess(self) -> np.ndarray:
         """First solve of an episode: coast (F_lf = 0) with straight wheels."""

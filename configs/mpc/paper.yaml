@@ -131,7 +131,7 @@ brake_force: -7000.0     # [N] F_lf of the braking action (~6.3 m/s^2), steering
 
 # --- Decision layer (docs/model.md §9; agents/mpc/decision.py, docs/mpc-design.md) ---------
 decision: false             # true: explicit gap choice, commitment, and every action through the
-                            # fail-safe verifier (merge_env/failsafe.py): `mpc:safe`
+                            # fail-safe verifier (merge_env/safety/): `mpc:safe`
                             # (configs/mpc/safe.yaml). Off by default until it meets its safety
                             # bar: measured, it yields in paper-2 and collides on random
                             # (docs/mpc-design.md "Decision layer")
@@ -141,11 +141,7 @@ hold_decel: 3.5             # [m/s^2] a_e of the braking space while holding: th
                             # the ego a comfortable stop (nuPlan: -4.05) from the obstacle
 tracker: false              # true: targets from the shared Kalman tracker (perception.py),
                             # whose covariance widens the safe region and the occupancy
-failsafe_rss_mode: "off"    # the verifier's RSS check on clear: in_lane's 47 m behind a 6 m/s
-                            # ego rules out paper-2's 35 m gap (docs/failsafe.md)
-failsafe_k_sigma: 3.0       # the verifier's occupancy: mean +- 3 sigma of eqs 19-21 plus the
-                            # track covariance (docs/failsafe.md says what it covers)
-decision_k_sigma: 1.0       # gap ranking: target at mean + 1 sigma (the verifier keeps 3 sigma)
+decision_k_sigma: 1.0       # gap ranking: target at mean + 1 sigma (the verifier's is calibrated)
 decision_min_follower_gap: 0.0    # [m] bumper gap to the gap's follower in the ranking
 decision_keep_margin: 1.0   # [m] hysteresis: keep the chosen gap while slack >= -1 m
 decision_switch_margin: 2.0 # [m] move to an earlier gap only with slack >= 2 m

@@ -27,7 +27,7 @@ import numpy as np
 
 import merge_env  # noqa: F401  (registers the ids)
 from merge_env import comfort_feasibility as cf
-from merge_env.failsafe import ego_on_route
+from merge_env.safety.route import ego_on_route
 
 
 def rows(seeds: range, lp: bool = False, env_id: str = "merge_env/RightTurn-v1",

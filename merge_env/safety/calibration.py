@@ -1,24 +1,25 @@
 """The occupancy's k, calibrated path-wise against the world's own traffic kernel (issue 32,
 item 3, for the non-yielding class; docs/safety-core.md).
 
-The occupancy (:mod:`merge_env.occupancy`) is the target's footprint grown by k sigma on each
+The occupancy (:mod:`merge_env.safety.occupancy`) is the target's footprint grown by k sigma on each
 lane axis, sigma from the paper's eq (20) with the lane-keeping pull. A target *leaves* it when,
 at any 0.1 s sample over the horizon, its deviation from the mean path exceeds k sigma on
 either axis. :func:`exit_fraction` counts the targets that ever do, in a Monte Carlo of
 ``traffic_step`` itself: the paper's behaviour (constant mean speed, nobody yields) with the
 world's noise, and on RightTurn-v2 the world's bound on speed changes (mu g). The bar is at most
 0.2 % of the targets, along the whole path (not per sample).
+
+:func:`occupancy_exits` checks the verifier's whole occupancy (both behaviour classes, the
+tracker's estimates, the free-target test) against the world's own episodes.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from merge_env.dynamics import G
-from merge_env.occupancy import NOISE_STEP, lateral_process_variance
+from merge_env.safety.occupancy import NOISE_STEP, lateral_process_variance
 from merge_env.traffic import (
     BEHAVIOUR_PAPER,
     N_TARGET_COLS,
@@ -64,7 +65,7 @@ def simulate_deviations(n: int, steps: int, speed: float, sigma_x2: float, sigma
 def occupancy_sigmas(steps: int, sigma_x2: float, sigma_y2: float, k_lat: float
                      ) -> tuple[np.ndarray, np.ndarray]:
     """(sigma_along, sigma_across) [m] of the occupancy at the same samples (the module
-    docstring of merge_env.occupancy: eq (20) and its lane-keeping recursion)."""
+    docstring of merge_env.safety.occupancy: eq (20) and its lane-keeping recursion)."""
     t = NOISE_STEP * np.arange(1, steps + 1)
     s_l = np.sqrt(sigma_x2 * NOISE_STEP * t)
     s_c = np.sqrt([lateral_process_variance(float(x), sigma_y2, k_lat, NOISE_STEP) for x in t])
@@ -88,53 +89,79 @@ def path_wise_k(along: np.ndarray, across: np.ndarray, sigma_along: np.ndarray,
     return float(np.quantile(worst, 1.0 - bar, method="higher"))
 
 
-@dataclass(frozen=True)
-class IdmPaths:
-    """:func:`idm_paths`' samples, with the world's own IDM parameters for the band: for each
-    target and start, the centre x and mean speed at the start and the centre x at the 0.1 s
-    samples after it (n, horizon); ``b_max`` the episodes' braking cap (min(max_decel, mu g)
-    with ``targets_within_friction``, else max_decel)."""
+def occupancy_exits(env_id: str, seeds: range, scenario: str = "random",
+                    behaviour: str | None = None, horizon_steps: int = 80,
+                    start_every: int = 10) -> tuple[int, int]:
+    """(targets that ever leave their occupancy, targets checked): the verifier's occupancy
+    (merge_env.safety.occupancy at the verifier's calibrated k, each behaviour class's edges,
+    the free-target test) built from the Kalman tracker's estimates, against the world's own
+    targets. Episodes of ``env_id`` on ``scenario`` (its traffic's ``behaviour`` replaced if
+    given) in which the ego brakes to a stop on road zeta and never enters the lane, so nobody
+    reacts to it; every ``start_every`` steps each track is checked at the ``horizon_steps``
+    0.1 s samples that follow: its true centre must lie in the occupancy's centre box (the
+    target's footprint taken off) at every one of them, along the whole path."""
+    import dataclasses
 
-    x0: np.ndarray
-    v0: np.ndarray
-    future: np.ndarray
-    a_max: float
-    delta: float
-    b_max: float
-
-
-def idm_paths(env_id: str, seeds: range, scenario: str = "random", horizon_steps: int = 80,
-              start_every: int = 10) -> IdmPaths:
-    """Paths of the world's IDM targets for the reachable-band calibration: episodes of
-    ``env_id`` (``scenario``'s IDM stream) in which the ego brakes to a stop on road zeta and
-    never enters the lane, so the targets only follow each other; a start every
-    ``start_every`` steps with ``horizon_steps`` samples after it."""
     import gymnasium as gym
 
-    env = gym.make(env_id, scenario=scenario)
+    from merge_env.config import load_scenario
+    from merge_env.perception import TargetTracker, TrackerConfig
+    from merge_env.safety import occupancy as occ
+    from merge_env.safety import rollouts as ro
+    from merge_env.safety.verifier import FailSafeVerifier
+
+    sc = load_scenario(scenario)
+    if behaviour is not None:
+        sc = dataclasses.replace(sc, traffic=dataclasses.replace(sc.traffic,
+                                                                 behaviour=behaviour))
+    env = gym.make(env_id, scenario=sc)
+    base = env.unwrapped
     brake = np.array([-1.0, 0.0], dtype=np.float32)
-    x0s, v0s, futures, mus = [], [], [], set()
+    exits = checked = 0
     for seed in seeds:
-        _, info = env.reset(seed=seed)
-        mus.add(info["mu"])
-        xs, vs = [], []
-        done = False
+        obs, info = env.reset(seed=seed)
+        ver = FailSafeVerifier.from_env_config(base.config, base.scenario.traffic,
+                                               mu=float(info["mu"]))
+        sp = ver.params
+        tracker = TargetTracker(TrackerConfig.from_env(base.config, base.scenario.traffic))
+        starts, truth = [], []
+        done, i = False, 0
         while not done:
-            states = env.unwrapped.target_states
-            xs.append(states[:, T_X])
-            vs.append(states[:, T_VMEAN])
-            _, _, term, trunc, info = env.step(brake)
+            tracker.update(obs)
+            states = base.target_states
+            truth.append(states[:, [T_X, T_Y]].copy())
+            if i % start_every == 0 and tracker.tracks:
+                tset = tracker.target_set()
+                # each track's world target: the nearest true centre now
+                ids = [int(np.argmin(np.hypot(states[:, T_X] - m[0], states[:, T_Y] - m[1])))
+                       for m in tset.means]
+                starts.append((i, tset, ids, base.ego_state.copy()))
+            obs, _, term, trunc, info = env.step(brake)
             done = term or trunc
-        x, v = np.array(xs), np.array(vs)
-        for i0 in range(0, x.shape[0] - horizon_steps, start_every):
-            x0s.append(x[i0])
-            v0s.append(v[i0])
-            futures.append(x[i0 + 1:i0 + 1 + horizon_steps].T)
-    traffic, within = env.unwrapped.scenario.traffic, env.unwrapped.config.targets_within_friction
+            i += 1
+        n_steps = len(truth)
+        for i0, tset, ids, ego in starts:
+            if i0 + horizon_steps >= n_steps:
+                continue
+            rear, front, _, _ = ro.tables(ego, tset.means, tset.covs, tset.headings,
+                                          horizon_steps * NOISE_STEP, sp)
+            for j, w in enumerate(ids):
+                out = False
+                for h in range(1, horizon_steps + 1):
+                    t = h * NOISE_STEP
+                    cx, cy, hl, hc = occ.occupancy_interval(
+                        tset.means[j], tset.covs[j], tset.headings[j],
+                        occ.edge_at(rear, j, t, NOISE_STEP, False),
+                        occ.edge_at(front, j, t, NOISE_STEP, True), t, t, sp["k"], 0.0, 0.0,
+                        sp["sx2"], sp["sy2"], sp["klat"], NOISE_STEP)
+                    th = tset.headings[j]
+                    dx, dy = truth[i0 + h][w, 0] - cx, truth[i0 + h][w, 1] - cy
+                    along = math.cos(th) * dx + math.sin(th) * dy
+                    across = -math.sin(th) * dx + math.cos(th) * dy
+                    if abs(along) > hl or abs(across) > hc:
+                        out = True
+                        break
+                exits += int(out)
+                checked += 1
     env.close()
-    if len(mus) != 1:
-        raise ValueError(f"the episodes' friction differs ({sorted(mus)}): one mu per call")
-    mu = mus.pop()
-    b_max = min(traffic.max_decel, mu * G) if within else traffic.max_decel
-    return IdmPaths(np.concatenate(x0s), np.concatenate(v0s), np.concatenate(futures),
-                    traffic.idm.a_max, traffic.idm.delta, float(b_max))
+    return exits, checked

@@ -1,4 +1,5 @@
-"""Fail-safe verifier timing (docs/failsafe.md, issue 20's "≤ 0.2 ms per call"):
+"""Fail-safe verifier timing (docs/safety-core.md: check_action <= 0.2 ms median, verify <= 1 ms
+p99):
 
     merge-env benchmark failsafe [--version 1] [--episodes 5] [--repeats 5]; also part of
     merge-env benchmark mpc's JSON (its "failsafe" entry)
@@ -9,7 +10,7 @@ approach, the turn and road gamma with real traffic. The targets are the Kalman 
 estimates (merge_env/perception.py). Every recorded state is then timed ``repeats`` times, each
 call alone (``time.perf_counter``), after a warm-up that compiles or loads the kernels:
 
-* ``verify_kernel``: the compiled check alone (what an njit caller pays);
+* ``verify_kernel``: the compiled check alone, both fail-safes (what an njit caller pays);
 * ``verify``: the Python API (:meth:`FailSafeVerifier.verify`, with the Verdict and actions);
 * ``check_action``: one 0.1 s step of the world's dynamics plus ``verify``;
 * ``tracker_update``: one Kalman step of all tracks;
@@ -40,14 +41,15 @@ def run_failsafe_benchmark(version: int = 2, episodes: int = 5, repeats: int = 5
     import gymnasium as gym
 
     import merge_env  # noqa: F401  (registers the env ids)
-    from merge_env import failsafe as fs
     from merge_env.perception import TargetTracker, TrackerConfig
     from merge_env.registration import ENV_IDS
+    from merge_env.safety import rollouts as ro
+    from merge_env.safety.verifier import FailSafeVerifier
 
     env_id = ENV_IDS[version]
     env = gym.make(env_id, scenario="random")
     inner = env.unwrapped
-    ver = fs.FailSafeVerifier.from_env_config(inner.config, inner.scenario.traffic)
+    ver = FailSafeVerifier.from_env_config(inner.config, inner.scenario.traffic)
     tracker = TargetTracker(TrackerConfig.from_env(inner.config, inner.scenario.traffic))
     records, t_env, t_trk = [], [], []
     outcomes = {"clear_steps": 0, "stop_steps": 0, "none_steps": 0, "collisions": 0}
@@ -79,7 +81,8 @@ def run_failsafe_benchmark(version: int = 2, episodes: int = 5, repeats: int = 5
                 outcomes["collisions"] += int(info["collision"])
                 break
     env.close()
-    fp = ver.params
+    sp, vp = ver.params, inner.config.vehicle.as_array()
+    no_trace = np.empty((0, ro.TRACE_COLS))
     for ego, applied, targets, mu_hat, action in records[:3]:  # warm-up
         ver.verify(ego, applied, targets, mu_hat)
         ver.check_action(ego, applied, action, targets, mu_hat)
@@ -87,8 +90,9 @@ def run_failsafe_benchmark(version: int = 2, episodes: int = 5, repeats: int = 5
     for _ in range(repeats):
         for ego, applied, targets, mu_hat, action in records:
             t0 = time.perf_counter()
-            fs.verify_kernel(ego, applied, targets.means, targets.covs, targets.headings, 0.0,
-                             mu_hat, fp)
+            tg = ver.with_phantom(ego, targets)
+            ro.verify_kernel(ego, applied, tg.means, tg.covs, tg.headings, 0.0, mu_hat, True,
+                             sp, vp, no_trace, no_trace)
             t1 = time.perf_counter()
             ver.verify(ego, applied, targets, mu_hat)
             t2 = time.perf_counter()

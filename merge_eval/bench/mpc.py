@@ -139,7 +139,7 @@ def replay_solvers(records: list, config: MPCConfig, solvers: list[str],
 def verifier_call_times(policy, calls: int = 2000) -> dict:
     """Per-call time [ms] of ``FailSafeVerifier.check_action`` and ``verify`` on paper-2's
     start state with both targets (median and p99 of ``calls`` calls each)."""
-    from merge_env.failsafe import TargetSet
+    from merge_env.safety.verifier import TargetSet
 
     ego = np.array([9.3, 0.01, 0.0, 0.3, -15.5, 0.5 * math.pi])
     targets = TargetSet.from_arrays(np.array([[-43.0, 7.0, 15.0, 0.0], [-78.0, 7.0, 15.0, 0.0]]),
@@ -169,7 +169,8 @@ def rule_step_times() -> dict:
     from merge_eval.evaluation.episode import run_episode
 
     env = gym.make(RIGHT_TURN_V0, scenario="paper-2")
-    record, _ = run_episode(env, RulePolicy(None), seed=SEED, step_times=True)
+    rule = RulePolicy(env_config=env.unwrapped.config, traffic=env.unwrapped.scenario.traffic)
+    record, _ = run_episode(env, rule, seed=SEED, step_times=True)
     env.close()
     ms = np.asarray(record["step_times_s"]) * 1e3
     return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99))}

@@ -133,7 +133,7 @@ def comfort_feasibility(ego0: np.ndarray, targets0: np.ndarray, ahead_at_merge: 
     braking is a step at t = 0 (docs/metrics.md). ``in_turn``: the start is past C1, nothing
     to bound. paper-2's merge between fails the gap (-3.4 m): exempt."""
     from merge_env.comfort_feasibility import brake_feasible
-    from merge_env.failsafe import ego_on_route
+    from merge_env.safety.route import ego_on_route
     from merge_env.scoring import COMFORT_BOUNDS
     from merge_env.speed_profile import earliest_profile
 

@@ -55,7 +55,7 @@ class EpisodeRunner:
             inner_spec, shielded = split_shield(policy_spec)
             policy = MPCPolicy(road_map=road_map, vehicle=vehicle,
                                config=mpc_config_with(mpc_config_name(inner_spec),
-                                                      mpc_overrides))
+                                                      mpc_overrides), **world)
             if shielded:
                 policy = make_policy(policy_spec, road_map, seed, vehicle=vehicle,
                                      inner=policy, **world)
