@@ -113,8 +113,6 @@ class RulePolicy(Policy):
         self._verifier = FailSafeVerifier.from_env_config(
             env_config, traffic, self.config.failsafe, phantom=self.config.phantom)
         self._noise = (env_config.sensors.position_noise, env_config.sensors.velocity_noise)
-        # Route coordinate [m] where the ego is fully inside road gamma's lane.
-        self._in_lane_s = float(self._verifier.params["s_in_lane"])
         self._action_map = ActionMap.from_vehicle(self.vehicle)
         self.last_decision: _Slot | None = None
 
@@ -193,6 +191,7 @@ class RulePolicy(Policy):
         v_ref = self._speed_profile(s)
         ver = self._verifier
         slot.failsafe = ""
+        verified = False  # the action to execute has been checked and leaves a way out
         if not slot.committed:
             go = self._command(x, y, theta, speed, v_ref, targets, waiting=False, to_line=0.0)
             v = ver.check_action(ego, applied, go, targets, mu_hat, need="both").verdict
@@ -202,7 +201,7 @@ class RulePolicy(Policy):
             slot.reason = f"clear: {v.clear_reason}, stop: {v.stop_reason}"
             slot.waiting = not accept
             if accept:
-                action = go
+                action, verified = go, True
                 slot.committed = not v.stop_safe
             else:
                 to_line = cfg.stop_s - s
@@ -213,9 +212,13 @@ class RulePolicy(Policy):
             slot.waiting = False
             action = self._command(x, y, theta, speed, v_ref, targets, waiting=False,
                                    to_line=0.0)
-        if slot.waiting or (slot.committed and s < self._in_lane_s):
-            # Every step it would take must leave a verified way out; else the core's choice.
-            if not ver.check_action(ego, applied, action, targets, mu_hat).safe:
+        # Every step it takes must leave a verified way out (the invariant); else the core's
+        # fail-safe choice.
+        if not verified:
+            chk = ver.check_action(ego, applied, action, targets, mu_hat)
+            if not chk.safe:
+                v = chk.verdict
+                slot.reason = f"clear: {v.clear_reason}, stop: {v.stop_reason}"
                 pick = choose_failsafe(ver, ego, applied, targets, mu_hat, slot.committed)
                 action, slot.committed, slot.failsafe = pick.action, pick.committed, pick.mode
         self.last_decision = slot

@@ -26,7 +26,6 @@ from merge_agents.pdm.simulate import (
     idm_accel,
     leader,
     route_coordinate,
-    route_table,
 )
 from merge_agents.registry import make_policy, policy_label
 from merge_env import geometry as geo
@@ -248,8 +247,7 @@ def test_yield_proposals_stop_at_the_line_in_the_vehicle_model(policy: PDMPolicy
 
     states, _, route_s, _, _, _ = simulate_proposals(
         np.asarray(obs[:6], dtype=float), np.zeros(2), policy._p, props.offsets, props.v0s,
-        props.modes, props.twins, props.siblings, table, policy._preview, policy._route,
-        policy._sp, 0.0)
+        props.modes, props.twins, props.siblings, table, policy._preview, policy._sp, 0.0)
     # Never past the overrun zone; by the end of the 4 s (nearly) at rest.
     g = policy.config.gaps
     assert np.all(route_s.max(axis=1) <= g.stop_s + g.stop_overrun + 0.1)
@@ -280,7 +278,7 @@ def test_shared_steps_give_the_numbers_of_simulating_every_proposal(
     none = np.full(len(props), -1, dtype=np.int64)
     args = (np.asarray(ego, dtype=float), np.array([200.0, 0.05]), policy._p, props.offsets,
             props.v0s, props.modes)
-    tail = (table, policy._preview, policy._route, policy._sp, -0.5)
+    tail = (table, policy._preview, policy._sp, -0.5)
     alone = simulate_proposals(*args, none, none, *tail)
     shared = simulate_proposals(*args, props.twins, props.siblings, *tail)
     for result in (shared, simulate_proposals(*args, props.twins, none, *tail),
@@ -519,7 +517,6 @@ def test_driving_direction_compliance_thresholds() -> None:
 
 
 def test_route_coordinate_in_the_turn_matches_route_features() -> None:
-    table = route_table(-150.0, 100.0)
     rng = np.random.default_rng(1)
     for _ in range(200):
         s_true = rng.uniform(0.2, geo.ARC_LENGTH - 0.2)
@@ -529,7 +526,7 @@ def test_route_coordinate_in_the_turn_matches_route_features() -> None:
         if geo.region_of(x, y) != geo.REGION_TURN:
             continue
         feat = geo.route_features(x, y)
-        s, head, region = route_coordinate(x, y, s_true + rng.uniform(-0.8, 0.8), table)
+        s, head, region = route_coordinate(x, y, s_true + rng.uniform(-0.8, 0.8))
         assert region == feat[5]
         assert abs(s - feat[4]) < 5e-3 and abs(head - feat[2]) < 2e-3
 

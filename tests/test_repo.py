@@ -327,3 +327,61 @@ def test_single_definitions() -> None:
             assert not re.search(r'"ppo": PPO\b', text), path  # the algorithm class map
         if path != "merge_env/config.py":
             assert "config not found" not in text, path  # load_named_config's message
+
+
+def test_the_safety_core_owns_each_safety_concept() -> None:
+    """Issue 32: one owner for each safety concept (docs/layout.md's contract table); the MPC's
+    decision, the shield, the rule and PDM import them. Pinned by the definitions' names and
+    by the formulas' shapes, so a second copy under another name is caught too."""
+    owners = {
+        # route tables and coordinates
+        "route_point": ["merge_env/safety/route.py"],
+        "route_table": [],
+        "ego_on_route": ["merge_env/safety/route.py"],
+        "stop_line_s": ["merge_env/safety/route.py"],
+        "fully_in_lane_s": ["merge_env/safety/route.py"],
+        # "is this target in road gamma's lane"
+        "target_in_gamma_lane": ["merge_env/safety/route.py"],
+        # occupancy
+        "band_tables": ["merge_env/safety/occupancy.py"],
+        "occupancy_interval": ["merge_env/safety/occupancy.py"],
+        "lane_band": ["merge_env/safety/occupancy.py"],
+        # the IDM kernel: the traffic's own
+        "idm_acceleration": ["merge_env/traffic.py"],
+        # rollouts, verifier, phantom, "can I still stop", the choice
+        "stop_command": ["merge_env/safety/rollouts.py"],
+        "clear_command": ["merge_env/safety/rollouts.py"],
+        "verify_kernel": ["merge_env/safety/rollouts.py"],
+        "with_phantom": ["merge_env/safety/verifier.py"],
+        "_with_phantom": [],
+        "can_stop": ["merge_env/safety/verifier.py"],
+        "choose_failsafe": ["merge_env/safety/choice.py"],
+        "_failsafe_action": ["agents/mpc/policy.py"],  # a one-line call of choose_failsafe
+        "_min_gap": [],
+    }
+    sources = _sources("merge_env", "agents", "merge_eval")
+
+    names = {path: {n.name for n in ast.walk(ast.parse(text))
+                    if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+             for path, text in sources.items()}
+
+    def defined(name: str) -> list[str]:  # at any depth: functions, methods and classes
+        return sorted(path for path, defs in names.items() if name in defs)
+
+    for name, files in owners.items():
+        assert defined(name) == files, name
+    # The one pure-pursuit kernel: the bicycle's steering of a pursuit arc.
+    assert defined("pursuit_steer") == [
+        "agents/pdm/simulate.py", "merge_env/safety/pursuit.py"]  # PDM's calls the core's
+    for path, text in sources.items():
+        if path != "merge_env/safety/pursuit.py":
+            assert not re.search(r"math\.atan\([\w.]*wheelbase \* kappa\)", text), path
+        if path != "merge_env/traffic.py":  # the IDM's desired gap s*
+            assert not re.search(r"v \* \(v - v_lead\) / \(2\.0 \* math\.sqrt", text), path
+        if path != "merge_env/safety/route.py":  # in-lane tests with a tolerance of their own
+            assert not re.search(r"GAMMA_Y\)? ?[<>]=? ?[\w.]*(lane_tol|LANE_Y_TOL)", text), path
+            assert "lane_tolerance" not in text, path
+        if not path.startswith("merge_env/safety/"):
+            assert "FailSafeVerifier(" not in text or path == "merge_env/safety/verifier.py", \
+                path  # built by from_env_config only
+            assert "LANE_LOW_EDGE" not in text, path  # "can I still stop": can_stop

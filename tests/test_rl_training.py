@@ -201,12 +201,10 @@ def test_save_load_predict_same_actions(algo: str, tmp_path: Path) -> None:
 def test_training_evaluation_is_the_evaluation_modules() -> None:
     """The callback's evaluate_suite gives the summary `merge-env evaluate` gives."""
     from merge_agents.registry import make_policy
-    from merge_env.registration import DEFAULT_ENV_ID
+    from merge_env.config import load_env_config, load_scenario
+    from merge_env.registration import DEFAULT_ENV_ID, ENV_IDS
     from merge_eval.evaluation.fanout import evaluate
     from merge_eval.training import evaluate_suite, headline
-
-    from merge_env.config import load_env_config, load_scenario
-    from merge_env.registration import ENV_IDS
 
     ref = evaluate("rule", "random", episodes=3, seed=40, progress=False, env_id=DEFAULT_ENV_ID)
     rule = make_policy("rule", None, 0,

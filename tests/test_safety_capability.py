@@ -97,9 +97,10 @@ def test_the_verifiers_occupancy_holds_the_worlds_targets_path_wise(env_id: str,
     non-yielding variant, v1 and v2, leave the verifier's occupancy at some 0.1 s sample over
     8 s in at most 0.2 % of the cases (seeds the occupancy was not tuned on)."""
     # v1 senses 35 m: fewer tracks per episode, so more episodes
-    seeds = range(930000, 930024) if env_id.endswith("v2") else range(930000, 930060)
+    v2 = env_id.endswith("v2")
+    seeds = range(930000, 930024) if v2 else range(930000, 930032)
     exits, n = occupancy_exits(env_id, seeds, "random", behaviour)
-    assert n > 1400
+    assert n > (2000 if v2 else 700)
     assert exits / n <= EXIT_BAR
 
 

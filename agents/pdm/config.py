@@ -66,7 +66,6 @@ class GapConfig:
     stop_overrun: float = 2.0  # [m] past stop_s + this the stop line is behind: committed
     clear_x: float = 2.0  # [m] a target whose rear is beyond this x has cleared the crossing
     max_gaps: int = 3  # merge-behind proposals for at most this many conflicting targets
-    lane_tolerance: float = 2.0  # [m] |y - 7| under which a target is in road gamma's lane
     # An ego at most hold_speed fast past the overrun zone (it stopped there) may still wait:
     # its yield rests where it is, at most hold_extra past the zone, and it is committed at
     # any speed only beyond hold_limit past it (its front in road gamma's lane).
@@ -85,7 +84,6 @@ class GapConfig:
         _finite("stop_overrun", self.stop_overrun, 0.0, 10.0)
         _finite("clear_x", self.clear_x, -5.0, 20.0)
         _integer("max_gaps", self.max_gaps, 0, 8)
-        _finite("lane_tolerance", self.lane_tolerance, 0.0, 5.0, lo_open=True)
         _finite("hold_speed", self.hold_speed, 0.0, 10.0)
         _finite("hold_extra", self.hold_extra, 0.0, 5.0)
         _finite("hold_limit", self.hold_limit, self.hold_extra, 5.0)

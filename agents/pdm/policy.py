@@ -35,7 +35,6 @@ from merge_agents.pdm.proposals import (
 from merge_agents.pdm.scorer import ProposalScores, forecast_constant_velocity, score_proposals
 from merge_agents.pdm.simulate import (
     MODE_FREE,
-    route_table,
     sim_params,
     simulate_proposals,
 )
@@ -131,7 +130,6 @@ class PDMPolicy(Policy):
         self._preview = speed_preview(
             rm.speed_limit, rm.comfort_accel, cfg.idm.curve_preview_decel, s_goal,
             line=(g.stop_s, g.stop_overrun, g.line_speed, g.line_decel))
-        self._route = route_table(-150.0, s_goal + 100.0)
         i, g, t = cfg.idm, cfg.gaps, cfg.tracker
         sp = sim_params(
             substep=cfg.substep, n_substeps=cfg.substeps,
@@ -141,7 +139,7 @@ class PDMPolicy(Policy):
             decel_comfort=i.decel_comfort, exponent=i.exponent, brake_max=i.brake_max,
             jerk_max=i.jerk_max, jerk_band_decel=i.jerk_band_decel,
             stop_s=g.stop_s, stop_overrun=g.stop_overrun, clear_x=g.clear_x,
-            lane_tolerance=g.lane_tolerance, line_speed=g.line_speed,
+            line_speed=g.line_speed,
             rest_point=g.stop_s,  # set per plan (proposals.rest_point)
             target_half_length=cfg.scorer.target_half_length, ego_half_length=veh.half_length,
             lookahead_min=t.lookahead_min, lookahead_gain=t.lookahead_gain,
@@ -232,7 +230,7 @@ class PDMPolicy(Policy):
         cfg = self.config
         states, acc, route_s, region, cmd, applied = simulate_proposals(
             x0, applied0, self._p, props.offsets, props.v0s, props.modes, props.twins,
-            props.siblings, table, preview, self._route, sp, a_prev)
+            props.siblings, table, preview, sp, a_prev)
         scores = score_proposals(states, acc, route_s, region, forecast, cfg.control_period,
                                  self.vehicle.half_length, self.vehicle.half_width, cfg.scorer)
         return states, scores, cmd, applied

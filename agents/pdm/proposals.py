@@ -21,6 +21,7 @@ from merge_agents.pdm.config import PDMConfig
 from merge_agents.pdm.simulate import MODE_FREE, MODE_YIELD, N_TG, REST_SPEED, TG_CLEAR
 from merge_env import geometry as geo
 from merge_env.observation import N_TARGET, TARGET_INDEX, TARGETS_START
+from merge_env.safety.route import target_in_gamma_lane
 
 _PRESENT, _X, _Y, _VX, _VY, _HEAD = (TARGET_INDEX[k]
                                      for k in ("present", "x", "y", "vx", "vy", "heading"))
@@ -62,7 +63,9 @@ def target_table(forecast_rows: np.ndarray, cfg: PDMConfig) -> tuple[np.ndarray,
     table = np.zeros((n, N_TG))
     table[:, :5] = forecast_rows
     rear = forecast_rows[:, 0] - half
-    conflict = (np.abs(forecast_rows[:, 1] - geo.GAMMA_Y) <= g.lane_tolerance) & (rear <= g.clear_x)
+    in_lane = np.array([target_in_gamma_lane(float(r[1]), float(r[4])) for r in forecast_rows],
+                       dtype=bool).reshape(n)
+    conflict = in_lane & (rear <= g.clear_x)
     vx = forecast_rows[:, 2]
     with np.errstate(divide="ignore"):
         clear = np.where(vx > 0.1, (g.clear_x - rear) / np.maximum(vx, 0.1), math.inf)

@@ -7,8 +7,8 @@ proposal's controller reads the simulated state and commands ``[F_l, delta_f]``:
   leader being the nearest of the virtual stop line (while the gap mode holds it) and the
   sensed targets that have cleared the crossing, forecast at constant velocity; the
   acceleration becomes the per-tyre-equivalent force ``F = m a / 2`` (2 F is the total);
-* lateral: pure pursuit of the centre line shifted by d, from the rear axle, with the linear
-  bicycle's understeer feed-forward (the ``rule`` baseline's tracker).
+* lateral: the safety core's pure pursuit (merge_env.safety.pursuit) of the centre line shifted
+  by d, from the rear axle, with the linear bicycle's understeer feed-forward.
 
 The command is held over the period and integrated with ``merge_env.dynamics`` (the env's
 actuator rate limits, tyres and integrators, :func:`integrate_actuated_into`). Samples are
@@ -33,6 +33,9 @@ from merge_env.dynamics import (
     derivatives_into,
     integrate_actuated_into,
 )
+from merge_env.safety.pursuit import pursuit_steer as _pursuit
+from merge_env.safety.route import route_point, target_in_gamma_lane
+from merge_env.traffic import idm_acceleration
 
 # Gap modes of a proposal (>= 0: merge behind conflicting target k, a row of the targets).
 MODE_YIELD = -2
@@ -56,7 +59,6 @@ SIM_DTYPE = np.dtype([
     ("stop_s", np.float64),  # [m] route s where a yield stops the ego's centre
     ("stop_overrun", np.float64),  # [m] past stop_s + this the line is behind (committed)
     ("clear_x", np.float64),  # [m] a target has cleared the crossing when its rear is past this x
-    ("lane_tolerance", np.float64),  # [m] |y - y_gamma| under which a target is in gamma's lane
     ("target_half_length", np.float64),  # [m]
     ("ego_half_length", np.float64),  # [m]
     ("lookahead_min", np.float64),  # [m] pure pursuit
@@ -105,7 +107,7 @@ REST_SPEED = 0.05
 def idm_accel(v: float, v0: float, gap: float, v_lead: float, s0: float, headway: float,
               a_max: float, b: float, exponent: float, brake_max: float, slack: float = 0.0
               ) -> float:
-    """IDM (Treiber et al. 2000) as PDM-Closed's BatchIDMPolicy writes it, with three clips:
+    """The traffic's IDM (merge_env.traffic.idm_acceleration) with PDM-Closed's three clips:
     the free-road term a (1 - (v / v0)^delta) brakes at most b (PDM's clip); the IDM's
     braking for a leader is limited to max(b, the kinematic deceleration that stops the
     closing speed within the gap less s0) -- the IDM over-brakes for a standing obstacle seen
@@ -114,11 +116,13 @@ def idm_accel(v: float, v0: float, gap: float, v_lead: float, s0: float, headway
     clipped at ``brake_max``. ``gap`` = inf: free road. The gap is floored at s0 as in PDM.
     ``slack`` [m] lengthens the distance of the kinematic limit: the stop line's overrun zone,
     where stopping is still safe (its front short of road gamma's lane)."""
-    free = a_max * (1.0 - (max(v, 0.0) / max(v0, 0.1)) ** exponent)
+    v, v0 = max(v, 0.0), max(v0, 0.1)
+    # The traffic's IDM kernel, free road and behind the leader; PDM's clips around it.
+    free = idm_acceleration(v, v0, math.inf, 0.0, a_max, b, headway, s0, exponent, math.inf)
     acc = max(free, -b)
     if math.isfinite(gap):
-        s_star = s0 + v * headway + v * (v - v_lead) / (2.0 * math.sqrt(a_max * b))
-        acc -= a_max * (s_star / max(gap, s0)) ** 2
+        acc += idm_acceleration(v, v0, max(gap, s0), v_lead, a_max, b, headway, s0, exponent,
+                                math.inf) - free
         closing = max(v - max(v_lead, 0.0), 0.0)
         kinematic = closing * closing / (2.0 * max(gap - s0 + slack, 0.05))
         acc = max(acc, -max(b, kinematic))
@@ -152,7 +156,7 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.void
     for j in range(targets.shape[0]):
         x = targets[j, TG_X] + targets[j, TG_VX] * t
         y = targets[j, TG_Y] + targets[j, TG_VY] * t
-        if (abs(y - geo.GAMMA_Y) > sp.lane_tolerance
+        if (not target_in_gamma_lane(y, targets[j, TG_H])
                 or x - sp.target_half_length <= sp.clear_x):
             continue
         s_j = geo.gamma_route_s(x)
@@ -164,31 +168,11 @@ def leader(t: float, s_ego: float, mode: int, targets: np.ndarray, sp: np.void
     return gap, v_lead, slack
 
 
-@nb.njit(cache=True, inline="always")
-def route_point(route: np.ndarray, s: float) -> tuple[float, float, float]:
-    """Centre-line point and heading at route coordinate ``s`` from ``route`` (4, n): rows
-    s0 and ds (in [0, 0] and [0, 1]), then x, y, heading of ``geometry.point_at_s`` sampled
-    every ds (:func:`route_table`); linear interpolation, O(1)."""
-    f = (s - route[0, 0]) / route[0, 1]
-    n = route.shape[1]
-    if f <= 0.0:
-        i, w = 0, 0.0
-    elif f >= n - 1:
-        i, w = n - 2, 1.0
-    else:
-        i = int(f)
-        w = f - i
-    return ((1.0 - w) * route[1, i] + w * route[1, i + 1],
-            (1.0 - w) * route[2, i] + w * route[2, i + 1],
-            (1.0 - w) * route[3, i] + w * route[3, i + 1])
-
-
 @nb.njit(cache=True)
-def route_coordinate(x: float, y: float, s_guess: float, route: np.ndarray
-                     ) -> tuple[float, float, int]:
+def route_coordinate(x: float, y: float, s_guess: float) -> tuple[float, float, int]:
     """(s, reference heading, region) of a point: ``geometry.route_features`` on the straights;
     in the turn (where its global closest-point search costs ~1 us) a projection on the
-    tabulated centre line warm-started at ``s_guess`` (the previous step's s), three
+    safety core's tabulated centre line warm-started at ``s_guess`` (the previous step's s), three
     tangent steps, within 5 mm of route_features within 1 m of the line (tests/test_pdm.py)."""
     region = geo.region_of(x, y)
     if region != geo.REGION_TURN:
@@ -197,20 +181,10 @@ def route_coordinate(x: float, y: float, s_guess: float, route: np.ndarray
     s = min(max(s_guess, 0.0), geo.ARC_LENGTH)
     h = 0.0
     for _ in range(3):
-        px, py, h = route_point(route, s)
+        px, py, h = route_point(s)
         s = min(max(s + (x - px) * math.cos(h) + (y - py) * math.sin(h), 0.0), geo.ARC_LENGTH)
-    px, py, h = route_point(route, s)
+    px, py, h = route_point(s)
     return s, h, region
-
-
-def route_table(s_min: float, s_max: float, ds: float = 0.05) -> np.ndarray:
-    """The table :func:`route_point` reads: ``geometry.point_at_s`` every ``ds`` metres."""
-    s = np.arange(s_min, s_max + ds, ds)
-    out = np.zeros((4, s.size))
-    out[0, 0], out[0, 1] = s_min, ds
-    for i, si in enumerate(s):
-        out[1, i], out[2, i], out[3, i] = geo.point_at_s(float(si))
-    return out
 
 
 @nb.njit(cache=True, inline="always")
@@ -229,24 +203,13 @@ def preview_speed(table: np.ndarray, s: float) -> float:
 
 @nb.njit(cache=True)
 def pursuit_steer(x: np.ndarray, s_ego: float, heading_ref: float, offset: float,
-                  sp: np.void, route: np.ndarray) -> float:
-    """Pure pursuit of the centre line shifted ``offset`` [m] to the left, from the rear
-    axle, plus the understeer feed-forward K_us v^2 kappa; clipped to the steering range."""
-    theta = x[5]
-    speed = math.hypot(x[VL], x[VC])
-    rx, ry = x[3] - sp.rear_axle * math.cos(theta), x[4] - sp.rear_axle * math.sin(theta)
-    # The rear axle's route coordinate, from the centre's (saves a closest-point search).
-    s_rear = s_ego - sp.rear_axle * math.cos(theta - heading_ref)
-    ld = min(max(sp.lookahead_min + sp.lookahead_gain * speed, sp.lookahead_min),
-             sp.lookahead_max)
-    px, py, ph = route_point(route, s_rear + ld)
-    px -= offset * math.sin(ph)
-    py += offset * math.cos(ph)
-    dx, dy = px - rx, py - ry
-    alpha = math.atan2(dy, dx) - theta
-    kappa = 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-3)
-    delta = math.atan(sp.wheelbase * kappa) + sp.understeer * speed * speed * kappa
-    return min(max(delta, -sp.steer_max), sp.steer_max)
+                  sp: np.void) -> float:
+    """The safety core's pure pursuit of the centre line shifted ``offset`` [m] to the left,
+    the rear axle's route coordinate taken from the centre's (saves a closest-point search)."""
+    s_rear = s_ego - sp.rear_axle * math.cos(x[5] - heading_ref)
+    return _pursuit(x[3], x[4], x[5], math.hypot(x[VL], x[VC]), s_rear, offset, sp.rear_axle,
+                    sp.wheelbase, sp.understeer, sp.lookahead_min, sp.lookahead_gain,
+                    sp.lookahead_max, sp.steer_max)
 
 
 # Sample 0 passed as a literal 0 would compile _sample a second time (numba specialises a callee
@@ -257,14 +220,14 @@ _FIRST = np.int64(0)
 @nb.njit(cache=True)
 def _sample(x: np.ndarray, u: np.ndarray, p: np.ndarray, k: np.ndarray, states: np.ndarray,
             acc: np.ndarray, route_s: np.ndarray, region: np.ndarray, i: int, pi: int,
-            s_guess: float, route: np.ndarray) -> tuple[float, float]:
+            s_guess: float) -> tuple[float, float]:
     derivatives_into(x, u, p, k)
     for c in range(N_STATE):
         states[pi, i, c] = x[c]
     acc[pi, i, 0] = k[VL] - x[VC] * x[OMEGA]  # body-frame a_lon = 2 F_x / m
     acc[pi, i, 1] = k[VC] + x[VL] * x[OMEGA]  # a_lat = 2 F_y / m
     acc[pi, i, 2] = k[OMEGA]  # yaw acceleration
-    s, h, reg = route_coordinate(x[3], x[4], s_guess, route)
+    s, h, reg = route_coordinate(x[3], x[4], s_guess)
     route_s[pi, i] = s
     region[pi, i] = reg
     return s, h
@@ -288,14 +251,14 @@ def _copy_samples(dst: int, src: int, lo: int, hi: int, states: np.ndarray, acc:
 def simulate_proposals(
     x0: np.ndarray, applied0: np.ndarray, p: np.ndarray, offsets: np.ndarray,
     v0s: np.ndarray, modes: np.ndarray, twins: np.ndarray, siblings: np.ndarray,
-    targets: np.ndarray, preview: np.ndarray, route: np.ndarray, sp: np.void, a_prev0: float,
+    targets: np.ndarray, preview: np.ndarray, sp: np.void, a_prev0: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Simulate every proposal from the ego state ``x0`` and applied input ``applied0``.
 
     Returns states (P, N+1, 6), accelerations (P, N+1, 3) [a_lon, a_lat, yaw_acc], route s
     (P, N+1), region (P, N+1), the first command (P, 2) and the applied input after the first
     period (P, 2). ``preview`` tabulates the desired-speed cap along the route
-    (:func:`preview_speed`), ``route`` the centre line (:func:`route_table`). ``a_prev0`` is
+    (:func:`preview_speed`). ``a_prev0`` is
     the acceleration commanded last period: the command's jerk is limited from it.
 
     ``twins[i]`` >= 0 names an earlier proposal (the yield with the same speed and offset) that
@@ -356,8 +319,7 @@ def simulate_proposals(
             x[:] = x0
             u[:] = applied0
             s0 = geo.route_features(x0[3], x0[4])[4]
-            s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, _FIRST, pi, s0,
-                                   route)
+            s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, _FIRST, pi, s0)
             applied[pi, 0] = u
             heading_ref[pi, 0] = h_ref
             if sb >= 0:  # the same start state, input and route coordinate
@@ -401,7 +363,7 @@ def simulate_proposals(
                                                                    a_prev + step)
             a_prev = a
             cmd[0] = min(max(0.5 * sp.mass * a, sp.force_min), sp.force_max)
-            cmd[1] = pursuit_steer(x, s_ego, h_ref, offsets[pi], sp, route)
+            cmd[1] = pursuit_steer(x, s_ego, h_ref, offsets[pi], sp)
             acc_cmd[pi, i] = a
             if i == 0:
                 first_cmd[pi, 0], first_cmd[pi, 1] = cmd[0], cmd[1]
@@ -415,7 +377,7 @@ def simulate_proposals(
             if i == 0:
                 first_applied[pi, 0], first_applied[pi, 1] = u[0], u[1]
             s_ego, h_ref = _sample(x, u, p, k, states, acc, route_s, region, i + 1, pi,
-                                   s_ego + max(x[VL], 0.0) * dt, route)
+                                   s_ego + max(x[VL], 0.0) * dt)
             applied[pi, i + 1] = u
             heading_ref[pi, i + 1] = h_ref
     return states, acc, route_s, region, first_cmd, first_applied

@@ -65,7 +65,6 @@ gaps:                 # ours: the gap choice (docs/pdm.md, "Proposals")
   # its front at the lane edge and a target grazed it (docs/pdm.md, fourth pass).
   abort_extra: 0.6    # [m]
   max_gaps: 3         # merge-behind proposals for the first 3 conflicting targets
-  lane_tolerance: 2.0 # [m] |y - 7| under which a target is in road gamma's lane (rule)
   # The approach: a 35 m sensing radius shows a 15 m/s target 2.3 s before it reaches the
   # crossing, so until it commits the ego crosses the line at most line_speed (previewed at
   # line_decel): a target appearing then is yielded to without braking beyond nuPlan's

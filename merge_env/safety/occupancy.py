@@ -9,17 +9,21 @@ covariance ``P`` and its lane heading. In the target's lane frame (along l, acro
   - the *non-yielding* class (the paper's behaviour: a constant mean speed) keeps each edge's
     speed;
   - the *IDM* class changes its own speed, for a reason the observation can show: a leader.
-    Its interaction term is never positive and its desired speed is at most ``v0_max`` (the
-    speed limit; assumption (a)), so the front edge is the free-road IDM from v_l + k sigma_v
-    towards max(v0_max, that speed). The rear edge brakes at the world's cap b_max until it
-    stops. Behind a sensed leader both edges follow the world's IDM (merge_env.traffic's
-    kernel) bounded by the leader's own edges, the largest and smallest gap the two
-    occupancies leave. A *free* target, one with no other target ahead in its lane within ``free_gap`` and
-    that stretch of lane inside the sensing radius, has no reason to change speed: it drives
-    at its desired speed, and within the horizon no leader comes close enough to slow it. Its
-    edges keep their speeds, as the non-yielding class's do. :func:`band_tables` integrates
-    the edges on the noise step T, as the world advances a target (speed first, then
-    position). The calibration (merge_env.safety.calibration) checks ``free_gap``;
+    - *behind a sensed leader* (ahead in its lane within ``free_gap``): both edges follow the
+      world's IDM kernel (merge_env.traffic) bounded by the leader's own edges. The IDM grows
+      with the gap and the leader's speed, and a mean speed never exceeds its desired v0 (at
+      most ``v0_max``, the speed limit; assumption (a)); so the front edge takes the largest
+      gap the two occupancies leave, the leader's upper speed and v0 = max(v0_max, its
+      speed), the rear edge the smallest gap, the leader's lower speed and a free term of 0.
+      Leaders are integrated first;
+    - *free* (no target ahead within ``free_gap``, and that stretch of lane inside the sensing
+      radius): it drives at its desired speed and within the horizon no leader comes close
+      enough to slow it, so its edges keep their speeds, as the non-yielding class's do;
+    - *its lane ahead unseen*: the simple bound, the free-road IDM up to max(v0_max, its
+      speed) in front, braking at the world's cap b_max behind.
+    :func:`band_tables` integrates the edges on the noise step T, as the world advances a
+    target (speed first, then position); the calibration (merge_env.safety.calibration)
+    checks the whole class against the world;
 * **across the lane** its mean returns to the lane's centre line as the world pulls it,
   e(t) = e_0 (1 - k_lat T)^(t / T);
 * both grow by k sigma: along, sqrt(P_ll + sigma_x^2 T t) (eq 20); across, the lane-keeping

@@ -17,9 +17,12 @@ model of the ego, no comfort cap in the turn, no RSS distance at the end.
   sqrt(a_lat / |k|) at the ellipse's lateral share; it follows a target ahead so that it can
   stop behind that target's occupancy. It is verified when its footprints stay disjoint from
   every occupancy until the ego is fully in road gamma's lane, ahead of every follower's
-  occupancy and no slower than that follower's upper mean speed (within ``speed_tol``). The
-  check is capped at ``horizon``: a follower faster than the speed limit is never outrun, and
-  then clear is verified only if nothing meets over the whole horizon with the ego in the lane.
+  occupancy and no slower than that follower's upper mean speed (within ``speed_tol``; that
+  edge capped at the speed limit, which no target's mean speed exceeds). The check is capped at
+  ``horizon``: behind a slower leader the ego may never get ahead of a follower's widening
+  occupancy; clear is then verified if nothing met over the whole horizon and, at its end, the
+  ego is in the lane and no follower is closing on it (no slower than its upper speed): a
+  follower faster than the ego's leader, which would drive through it, fails clear.
 
 Footprints are checked every ``check_dt``: the car's rectangle at both ends of the interval,
 lengthened by half the interval's travel and widened by half its yaw's sweep, against each
@@ -280,9 +283,10 @@ def band_clearance(ego: np.ndarray, means: np.ndarray, covs: np.ndarray, heading
 @nb.njit(cache=True)
 def _settled(ego: np.ndarray, s: float, along: float, t: float, means: np.ndarray,
              covs: np.ndarray, headings: np.ndarray, front: np.ndarray, v_front: np.ndarray,
-             sp: np.void) -> bool:
-    """Clear's end: fully in road gamma's lane, the rear ahead of every follower's occupancy
-    and no slower than that follower's upper mean speed."""
+             sp: np.void, behind: bool) -> bool:
+    """Clear's end: fully in road gamma's lane and no slower than any follower's upper mean
+    speed (capped at the speed limit: no target's mean speed exceeds it, assumption (a)); with
+    ``behind``, also the rear ahead of every follower's occupancy."""
     if s < sp.s_in_lane:
         return False
     rear_x = ego[3] - sp.ego_l
@@ -292,9 +296,10 @@ def _settled(ego: np.ndarray, s: float, along: float, t: float, means: np.ndarra
         if head > ego[3]:
             continue  # its mean's front edge is ahead of the ego: a leader, checked by overlap
         reach = head + sp.t_l + sp.k * occ.sigma_along(var_l, t, sp.sx2, sp.noise_dt)
-        if reach >= rear_x:
+        if behind and reach >= rear_x:
             return False
-        if along < occ.edge_at(v_front, j, t, sp.noise_dt, True) - sp.speed_tol:
+        v_up = min(occ.edge_at(v_front, j, t, sp.noise_dt, True), sp.speed_limit)
+        if along < v_up - sp.speed_tol:
             return False
     return True
 
@@ -346,12 +351,14 @@ def rollout(mode: int, ego0: np.ndarray, u0: np.ndarray, t0: float, mu_hat: floa
             best = min(best, band)
             break
         if mode == CLEAR and i > 0 and _settled(x, s, along, t0 + t, means, covs, headings,
-                                                front, v_front, sp):
+                                                front, v_front, sp, True):
             reason = REASON_OK
             break
         if i == n_check:
-            if mode == CLEAR and s >= sp.s_in_lane:
-                reason = REASON_OK  # the capped horizon, in the lane and nothing met
+            # The capped horizon: nothing met, in the lane, and no follower closing on it.
+            if mode == CLEAR and _settled(x, s, along, t0 + t, means, covs, headings, front,
+                                          v_front, sp, False):
+                reason = REASON_OK
             break
         if i % per_ctrl == 0:
             if mode == STOP:
