@@ -122,6 +122,7 @@ class TargetTracker:
         dt = cfg.dt
         self._f = np.eye(4)
         self._f[0, 2] = self._f[1, 3] = dt
+        self._q_cache: dict[float, np.ndarray] = {}  # Q per lane heading (a few per episode)
         self.tracks: list[Track] = []
         self._next_id = 0
         self._started = False
@@ -135,6 +136,13 @@ class TargetTracker:
 
     def process_noise(self, heading: float) -> np.ndarray:
         """Q of one step for a target on a lane of this heading (module docstring)."""
+        q = self._q_cache.get(heading)
+        if q is None:
+            q = self._q_cache[heading] = self._process_noise(heading)
+            q.setflags(write=False)  # shared by every call with this heading
+        return q
+
+    def _process_noise(self, heading: float) -> np.ndarray:
         cfg = self.config
         r = _rotation(heading)
         t2 = cfg.dt * cfg.dt
@@ -189,11 +197,12 @@ class TargetTracker:
         self._started = True
         n_z = z_all.shape[0]
         pairs = []
-        for i, tr in enumerate(self.tracks):
-            for k in range(n_z):
-                d2 = self.mahalanobis(tr, z_all[k])
-                if d2 <= self.config.gate:
-                    pairs.append((d2, i, k))
+        gate = self.config.gate
+        if n_z:
+            for i, tr in enumerate(self.tracks):
+                y = z_all - tr.mean  # every measurement's innovation, one solve for all
+                d2 = np.einsum("ij,ji->i", y, np.linalg.solve(tr.cov + self._r, y.T))
+                pairs.extend((float(d2[k]), i, k) for k in np.flatnonzero(d2 <= gate))
         pairs.sort()
         used_t, used_z = set(), set()
         for _, i, k in pairs:
@@ -227,7 +236,10 @@ class TargetTracker:
                 if a.id in drop or b.id in drop:
                     continue
                 d = a.mean - b.mean
-                if float(d @ np.linalg.solve(a.cov + b.cov, d)) < CHI2_4DOF_99:
+                m = a.cov + b.cov
+                if float(d @ d) >= CHI2_4DOF_99 * float(np.trace(m)):
+                    continue  # d^T M^-1 d >= |d|^2 / trace(M): not a duplicate
+                if float(d @ np.linalg.solve(m, d)) < CHI2_4DOF_99:
                     drop.add(b.id if (b.hits, -b.id) < (a.hits, -a.id) else a.id)
         if drop:
             self.tracks = [tr for tr in self.tracks if tr.id not in drop]

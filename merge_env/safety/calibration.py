@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
+from merge_env.safety import occupancy as occ
 from merge_env.safety.occupancy import NOISE_STEP, lateral_process_variance
 from merge_env.traffic import (
     BEHAVIOUR_PAPER,
@@ -89,6 +91,26 @@ def path_wise_k(along: np.ndarray, across: np.ndarray, sigma_along: np.ndarray,
     return float(np.quantile(worst, 1.0 - bar, method="higher"))
 
 
+@nb.njit(cache=True)
+def _leaves(mean: np.ndarray, cov: np.ndarray, heading: float, rear: np.ndarray,
+            front: np.ndarray, path: np.ndarray, k: float, sigma_x2: float, sigma_y2: float,
+            k_lat: float) -> bool:
+    """Whether the true centres ``path`` (H, 2), at t = 0.1, 0.2, ... s, ever leave the
+    occupancy's centre box (the footprint taken off) of one target."""
+    c, s = math.cos(heading), math.sin(heading)
+    table_r, table_f = rear.reshape(1, -1), front.reshape(1, -1)
+    for h in range(path.shape[0]):
+        t = (h + 1) * NOISE_STEP
+        cx, cy, hl, hc = occ.occupancy_interval(
+            mean, cov, heading, occ.edge_at(table_r, 0, t, NOISE_STEP, False),
+            occ.edge_at(table_f, 0, t, NOISE_STEP, True), t, t, k, 0.0, 0.0, sigma_x2,
+            sigma_y2, k_lat, NOISE_STEP)
+        dx, dy = path[h, 0] - cx, path[h, 1] - cy
+        if abs(c * dx + s * dy) > hl or abs(-s * dx + c * dy) > hc:
+            return True
+    return False
+
+
 def occupancy_exits(env_id: str, seeds: range, scenario: str = "random",
                     behaviour: str | None = None, horizon_steps: int = 80,
                     start_every: int = 10) -> tuple[int, int]:
@@ -106,7 +128,6 @@ def occupancy_exits(env_id: str, seeds: range, scenario: str = "random",
 
     from merge_env.config import load_scenario
     from merge_env.perception import TargetTracker, TrackerConfig
-    from merge_env.safety import occupancy as occ
     from merge_env.safety import rollouts as ro
     from merge_env.safety.verifier import FailSafeVerifier
 
@@ -146,22 +167,10 @@ def occupancy_exits(env_id: str, seeds: range, scenario: str = "random",
             rear, front, _, _ = ro.tables(ego, tset.means, tset.covs, tset.headings,
                                           horizon_steps * NOISE_STEP, sp)
             for j, w in enumerate(ids):
-                out = False
-                for h in range(1, horizon_steps + 1):
-                    t = h * NOISE_STEP
-                    cx, cy, hl, hc = occ.occupancy_interval(
-                        tset.means[j], tset.covs[j], tset.headings[j],
-                        occ.edge_at(rear, j, t, NOISE_STEP, False),
-                        occ.edge_at(front, j, t, NOISE_STEP, True), t, t, sp["k"], 0.0, 0.0,
-                        sp["sx2"], sp["sy2"], sp["klat"], NOISE_STEP)
-                    th = tset.headings[j]
-                    dx, dy = truth[i0 + h][w, 0] - cx, truth[i0 + h][w, 1] - cy
-                    along = math.cos(th) * dx + math.sin(th) * dy
-                    across = -math.sin(th) * dx + math.cos(th) * dy
-                    if abs(along) > hl or abs(across) > hc:
-                        out = True
-                        break
-                exits += int(out)
+                path = np.array([truth[i0 + h][w] for h in range(1, horizon_steps + 1)])
+                exits += int(_leaves(tset.means[j], tset.covs[j], float(tset.headings[j]),
+                                     rear[j], front[j], path, sp["k"], sp["sx2"], sp["sy2"],
+                                     sp["klat"]))
                 checked += 1
     env.close()
     return exits, checked
