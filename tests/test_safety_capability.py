@@ -87,20 +87,15 @@ def test_the_occupancy_holds_non_yielding_targets_path_wise(speed_rate: float) -
     assert exit_fraction(along, across, s_l, s_c, 3.0) > 0.05
 
 
-@pytest.mark.parametrize("env_id, behaviour", [
-    ("merge_env/RightTurn-v2", None), ("merge_env/RightTurn-v2", "paper"),
-    ("merge_env/RightTurn-v1", None), ("merge_env/RightTurn-v1", "paper")],
-    ids=["v2-idm", "v2-nonyielding", "v1-idm", "v1-nonyielding"])
-def test_the_verifiers_occupancy_holds_the_worlds_targets_path_wise(env_id: str,
-                                                                   behaviour) -> None:
-    """The calibration bar on the world itself: tracked targets of `random` (IDM) and of its
-    non-yielding variant, v1 and v2, leave the verifier's occupancy at some 0.1 s sample over
-    8 s in at most 0.2 % of the cases (seeds the occupancy was not tuned on)."""
-    # v1 senses 35 m: fewer tracks per episode, so more episodes
-    v2 = env_id.endswith("v2")
-    seeds = range(930000, 930024) if v2 else range(930000, 930032)
-    exits, n = occupancy_exits(env_id, seeds, "random", behaviour)
-    assert n > (2000 if v2 else 700)
+@pytest.mark.parametrize("behaviour", [None, "paper"], ids=["idm", "nonyielding"])
+def test_the_verifiers_occupancy_holds_the_worlds_targets_path_wise(behaviour) -> None:
+    """The calibration bar on the world itself: tracked targets of v2 `random` (IDM) and of
+    its non-yielding variant leave the verifier's occupancy at some 0.1 s sample over 8 s in
+    at most 0.2 % of the cases (seeds the occupancy was not tuned on). v1 and the wet road:
+    the slow test below, on 100 seeds each."""
+    exits, n = occupancy_exits("merge_env/RightTurn-v2", range(930000, 930024), "random",
+                               behaviour)
+    assert n > 2000
     assert exits / n <= EXIT_BAR
 
 
