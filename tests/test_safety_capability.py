@@ -106,4 +106,5 @@ def test_the_verifiers_occupancy_holds_the_worlds_targets_path_wise(behaviour) -
     ("merge_env/RightTurn-v2", "random-wet", None)])
 def test_the_occupancy_holds_on_more_seeds(env_id: str, scenario: str, behaviour) -> None:
     exits, n = occupancy_exits(env_id, range(940000, 940100), scenario, behaviour)
-    assert n > 8000 and exits / n <= EXIT_BAR
+    assert n > (8000 if env_id.endswith("v2") else 2000)  # v1 senses 35 m: fewer tracks
+    assert exits / n <= EXIT_BAR
