@@ -57,20 +57,32 @@ def test_random_traffic_without_collision() -> None:
 
 
 def test_the_verifier_gates_every_step_it_takes() -> None:
-    """Each executed action leaves a verified fail-safe, or is the core's fail-safe choice."""
+    """Each executed action leaves a verified fail-safe (its step checked from the
+    observation the rule acted on), or is the core's fail-safe choice."""
+    from merge_env.observation import decode_observation
+    from merge_env.safety.verifier import TargetSet
+
     env = gym.make(ENV_ID, scenario="random")
     policy = _rule(env)
+    ver = policy._verifier  # noqa: SLF001 - the rule's own verifier, checked from outside
     obs, _ = env.reset(seed=7)
-    seen = set()
+    checked = 0
     for k in range(120):
         action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
-        seen.add(policy.last_decision.failsafe)
+        d = decode_observation(obs)
+        if policy.last_decision.failsafe == "":
+            targets = TargetSet.from_slots(d.targets)
+            assert ver.check_action(d.ego_state, d.applied_input, action, targets,
+                                    d.mu_hat).safe
+            checked += 1
+        else:
+            assert policy.last_decision.failsafe in ("stop", "clear")
         obs, _, term, trunc, info = env.step(action)
         assert not info["collision"]
         if term or trunc:
             break
     env.close()
-    assert seen <= {"", "stop", "clear"}
+    assert checked > 0
 
 
 def test_waits_at_the_line_for_a_close_target() -> None:

@@ -61,8 +61,10 @@ def test_the_distance_table(verifier, key) -> None:
     assert cap.required_distance(verifier, ego, applied, speed) == TABLE[key]
 
 
-def test_from_rest_a_merge_in_front_of_15_mps_needs_at_most_60_m() -> None:
-    assert TABLE[("rest", 15.0)] <= 60.0
+def test_from_rest_a_merge_in_front_of_15_mps_needs_at_most_60_m(verifier) -> None:
+    ego, applied = cap.stop_line_start(verifier, 0.0)
+    assert cap.merge_holds(verifier, ego, applied, 60.0, 15.0)
+    assert cap.required_distance(verifier, ego, applied, 15.0) <= 60.0
 
 
 def test_the_merge_holds_beyond_the_distance_and_not_short_of_it(verifier) -> None:

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from merge_env import geometry as geo
-from merge_env.safety.pursuit import pursuit_steer, rear_axle_s
+from merge_env.safety.rollouts import route_steer
 from merge_env.safety.route import route_point, stop_line_s
 from merge_env.safety.verifier import FailSafeVerifier, TargetSet
 
@@ -31,13 +31,9 @@ def stop_line_start(verifier: FailSafeVerifier, speed: float, before: float = 0.
     """(ego, applied) of a start on the centre line ``before`` metres short of the stop line
     (the last place the car may stand, merge_env.safety.route.stop_line_s), at ``speed``, the
     wheels at the pursuit's angle and no force applied."""
-    veh, cfg = verifier.vehicle, verifier.config
+    veh = verifier.vehicle
     ego = route_state(float(stop_line_s(veh.half_length, veh.half_width)) - before, speed)
-    x, y, th = (float(v) for v in ego[3:6])
-    steer = pursuit_steer(x, y, th, speed, rear_axle_s(x, y, th, veh.b), 0.0, veh.b,
-                          veh.wheelbase, veh.understeer_gradient, cfg.lookahead_min,
-                          cfg.lookahead_gain, cfg.lookahead_max, veh.steer_max)
-    return ego, np.array([0.0, steer])
+    return ego, np.array([0.0, route_steer(ego, speed, verifier.params)])
 
 
 def merge_holds(verifier: FailSafeVerifier, ego: np.ndarray, applied: np.ndarray,

@@ -93,33 +93,6 @@ def lane_frame(mean: np.ndarray, cov: np.ndarray, heading: float
 
 
 @nb.njit(cache=True)
-def free_targets(means: np.ndarray, headings: np.ndarray, free_gap: float, sensed_to: float
-                 ) -> np.ndarray:
-    """Which targets are *free* (the module docstring): no target ahead in the same lane within
-    ``free_gap`` [m], and the lane up to ``free_gap`` ahead of it inside the sensing radius
-    (``sensed_to``: the lane coordinate where road gamma's lane leaves it downstream)."""
-    n = means.shape[0]
-    free = np.zeros(n, dtype=np.bool_)
-    for j in range(n):
-        c, s = math.cos(headings[j]), math.sin(headings[j])
-        lj = c * means[j, 0] + s * (means[j, 1] - geo.GAMMA_Y)
-        ej = -s * means[j, 0] + c * (means[j, 1] - geo.GAMMA_Y)
-        if abs(math.sin(headings[j])) > 0.5 or lj + free_gap > sensed_to:
-            continue
-        ok = True
-        for i in range(n):
-            if i == j or abs(math.sin(headings[i] - headings[j])) > 0.5:
-                continue
-            li = c * means[i, 0] + s * (means[i, 1] - geo.GAMMA_Y)
-            ei = -s * means[i, 0] + c * (means[i, 1] - geo.GAMMA_Y)
-            if abs(ei - ej) < geo.LANE_WIDTH and lj < li <= lj + free_gap:
-                ok = False
-                break
-        free[j] = ok
-    return free
-
-
-@nb.njit(cache=True)
 def _leaders(means: np.ndarray, headings: np.ndarray, reach: float) -> np.ndarray:
     """Each target's nearest target ahead in the same lane within ``reach`` [m] (-1: none)."""
     n = means.shape[0]
@@ -140,6 +113,28 @@ def _leaders(means: np.ndarray, headings: np.ndarray, reach: float) -> np.ndarra
 
 
 @nb.njit(cache=True)
+def _free(means: np.ndarray, headings: np.ndarray, lead: np.ndarray, free_gap: float,
+          sensed_to: float) -> np.ndarray:
+    """:func:`free_targets` from the targets' leaders within ``free_gap`` (:func:`_leaders`)."""
+    n = means.shape[0]
+    free = np.zeros(n, dtype=np.bool_)
+    for j in range(n):
+        c, s = math.cos(headings[j]), math.sin(headings[j])
+        lj = c * means[j, 0] + s * (means[j, 1] - geo.GAMMA_Y)
+        free[j] = lead[j] < 0 and abs(s) <= 0.5 and lj + free_gap <= sensed_to
+    return free
+
+
+@nb.njit(cache=True)
+def free_targets(means: np.ndarray, headings: np.ndarray, free_gap: float, sensed_to: float
+                 ) -> np.ndarray:
+    """Which targets are *free* (the module docstring): no target ahead in the same lane within
+    ``free_gap`` [m], and the lane up to ``free_gap`` ahead of it inside the sensing radius
+    (``sensed_to``: the lane coordinate where road gamma's lane leaves it downstream)."""
+    return _free(means, headings, _leaders(means, headings, free_gap), free_gap, sensed_to)
+
+
+@nb.njit(cache=True)
 def band_tables(means: np.ndarray, covs: np.ndarray, headings: np.ndarray, behaviour: int,
                 k: float, idm: np.ndarray, length: float, sigma_x2: float, v0_max: float,
                 b_max: float, free_gap: float, sensed_to: float, noise_dt: float,
@@ -153,8 +148,8 @@ def band_tables(means: np.ndarray, covs: np.ndarray, headings: np.ndarray, behav
     front = np.zeros((n, n_steps + 1))
     v_rear = np.zeros((n, n_steps + 1))
     v_front = np.zeros((n, n_steps + 1))
-    free = free_targets(means, headings, free_gap, sensed_to)
     lead = _leaders(means, headings, free_gap)
+    free = _free(means, headings, lead, free_gap, sensed_to)
     l0 = np.zeros(n)
     var_l = np.zeros(n)
     changes = np.zeros(n, dtype=np.bool_)

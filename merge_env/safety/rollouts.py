@@ -124,7 +124,8 @@ def _budget(mu_hat: float, sp: np.void) -> float:
 
 
 @nb.njit(cache=True)
-def _steer(ego: np.ndarray, speed: float, sp: np.void) -> float:
+def route_steer(ego: np.ndarray, speed: float, sp: np.void) -> float:
+    """[rad] both fail-safes' steering: the core's pure pursuit of the centre line."""
     s_rear = rear_axle_s(ego[3], ego[4], ego[5], sp.b)
     return pursuit_steer(ego[3], ego[4], ego[5], speed, s_rear, 0.0, sp.b, sp.wheelbase,
                          sp.kus, sp.ld_min, sp.ld_gain, sp.ld_max, sp.steer_max)
@@ -138,7 +139,7 @@ def stop_command(ego: np.ndarray, mu_hat: float, sp: np.void) -> tuple[float, fl
     budget = _budget(mu_hat, sp)
     a_lat = speed * speed * max_kappa(s, s + max(speed * sp.control_dt, 0.5))
     a = math.sqrt(max(budget * budget - a_lat * a_lat, 0.0)) if speed >= STILL else budget
-    return max(-0.5 * sp.mass * a, sp.force_min), _steer(ego, speed, sp)
+    return max(-0.5 * sp.mass * a, sp.force_min), route_steer(ego, speed, sp)
 
 
 @nb.njit(cache=True)
@@ -218,7 +219,7 @@ def clear_command(ego: np.ndarray, t: float, means: np.ndarray, covs: np.ndarray
     else:
         a = -min((along - cap) / sp.control_dt, budget)
     force = min(max(0.5 * sp.mass * a, sp.force_min), sp.force_max)
-    return force, _steer(ego, speed, sp)
+    return force, route_steer(ego, speed, sp)
 
 
 # --------------------------------------------------------------------------- checks
@@ -310,15 +311,15 @@ def _settled(ego: np.ndarray, s: float, along: float, t: float, means: np.ndarra
 @nb.njit(cache=True)
 def rollout(mode: int, ego0: np.ndarray, u0: np.ndarray, t0: float, mu_hat: float,
             means: np.ndarray, covs: np.ndarray, headings: np.ndarray, rear: np.ndarray,
-            front: np.ndarray, v_rear: np.ndarray, v_front: np.ndarray, sp: np.void,
-            vp: np.ndarray, trace: np.ndarray) -> tuple[int, float, float, int, float]:
+            front: np.ndarray, v_rear: np.ndarray, v_front: np.ndarray, envelope: np.ndarray,
+            sp: np.void, vp: np.ndarray, trace: np.ndarray
+            ) -> tuple[int, float, float, int, float]:
     """One fail-safe (``mode`` STOP or CLEAR) from ``ego0`` with the actuators at ``u0``, the
     ego at time ``t0`` on the targets' clock: (reason, duration [s], smallest clearance [m],
     the target that gives it, the final front edge's y [m]). ``trace`` (K, TRACE_COLS), if it
     has rows, records every check sample."""
     p = vp.copy()
     p[P_MU] = (1.0 - sp.mu_margin) * mu_hat
-    envelope = clear_envelope(mu_hat, sp)
     n_check = int(round(sp.horizon / sp.check_dt))
     per_ctrl = max(int(round(sp.control_dt / sp.check_dt)), 1)
     n_sub = max(int(round(sp.check_dt / sp.substep)), 1)
@@ -413,14 +414,15 @@ def verify_kernel(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs:
     ``need_both``, *clear* is not rolled out once *stop* is verified."""
     out = np.full(N_OUT, np.nan)
     rear, front, v_rear, v_front = tables(ego, means, covs, headings, t0 + sp.horizon, sp)
+    envelope = clear_envelope(mu_hat, sp)
     r, t, c, j, y = rollout(STOP, ego, applied, t0, mu_hat, means, covs, headings, rear, front,
-                            v_rear, v_front, sp, vp, stop_trace)
+                            v_rear, v_front, envelope, sp, vp, stop_trace)
     out[OUT_STOP_OK] = 1.0 if r == REASON_OK else 0.0
     out[OUT_STOP_REASON], out[OUT_STOP_TIME], out[OUT_STOP_CLEARANCE] = r, t, c
     out[OUT_STOP_TARGET], out[OUT_STOP_FRONT_Y] = j, y
     if need_both or r != REASON_OK:
         r, t, c, j, _ = rollout(CLEAR, ego, applied, t0, mu_hat, means, covs, headings, rear,
-                                front, v_rear, v_front, sp, vp, clear_trace)
+                                front, v_rear, v_front, envelope, sp, vp, clear_trace)
     else:
         r, t, c, j = REASON_UNCHECKED, 0.0, math.inf, -1
     out[OUT_CLEAR_OK] = 1.0 if r == REASON_OK else 0.0
@@ -428,7 +430,6 @@ def verify_kernel(ego: np.ndarray, applied: np.ndarray, means: np.ndarray, covs:
     out[OUT_CLEAR_TARGET] = j
     out[OUT_STEP_CLEARANCE] = math.inf
     out[OUT_STOP_FORCE], out[OUT_STOP_STEER] = stop_command(ego, mu_hat, sp)
-    envelope = clear_envelope(mu_hat, sp)
     out[OUT_CLEAR_FORCE], out[OUT_CLEAR_STEER] = clear_command(
         ego, t0, means, covs, headings, rear, v_rear, envelope, mu_hat, sp)
     return out
