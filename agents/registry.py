@@ -3,7 +3,9 @@ shipped RL model by name (``ppo``, ``sac``: ``models/NAME.zip``, found in a whee
 model path.
 
 ``mpc:CONFIG`` selects an MPC configuration by name (``configs/mpc/CONFIG.yaml``, e.g.
-``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``configs/mpc/paper.yaml``. Likewise
+``mpc:paper-symmetric``) or YAML path; plain ``mpc`` is ``mpc:safe`` (``configs/mpc/safe.yaml``:
+the paper's NMPC inside the gap decision, the tracker and the safety core) and ``mpc:paper``
+the paper's plain NMPC (``configs/mpc/paper.yaml``, for reproduction). Likewise
 ``pdm:CONFIG`` (``configs/pdm/CONFIG.yaml``); plain ``pdm`` is ``configs/pdm/default.yaml``.
 
 ``<spec>+shield`` (``ppo+shield``, ``rule+shield``, ``mpc:CONFIG+shield``, ...) wraps any of
@@ -35,6 +37,9 @@ def is_model_path(spec: str) -> bool:
 
 
 MPC_PREFIX = "mpc:"  # ``mpc:CONFIG``: this module is the one owner of that grammar
+# The configuration plain ``mpc`` names: the safe MPC (docs/mpc-design.md). ``mpc:safe`` stays
+# an explicit name for it.
+DEFAULT_MPC_CONFIG = "safe"
 
 
 def is_mpc_spec(spec: str) -> bool:
@@ -43,13 +48,13 @@ def is_mpc_spec(spec: str) -> bool:
 
 
 def mpc_config_name(spec: str) -> str | None:
-    """The CONFIG of an ``mpc:CONFIG`` spec (None for plain ``mpc``), shielded or not
-    (``mpc:CONFIG+shield`` sweeps the shielded MPC); ValueError for a spec that is not an
-    MPC's."""
+    """The CONFIG of an ``mpc:CONFIG`` spec (:data:`DEFAULT_MPC_CONFIG` for plain ``mpc``),
+    shielded or not (``mpc:CONFIG+shield`` sweeps the shielded MPC); ValueError for a spec that
+    is not an MPC's."""
     spec = split_shield(spec)[0]
     if not is_mpc_spec(spec):
         raise ValueError(f"MPC overrides need an mpc policy, got {spec!r}")
-    return spec[len(MPC_PREFIX):] if spec.startswith(MPC_PREFIX) else None
+    return spec[len(MPC_PREFIX):] if spec.startswith(MPC_PREFIX) else DEFAULT_MPC_CONFIG
 
 
 def _pdm_config_of(spec: str) -> str | None:

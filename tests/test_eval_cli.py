@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -166,10 +167,25 @@ def test_demo_writes_table_and_figures(tmp_path: Path, capsys,
     # Progress lines, then one table with a world column and a row per world and scenario.
     assert "[1/6] v0 paper-1 ..." in out and "[6/6] v2 paper-1-empty" in out
     table = [line for line in out.splitlines() if line.startswith(("world", "v0 ", "v2 "))]
-    assert table[0].split()[:2] == ["world", "scenario"]
+    assert table[0].split()[:3] == ["world", "policy", "scenario"]
     assert max(len(line) for line in table) <= 100  # fits a 100-column terminal
     assert sum(line.startswith("v2  ") and "paper-2" in line for line in table) == 1
     assert len(table) == 1 + 6
+    # The rule (the safety core's verifier) yields to both paper-2 targets on v2: the demo says
+    # why, with the follower distance clear needs against the one it had.
+    why = [line for line in out.splitlines() if line.startswith("why rule yields")]
+    assert len(why) == 1 and "clear needs the follower" in why[0]
+    meta = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(meta["paper_2_yield"]) == {"v2"}
+    need, has = (float(v) for v in re.findall(r"([0-9.]+) m back", meta["paper_2_yield"]["v2"]))
+    assert need > has  # it needed more room than it had: that is why it yielded
+
+
+def test_demo_default_policies_are_the_papers_nmpc_on_v0_and_the_safe_mpc_on_v2() -> None:
+    from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V2
+    from merge_eval.studies.demo import DEFAULT_POLICIES
+
+    assert DEFAULT_POLICIES == {RIGHT_TURN_V0: "mpc:paper", RIGHT_TURN_V2: "mpc"}
 
 
 def test_demo_file_names_carry_no_colon() -> None:

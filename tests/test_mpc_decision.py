@@ -1,6 +1,6 @@
 """The MPC's decision layer (agents/mpc/decision.py, docs/mpc-design.md "Decision layer"):
 gap enumeration and ranking on constructed scenes, hysteresis, the lock at commitment, the
-fail-safe substituted for a first action that fails the verifier, and mpc:paper-exact."""
+fail-safe substituted for a first action that fails the verifier, and mpc:paper."""
 
 from __future__ import annotations
 
@@ -213,13 +213,15 @@ def test_late_sensed_target_after_commitment_stops_if_stop_is_verified():
     assert not slot.committed
 
 
-def test_paper_exact_selectable():
-    cfg = load_mpc_config("paper-exact")
-    default, safe = load_mpc_config(None), load_mpc_config("safe")
-    assert not cfg.decision and not default.decision and safe.decision
-    assert cfg == default  # the default is the plain NMPC until the layer meets its bar
-    assert dataclasses.replace(cfg, decision=True, tracker=True) == safe
-    env, _, pol = _env_and_policy("paper-1", "mpc:paper-exact")
+def test_plain_mpc_is_the_safe_design_and_mpc_paper_the_plain_nmpc():
+    from merge_agents.registry import mpc_config_name
+
+    paper, safe = load_mpc_config("paper"), load_mpc_config(mpc_config_name("mpc"))
+    assert mpc_config_name("mpc") == "safe" and mpc_config_name("mpc:paper") == "paper"
+    assert not paper.decision and not paper.tracker and paper == load_mpc_config(None)
+    # The same controller inside the decision: only the layer's switches differ.
+    assert dataclasses.replace(paper, decision=True, tracker=True) == safe
+    env, _, pol = _env_and_policy("paper-1", "mpc:paper")
     obs, _ = env.reset(seed=0)
     pol.predict(obs, episode_start=np.ones(1, dtype=bool))
     assert pol.last_solve.gap is None and not pol.last_solve.failsafe

@@ -78,7 +78,7 @@ def test_overrides_reach_the_policy() -> None:
         mpc_config_with(None, {"nope": 1})
     with pytest.raises(ValueError, match="MPC overrides need an mpc policy, got 'rule'"):
         mpc_config_name("rule")
-    assert mpc_config_name("mpc") is None and mpc_config_name("mpc:paper-cost") == "paper-cost"
+    assert mpc_config_name("mpc") == "safe" and mpc_config_name("mpc:paper-cost") == "paper-cost"
 
 
 def test_pareto_front_keeps_the_undominated_points() -> None:

@@ -130,7 +130,7 @@ class MPCConfig:
     prediction_tyre: str = "plant"
     # Decision layer (docs/model.md §9, agents/mpc/decision.py, docs/mpc-design.md):
     # explicit gap choice, commitment and the fail-safe verifier around the NMPC. False: the
-    # paper's plain NMPC (configs/mpc/paper-exact.yaml).
+    # paper's plain NMPC (configs/mpc/paper.yaml, `mpc:paper`).
     decision: bool = False
     stop_line_obstacle: bool = True  # while yielding: the stop line as a virtual obstacle
     hold_decel: float = 3.5  # [m/s^2] a_e of the braking space while holding (comfortable stop)

@@ -151,6 +151,7 @@ class GapDecision:
             ego_half_width
         self.i_line = int(np.searchsorted(self._s, self.s_line))
         self.i_in = int(np.searchsorted(self._s, self.s_in))
+        self._memo: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -162,7 +163,17 @@ class GapDecision:
 
     def _profile(self, i0: int, v0: float, accel: float, decel: float
                  ) -> tuple[np.ndarray, np.ndarray]:
-        """(speed, time) on the grid from sample i0 at v0: the pointwise-fastest profile."""
+        """(speed, time) on the grid from sample i0 at v0: the pointwise-fastest profile.
+        Every gap of one ranking starts from the same state, so the profiles are memoised for
+        the ranking (:meth:`rank` clears the memo)."""
+        key = (i0, v0, accel, decel)
+        hit = self._memo.get(key)
+        if hit is None:
+            hit = self._memo[key] = self._compute_profile(i0, v0, accel, decel)
+        return hit
+
+    def _compute_profile(self, i0: int, v0: float, accel: float, decel: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
         cap = self._cap[i0:]
         v = profile_passes(cap, self._h[i0:], min(v0, cap[0]) if v0 > cap[0] else v0, accel,
                            decel)
@@ -242,6 +253,7 @@ class GapDecision:
     def rank(self, s0: float, v0: float, targets: list[tuple], committed: bool
              ) -> list[GapRank]:
         cfg = self.config
+        self._memo = {}
         ranks = []
         for g in range(len(targets) + 1):
             leader = targets[g - 1] if g > 0 else None

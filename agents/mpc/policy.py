@@ -85,6 +85,7 @@ class _Slot:
     tracker: TargetTracker | None = None  # decision layer: the episode's Kalman tracks
     decision: GapDecision | None = None
     committed: bool = False
+    clear_verified: bool = False  # the last executed step left *clear* verified
 
 
 class SolverFailure(Exception):
@@ -377,8 +378,11 @@ class MPCPolicy(Policy):
         speed = float(math.hypot(x0[0], x0[1]))
         decision = slot.decision.update(s0, speed, ids, tset.means, tset.covs, tset.headings,
                                         slot.committed)
+        # Yield at the stop line while the chosen gap's leader has not passed, unless the
+        # verifier proved *clear* from here (the last step's check): the ranking is the
+        # planner's preference, the verifier the authority on what is safe.
         hold = (cfg.stop_line_obstacle and not slot.committed and decision.gap is not None
-                and not decision.gap.leader_clear)
+                and not decision.gap.leader_clear and not slot.clear_verified)
         if hold:  # yielding: the stop line as a virtual obstacle (a standing car beyond it)
             targets.append(self._stop_obstacle)
             if covs is not None and len(covs):
@@ -406,16 +410,15 @@ class MPCPolicy(Policy):
         tv = time.perf_counter()
         if reason is None:
             action = result.z[:2].copy()
-            chk = self.verifier.check_action(x0, u_now, action, tset, mu)
+            # Before commitment both fail-safes are rolled out: whether *clear* holds after the
+            # step decides the next step's hold.
+            chk = self.verifier.check_action(x0, u_now, action, tset, mu,
+                                             need="any" if slot.committed else "both")
             v = chk.verdict
-            if slot.committed:
-                ok = v.clear_safe or v.stop_safe
-            else:
-                # Passing the commitment point (stop infeasible after the step) needs a
-                # verified *clear* and the chosen gap to be the one in front of the ego now
-                # (every target it yields to has passed the stop line) and reachable.
-                ok = v.stop_safe or (v.clear_safe and (decision.gap is None or (
-                    decision.gap.leader_clear and decision.gap.reachable)))
+            # The invariant: the step is executed only if stop or clear is verified after it;
+            # passing the commitment point (stop no longer verified) needs a verified clear.
+            ok = v.clear_safe or v.stop_safe
+            slot.clear_verified = bool(v.clear_safe)
             if ok:
                 slot.committed = not v.stop_safe
             else:
@@ -456,6 +459,7 @@ class MPCPolicy(Policy):
         """The safety core's fail-safe choice (merge_env.safety.choice) from here."""
         pick = choose_failsafe(self.verifier, x0, u_now, tset, mu, slot.committed)
         slot.committed = pick.committed
+        slot.clear_verified = bool(pick.verdict.clear_safe)
         return pick.action
 
     def _initial_guess(self) -> np.ndarray:

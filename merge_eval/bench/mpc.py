@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from merge_agents.mpc.config import MPCConfig, NewtonSettings
-from merge_env.registration import RIGHT_TURN_V0
+from merge_env.registration import RIGHT_TURN_V0, RIGHT_TURN_V2
 
 SCENARIOS = ("paper-1", "paper-2")
 SEED = 0
@@ -160,15 +160,15 @@ def verifier_call_times(policy, calls: int = 2000) -> dict:
     return out
 
 
-def rule_step_times() -> dict:
-    """The rule policy's per-step time on paper-2 (seed 0): the machine's speed in the same
-    run, for comparing benchmarks across machines and loads."""
+def rule_step_times(world: str = RIGHT_TURN_V0) -> dict:
+    """The rule policy's per-step time on paper-2 (seed 0) in ``world``: the machine's speed in
+    the same run, for comparing benchmarks across machines and loads."""
     import gymnasium as gym
 
     from merge_agents.rule import RulePolicy
     from merge_eval.evaluation.episode import run_episode
 
-    env = gym.make(RIGHT_TURN_V0, scenario="paper-2")
+    env = gym.make(world, scenario="paper-2")
     rule = RulePolicy(env_config=env.unwrapped.config, traffic=env.unwrapped.scenario.traffic)
     record, _ = run_episode(env, rule, seed=SEED, step_times=True)
     env.close()
@@ -205,7 +205,21 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
             "setup_cached_cpu_s": setup_cached[1],
         }
 
-    policy = MPCPolicy(None, config)
+    from merge_agents.mpc.config import load_mpc_config
+    from merge_agents.registry import DEFAULT_MPC_CONFIG
+
+    config = DEFAULT_MPC_CONFIG if config is None else config
+    # The plain NMPC runs in the paper's world; the default MPC (decision layer, tracker and
+    # verifier) in the benchmark's, v2, with the verifier built from that env's config.
+    world = RIGHT_TURN_V2 if load_mpc_config(config).decision else RIGHT_TURN_V0
+    probe = gym.make(world, scenario=SCENARIOS[0])
+    from merge_env.road_map import RoadMap
+
+    policy = MPCPolicy(RoadMap.from_env_config(probe.unwrapped.config), config,
+                       vehicle=probe.unwrapped.config.vehicle,
+                       env_config=probe.unwrapped.config,
+                       traffic=probe.unwrapped.scenario.traffic)
+    probe.close()
     cfg = policy.config
     names = list(dict.fromkeys(solvers or [cfg.solver, "bfgs"]))
     policy.solve_log = []
@@ -213,7 +227,7 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
     step_s: list[float] = []
     t0 = time.perf_counter()
     for name in SCENARIOS:
-        env = gym.make(RIGHT_TURN_V0, scenario=name)
+        env = gym.make(world, scenario=name)
         record, _ = run_episode(env, policy, seed=SEED, step_times=True)
         step_s += record["step_times_s"]
         outcomes[name] = {k: record[k] for k in ("success", "collision", "min_eta",
@@ -241,13 +255,14 @@ def run_mpc_benchmark(config: str | None = None, solvers: list[str] | None = Non
         "verifier_step_median_ms": float(np.median(verifier_ms)),
         "verifier_step_p99_ms": float(np.percentile(verifier_ms, 99)),
         "verifier_call": verifier_call_times(policy),
-        "rule_step": rule_step_times(),
+        "rule_step": rule_step_times(world),
         **figures,
         "fallbacks": int(sum(r.fallback for r in log)),
         "closed_loop_wall_s": wall,
         "load_average_1min": os.getloadavg()[0],
         "scenarios": outcomes,
-        "config": config or "configs/mpc/paper.yaml",
+        "config": config,
+        "env_id": world,
         "replay": {**replay, "median_ratio": ratios,
                    "load_average_1min": os.getloadavg()[0]},
     }

@@ -135,8 +135,10 @@ def draw_scene(ax: plt.Axes, trace: Trace, i: int, scenario: Scenario, config: E
 
 
 def plot_snapshots(trace: Trace, path: str | Path, scenario: Scenario, config: EnvConfig,
-                   title: str = "", indices: list[int] | None = None) -> Path:
-    """Figs 3/6/8: a row of scene snapshots."""
+                   title: str = "", indices: list[int] | None = None,
+                   note: str | None = None) -> Path:
+    """Figs 3/6/8: a row of scene snapshots; ``note`` (e.g. why the ego yields) under the
+    title."""
     idx = indices if indices is not None else snapshot_indices(trace)
     cols = (len(idx) + 1) // 2
     fig, axes = plt.subplots(2, cols, figsize=(4.6 * cols, 6.4), squeeze=False)
@@ -160,7 +162,9 @@ def plot_snapshots(trace: Trace, path: str | Path, scenario: Scenario, config: E
                plt.Line2D([], [], color="#aaaaaa", ls=":", label="sensing radius")]
     fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=8, frameon=False)
     fig.suptitle(title or "Scene snapshots", fontsize=11)
-    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
+    if note:
+        fig.text(0.5, 0.935, note, ha="center", fontsize=9, color="#b00020")
+    fig.tight_layout(rect=(0, 0.04, 1, 0.92 if note else 0.96))
     return _save(fig, path)
 
 
@@ -271,16 +275,17 @@ def plot_overlay(traces: dict[str, Trace], path: str | Path, title: str = "") ->
 
 
 def paper_figures(trace: Trace, out_dir: str | Path, prefix: str, scenario: Scenario,
-                  config: EnvConfig, reference: Trace | None = None, label: str = ""
-                  ) -> list[Path]:
-    """All of docs/model.md §7's figures for one episode, as ``{prefix}-{kind}.png``."""
+                  config: EnvConfig, reference: Trace | None = None, label: str = "",
+                  note: str | None = None) -> list[Path]:
+    """All of docs/model.md §7's figures for one episode, as ``{prefix}-{kind}.png``;
+    ``note`` is written on the snapshots and the speed plot."""
     out = Path(out_dir)
     head = f"{label} on {scenario.name}" if label else scenario.name
     return [
         plot_snapshots(trace, out / f"{prefix}-snapshots.png", scenario, config,
-                       title=f"{head}: scene snapshots (Figs 3, 6, 8)"),
+                       title=f"{head}: scene snapshots (Figs 3, 6, 8)", note=note),
         plot_speed(trace, out / f"{prefix}-speed.png", reference, config,
-                   title=f"{head}: ego speed (Figs 7a, 9a)"),
+                   title=f"{head}: ego speed (Figs 7a, 9a)" + (f"\n{note}" if note else "")),
         plot_eta(trace, out / f"{prefix}-eta.png", title=f"{head}: η per target (Figs 7b, 9b)"),
         plot_inputs(trace, out / f"{prefix}-inputs.png", config,
                     title=f"{head}: F_lf and δ_f with bounds (Figs 7c-d, 9c-d)"),

@@ -31,7 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc = which.add_parser("mpc", help="closed-loop MPC solve times on paper-1 and paper-2")
     mpc.add_argument("--json", metavar="FILE", help="write the figures here (atomically)")
     mpc.add_argument("--config", default=None,
-                     help="MPC config YAML (default configs/mpc/paper.yaml)")
+                     help="MPC config name or YAML (default: the default MPC, "
+                          "configs/mpc/safe.yaml, on v2; a config without the decision layer "
+                          "runs on v0)")
     mpc.add_argument("--solvers", default=None, metavar="A,B",
                      help="solvers to replay the same closed-loop problems with, side by side "
                           "(default: the configured one and bfgs; choices: "

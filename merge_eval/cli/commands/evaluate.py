@@ -56,8 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                           description="Reproduce the paper's two scenarios with the MPC.")
     demo.add_argument("--out", metavar="DIR", default="demo-out",
                       help="output directory (default ./demo-out)")
-    demo.add_argument("--policy", default="mpc",
-                      help="policy to demonstrate (default mpc; any evaluate --policy value)")
+    demo.add_argument("--policy", default=None,
+                      help="policy to demonstrate on every world (any evaluate --policy value; "
+                           "default: mpc:paper, the paper's NMPC, on v0 and mpc on v2)")
     demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     demo.add_argument("--no-video", action="store_true", help="skip the videos")
     _env_arg(demo, "both, merge_env/RightTurn-v0 (the paper's world) and -v2")
@@ -303,7 +304,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     from merge_eval.cli.errors import CliError
     from merge_eval.studies.demo import run_demo
 
-    check_policy_specs([args.policy], "policy")
+    if args.policy is not None:
+        check_policy_specs([args.policy], "policy")
     check_outputs(args, "out")
 
     from merge_eval.studies.demo import WORLDS
