@@ -78,7 +78,8 @@ METRIC_FIELDS = ("score", "score_terms", "comfortable", "comfort_terms", "speedi
                  "max_overspeed_mps", "min_ttc_s", "pet_s", "max_drac_mps2", "rss_violation_s",
                  "max_tyre_utilisation", "progress_m", "reference_progress_m",
                  # Comfort extremes before nuPlan's filters; nuPlan's class of the contacts.
-                 "comfort_raw", "collision_types", "at_fault_collision")
+                 "comfort_raw", "collision_types", "at_fault_collision",
+                 "collision_assumptions")
 
 _ENV, _SCENARIO = EnvConfig(), Scenario()  # ScoringParams' defaults are theirs (one owner)
 
@@ -101,6 +102,7 @@ class ScoringParams:
     time_limit: float = _SCENARIO.time_limit  # [s] the scenario's duration: progress and speed
     ego_rear_axle: float = _ENV.vehicle.b  # [m] CoG to rear axle (nuPlan's ego reference point)
     collision_scoring: str = _ENV.collision_scoring  # one of config.COLLISION_SCORING
+    sensing_radius: float = _ENV.sensing_radius  # [m] what the ego sees (collision attribution)
 
     def __post_init__(self) -> None:
         one_of("collision_scoring", self.collision_scoring, COLLISION_SCORING)
@@ -116,7 +118,8 @@ class ScoringParams:
                    target_half_length=tr.half_length, target_half_width=tr.half_width,
                    reaction_time=config.reaction_time, ttc_horizon=config.ttc_horizon,
                    shoulder=config.offroad_margin, time_limit=scenario.time_limit,
-                   ego_rear_axle=veh.b, collision_scoring=config.collision_scoring)
+                   ego_rear_axle=veh.b, collision_scoring=config.collision_scoring,
+                   sensing_radius=config.sensing_radius)
 
 
 @dataclass
@@ -505,6 +508,21 @@ def collision_contacts(traj: Trajectory, p: ScoringParams) -> list[tuple[int, in
                                 p.target_half_width)
 
 
+def collision_assumptions(traj: Trajectory, p: ScoringParams,
+                          contacts: list[tuple[int, int, bool]]) -> list[dict[str, Any]]:
+    """For each contact, the assumption of the verifier's guarantee its target broke
+    (merge_env.safety.attribution): ``{"target", "assumption", "detail"}``."""
+    from merge_env.safety.attribution import broken_assumption
+
+    out = []
+    for j, _, _ in contacts:
+        name, detail = broken_assumption(traj.ego, traj.targets, int(j), dt=p.dt,
+                                         speed_limit=p.speed_limit,
+                                         sensing_radius=p.sensing_radius)
+        out.append({"target": int(j), "assumption": name, "detail": detail})
+    return out
+
+
 def collision_multiplier(traj: Trajectory, p: ScoringParams,
                          contacts: list[tuple[int, int, bool]]) -> float:
     """no_collision: 0 on any contact (``any``), or only on one nuPlan holds the ego at fault
@@ -601,6 +619,8 @@ def episode_metrics(traj: Trajectory, p: ScoringParams) -> dict[str, Any]:
         "comfort_raw": comfort_raw,
         "collision_types": [ss.COLLISION_TYPE_NAMES[k] for _, k, _ in contacts],
         "at_fault_collision": (any(f for _, _, f in contacts) or not contacts)
+        if traj.collision else None,
+        "collision_assumptions": collision_assumptions(traj, p, contacts)
         if traj.collision else None,
         "speeding_s": speeding,
         "max_overspeed_mps": overspeed,

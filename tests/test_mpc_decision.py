@@ -153,6 +153,8 @@ def test_failsafe_substituted_when_the_first_action_fails_the_check():
     pol._solve = lambda args, z0: SolveResult(  # noqa: SLF001 - the solver's result, forced
         z=full.copy(), cost=0.0, iterations=1, success=True, status="forced",
         converged=True, evaluations=1, projected_gradient=0.0)
+    # No gentler verified action (tested below): the fail-safe runs.
+    pol._substitute = lambda *args: (None, np.zeros(2))  # noqa: SLF001
     action, _ = pol.predict(obs, episode_start=np.ones(1, dtype=bool))
     ls = pol.last_solve
     assert ls.failsafe and "fails the check" in ls.failsafe_reason
@@ -172,8 +174,12 @@ def test_failsafe_when_the_solve_fails():
         raise FloatingPointError("forced")
 
     pol._solve = broken  # noqa: SLF001
-    pol.predict(obs, episode_start=np.ones(1, dtype=bool))
-    assert pol.last_solve.failsafe and "solver error" in pol.last_solve.failsafe_reason
+    action, _ = pol.predict(obs, episode_start=np.ones(1, dtype=bool))
+    ls = pol.last_solve
+    # No plan: a gentler verified action (the comfortable brake here) or the fail-safe.
+    assert "solver error" in ls.failsafe_reason
+    assert ls.failsafe or ls.substitute == "comfortable brake"
+    assert ls.status in ("failsafe", "substitute: comfortable brake") and action[0] < 0.0
 
 
 def test_decision_fields_in_the_solve_log_and_the_record():
@@ -219,9 +225,43 @@ def test_plain_mpc_is_the_safe_design_and_mpc_paper_the_plain_nmpc():
     paper, safe = load_mpc_config("paper"), load_mpc_config(mpc_config_name("mpc"))
     assert mpc_config_name("mpc") == "safe" and mpc_config_name("mpc:paper") == "paper"
     assert not paper.decision and not paper.tracker and paper == load_mpc_config(None)
-    # The same controller inside the decision: only the layer's switches differ.
-    assert dataclasses.replace(paper, decision=True, tracker=True) == safe
+    # The same controller inside the decision: the same cost, barrier, horizon, prediction and
+    # solver; only the layer's switches and the comfort terms' weights and bounds differ.
+    differ = {f.name for f in dataclasses.fields(paper)
+              if getattr(paper, f.name) != getattr(safe, f.name)}
+    assert differ == {"decision", "tracker", "w_lon_jerk", "lon_jerk_max", "w_lon_accel",
+                      "lon_accel_min", "lon_accel_max", "hold_decel", "stop_line_margin",
+                      "newton"}
+    assert safe.newton.gtol == paper.newton.gtol
     env, _, pol = _env_and_policy("paper-1", "mpc:paper")
     obs, _ = env.reset(seed=0)
     pol.predict(obs, episode_start=np.ones(1, dtype=bool))
     assert pol.last_solve.gap is None and not pol.last_solve.failsafe
+
+
+def test_a_gentler_verified_action_replaces_the_fail_safe_where_one_exists():
+    # Far from the intersection every brake leaves stop verified: a plan that fails is replaced
+    # by the previous plan's action, or without one by the comfortable brake, each verified.
+    env, base, pol = _env_and_policy("paper-1")
+    obs, info = env.reset(seed=0)
+    slot = pol.new_slot()
+    ego, applied = base.ego_state, np.asarray(info["input"])
+    tset = TargetSet.from_observation(obs)
+    name, action = pol._substitute(ego, applied, tset, 1.0, slot)  # noqa: SLF001
+    assert name == "comfortable brake"
+    force = pol._to_physical(action)[0, 0]  # noqa: SLF001
+    assert force == pytest.approx(0.5 * pol.vehicle.mass * pol.config.lon_accel_min, rel=1e-6)
+    assert pol.verifier.check_action(ego, applied, action, tset, 1.0).safe
+    slot.plan = np.tile(pol._normalise(np.array([-500.0, 0.0])), pol.config.n_blocks)  # noqa: SLF001
+    name, action = pol._substitute(ego, applied, tset, 1.0, slot)  # noqa: SLF001
+    assert name == "previous plan"
+    np.testing.assert_allclose(pol._to_physical(action)[0], [-500.0, 0.0], atol=1e-6)  # noqa: SLF001
+
+
+def test_a_yielding_ego_at_the_stop_line_gets_no_drive():
+    _, _, pol = _env_and_policy("paper-1")
+    drive = pol._normalise(np.array([2000.0, 0.1]))  # noqa: SLF001
+    held = pol._to_physical(pol._held(drive, 0.0))[0]  # noqa: SLF001
+    assert held[0] <= 0.0 and held[1] == pytest.approx(0.1)
+    moving = pol._to_physical(pol._held(drive, 5.0))[0]  # noqa: SLF001
+    assert moving[0] == pytest.approx(-0.5 * pol.vehicle.mass * pol.config.hold_decel)

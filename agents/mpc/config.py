@@ -134,6 +134,7 @@ class MPCConfig:
     decision: bool = False
     stop_line_obstacle: bool = True  # while yielding: the stop line as a virtual obstacle
     hold_decel: float = 3.5  # [m/s^2] a_e of the braking space while holding (comfortable stop)
+    stop_line_margin: float = 0.0  # [m] the yielding stop is planned this far short of the line
     tracker: bool = False  # targets from the shared Kalman tracker (merge_env/perception.py)
     decision_k_sigma: float = 1.0  # occupancy in the gap ranking: mean +- k sigma
     decision_min_follower_gap: float = 0.0  # [m] bumper gap a gap must keep to its follower
@@ -207,6 +208,7 @@ class MPCConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         _check("hold_decel", self.hold_decel, 0.0, 20.0, lo_open=True)
+        _check("stop_line_margin", self.stop_line_margin, 0.0, 20.0)
         _check("decision_k_sigma", self.decision_k_sigma, 0.0, 10.0)
         _check("decision_min_follower_gap", self.decision_min_follower_gap, -10.0, 100.0)
         _check("decision_keep_margin", self.decision_keep_margin, 0.0, 50.0)

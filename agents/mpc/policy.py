@@ -69,7 +69,10 @@ class LastSolve:
     committed: bool = False  # past the last point from which *stop* is feasible
     holding: bool = False  # the stop line is a virtual obstacle (yielding, not committed)
     failsafe: bool = False  # the applied action is the verifier's fail-safe, not the plan's
-    failsafe_reason: str | None = None
+    failsafe_reason: str | None = None  # why the plan's first action was not applied
+    # A gentler verified action applied instead of the fail-safe ("previous plan" or
+    # "comfortable brake"; None: the plan's action or the fail-safe).
+    substitute: str | None = None
     verifier_time_s: float = 0.0  # [s] check_action / verify of this step
 
 
@@ -86,6 +89,9 @@ class _Slot:
     decision: GapDecision | None = None
     committed: bool = False
     clear_verified: bool = False  # the last executed step left *clear* verified
+
+
+STANDING_SPEED = 0.2  # [m/s] below this the car counts as standing (the jerk term's origin)
 
 
 class SolverFailure(Exception):
@@ -140,13 +146,6 @@ class MPCPolicy(Policy):
             keep_margin=cfg.decision_keep_margin, switch_margin=cfg.decision_switch_margin,
             delayed_entry_speed=cfg.decision_delayed_entry_speed)
         self._stop_line = float(stop_line_s(veh.half_length, veh.half_width))
-        # The virtual obstacle that holds a yielding ego before the stop line: a standing car
-        # on road zeta's axis whose safe region's edge at rest (target + ego half-lengths)
-        # falls on the ego's centre at the stop line (docs/mpc-design.md).
-        px, py, _ = (float(v) for v in route_point(self._stop_line))
-        self._stop_obstacle = {"x": 0.0, "y": py + cfg.target_half_length
-                               + cfg.ego_half_length, "vx": 0.0, "vy": 0.0,
-                               "heading": 0.5 * math.pi}
         self.last_solve: LastSolve | None = None
         # Set to a list to collect every call's LastSolve (benchmarks, analysis).
         self.solve_log: list[LastSolve] | None = None
@@ -383,14 +382,19 @@ class MPCPolicy(Policy):
         # planner's preference, the verifier the authority on what is safe.
         hold = (cfg.stop_line_obstacle and not slot.committed and decision.gap is not None
                 and not decision.gap.leader_clear and not slot.clear_verified)
-        if hold:  # yielding: the stop line as a virtual obstacle (a standing car beyond it)
-            targets.append(self._stop_obstacle)
+        s_stop = self._stop_line - cfg.stop_line_margin
+        if hold:  # yielding: a virtual obstacle (a standing car) that holds the ego at s_stop
+            targets.append(self.stop_obstacle_at(s_stop))
             if covs is not None and len(covs):
                 covs = np.concatenate([covs, np.zeros((1, 4, 4))])
         directional = cfg.braking_space == "directional" and not decision.yield_all
         comfort = decision.gap is None or decision.gap.comfortable
         record = self._mode_record(dec.mu_hat, directional, comfort, bool(hold))
-        args = self._problem(x0, targets, slot.prev_delta, slot.prev_force, dec.mu_hat,
+        # The jerk term prices the change of the acceleration; a standing car's brake command
+        # accelerates nothing, so from rest the last force counts as at most zero (else the
+        # ego would ramp out of a fail-safe's full brake for seconds before it could start).
+        prev_force = max(slot.prev_force, 0.0) if speed < STANDING_SPEED else slot.prev_force
+        args = self._problem(x0, targets, slot.prev_delta, prev_force, dec.mu_hat,
                              record, None if covs is None or not len(covs) else covs[:, :, :])
         z0 = (self._shift(slot.plan, slot.age_steps + cfg.steps_per_period)
               if slot.plan is not None else self._initial_guess())
@@ -410,6 +414,8 @@ class MPCPolicy(Policy):
         tv = time.perf_counter()
         if reason is None:
             action = result.z[:2].copy()
+            if hold and s0 >= s_stop:
+                action = self._held(action, speed)
             # Before commitment both fail-safes are rolled out: whether *clear* holds after the
             # step decides the next step's hold.
             chk = self.verifier.check_action(x0, u_now, action, tset, mu,
@@ -424,8 +430,11 @@ class MPCPolicy(Policy):
             else:
                 reason = (f"first action fails the check (stop {v.stop_reason}, clear "
                           f"{v.clear_reason})")
+        substitute = None
         if reason is not None:
-            action = self._failsafe_action(x0, u_now, tset, mu, slot)
+            substitute, sub_action = self._substitute(x0, u_now, tset, mu, slot)
+            action = sub_action if substitute else self._failsafe_action(x0, u_now, tset, mu,
+                                                                         slot)
         verifier_time = time.perf_counter() - tv
         if result is not None and reason is None:
             slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
@@ -437,7 +446,9 @@ class MPCPolicy(Policy):
         z_rec = result.z if (result is not None and reason is None) else np.tile(
             action, cfg.n_blocks)
         cost, terms = evaluate(z_rec, args)
-        self._record(result.status if reason is None else "failsafe",
+        status = (result.status if reason is None else
+                  f"substitute: {substitute}" if substitute else "failsafe")
+        self._record(status,
                      result.iterations if result is not None else 0, elapsed, cost, terms,
                      z_rec, reason is not None, reason,
                      result if reason is None else None, args, z0)
@@ -447,12 +458,59 @@ class MPCPolicy(Policy):
         ls.gap_ranking = [r.as_dict() for r in decision.ranking]
         ls.committed = slot.committed
         ls.holding = bool(hold)
-        ls.failsafe = reason is not None
+        ls.failsafe = reason is not None and substitute is None
         ls.failsafe_reason = reason
+        ls.substitute = substitute
         ls.verifier_time_s = verifier_time
         action = np.clip(action, -1.0, 1.0)
         slot.prev_force, slot.prev_delta = (float(v) for v in self._to_physical(action)[0])
         return action
+
+    def stop_obstacle_at(self, s_stop: float) -> dict:
+        """The virtual obstacle that holds a yielding ego: a standing car on road zeta's axis
+        whose safe region's edge at rest (target + ego half-lengths) falls on the ego's centre
+        at route coordinate ``s_stop``, ``stop_line_margin`` short of the stop line (the
+        barrier lets eta dip below 1, and a car standing past the line has no verified *stop*;
+        docs/mpc-design.md)."""
+        cfg = self.config
+        _, py, _ = (float(v) for v in route_point(s_stop))
+        return {"x": 0.0, "y": py + cfg.target_half_length + cfg.ego_half_length, "vx": 0.0,
+                "vy": 0.0, "heading": 0.5 * math.pi}
+
+    def _held(self, action: np.ndarray, speed: float) -> np.ndarray:
+        """The plan's action with no drive while yielding at the stop line: the barrier is
+        finite inside the safe region, so the plan may creep past the line, where no *stop* is
+        verified; instead the car stops there (braking at ``hold_decel``) and stands."""
+        u = self._to_physical(action)[0]
+        cap = 0.5 * self.vehicle.mass * -self.config.hold_decel * min(speed / 1.0, 1.0)
+        u[0] = min(u[0], cap)
+        return self._normalise(u)
+
+    def _substitute(self, x0: np.ndarray, u_now: np.ndarray, tset: TargetSet, mu: float,
+                    slot: _Slot) -> tuple[str | None, np.ndarray]:
+        """A gentler verified action than the fail-safe, for a step whose plan failed: the
+        previous plan's action for this period, then a comfortable brake (the comfort box's
+        ``lon_accel_min``, the stop controller's steering). Each is executed only if the
+        verifier passes it by the same rule as the plan's (stop or clear verified after the
+        step). (None, _) if neither passes: the fail-safe runs."""
+        cfg = self.config
+        candidates = []
+        age = slot.age_steps + cfg.steps_per_period
+        if slot.plan is not None and age + cfg.steps_per_period <= cfg.n_steps:
+            candidates.append(("previous plan", slot.plan.reshape(-1, 2)[
+                age // cfg.block_length].copy()))
+        brake = 0.5 * self.vehicle.mass * cfg.lon_accel_min
+        steer = float(self._to_physical(self.verifier.stop_action(x0, mu))[0, 1])
+        candidates.append(("comfortable brake", self._normalise(np.array([
+            max(brake, self.vehicle.force_min), steer]))))
+        for name, cand in candidates:
+            cand = np.clip(cand, -1.0, 1.0)
+            v = self.verifier.check_action(x0, u_now, cand, tset, mu, need="both").verdict
+            if v.clear_safe or v.stop_safe:
+                slot.clear_verified = bool(v.clear_safe)
+                slot.committed = not v.stop_safe
+                return name, cand
+        return None, candidates[-1][1]
 
     def _failsafe_action(self, x0: np.ndarray, u_now: np.ndarray, tset: TargetSet,
                          mu: float, slot: _Slot) -> np.ndarray:

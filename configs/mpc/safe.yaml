@@ -8,3 +8,22 @@
 # paper.yaml's; `mpc:paper` is the paper's plain NMPC, for reproduction.
 decision: true
 tracker: true
+# Comfort where physics allows it (docs/mpc-design.md "The default MPC"): the jerk term as a
+# near-hard bound with a margin under nuPlan's 4.13 m/s^3 (its filters add to a ramp's jerk),
+# the comfort box on a_lon always on with margins inside nuPlan's (-4.05, 2.40), and the
+# yielding stop planned at 3 m/s^2, 1.5 m short of the stop line (the barrier lets eta dip below
+# 1, and a car that stands past the line has no verified stop left; 3 m stops paper-1's ego
+# short of a comfortable stop, docs/mpc-design.md).
+w_lon_jerk: 10000.0
+lon_jerk_max: 2.5
+w_lon_accel: 100.0
+lon_accel_min: -3.5
+lon_accel_max: 2.0
+hold_decel: 3.0
+stop_line_margin: 1.5
+# The solve is capped at 15 Gauss-Newton iterations (40 in paper.yaml): the step's first 0.1 s is
+# all that is applied, and it is verified before it is; the cap bounds the step's p99.
+newton:
+  max_iterations: 15
+  gtol: 1.0e-4
+  max_failed_steps: 10
