@@ -187,8 +187,14 @@ def test_decision_fields_in_the_solve_log_and_the_record():
 
     env, _, pol = _env_and_policy("paper-1")
     pol.solve_log = []
-    record, _ = run_episode(env, pol, seed=0)
+    record, trace = run_episode(env, pol, seed=0, trace=True)
     log = pol.solve_log
+    # The trace carries the decision of every step: gap, committed, what was applied and why.
+    assert len(trace.decision) == len(log)
+    for d, r in zip(trace.decision, log, strict=True):
+        assert d["gap"] == r.gap and d["committed"] == r.committed
+        assert d["applied"] == ("plan" if not (r.failsafe or r.substitute) else d["applied"])
+        assert (d["why"] is None) == (not (r.failsafe or r.substitute))
     assert all(r.gap_ranking is not None and r.gap is not None for r in log[1:])
     assert record["failsafe_steps"] == sum(r.failsafe for r in log)
     assert record["comfort_feasible"] is True  # yields to both: a comfortable run exists
@@ -230,9 +236,7 @@ def test_plain_mpc_is_the_safe_design_and_mpc_paper_the_plain_nmpc():
     differ = {f.name for f in dataclasses.fields(paper)
               if getattr(paper, f.name) != getattr(safe, f.name)}
     assert differ == {"decision", "tracker", "w_lon_jerk", "lon_jerk_max", "w_lon_accel",
-                      "lon_accel_min", "lon_accel_max", "hold_decel", "stop_line_margin",
-                      "newton"}
-    assert safe.newton.gtol == paper.newton.gtol
+                      "lon_accel_min", "lon_accel_max", "hold_decel", "stop_line_margin"}
     env, _, pol = _env_and_policy("paper-1", "mpc:paper")
     obs, _ = env.reset(seed=0)
     pol.predict(obs, episode_start=np.ones(1, dtype=bool))

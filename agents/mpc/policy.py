@@ -73,6 +73,7 @@ class LastSolve:
     # A gentler verified action applied instead of the fail-safe ("previous plan" or
     # "comfortable brake"; None: the plan's action or the fail-safe).
     substitute: str | None = None
+    failsafe_mode: str | None = None  # the fail-safe executed ("stop" / "clear"), if one was
     verifier_time_s: float = 0.0  # [s] check_action / verify of this step
 
 
@@ -147,6 +148,7 @@ class MPCPolicy(Policy):
             delayed_entry_speed=cfg.decision_delayed_entry_speed)
         self._stop_line = float(stop_line_s(veh.half_length, veh.half_width))
         self.last_solve: LastSolve | None = None
+        self._last_failsafe_mode: str | None = None  # the fail-safe of the current step
         # Set to a list to collect every call's LastSolve (benchmarks, analysis).
         self.solve_log: list[LastSolve] | None = None
         self._warm_up()
@@ -431,6 +433,7 @@ class MPCPolicy(Policy):
                 reason = (f"first action fails the check (stop {v.stop_reason}, clear "
                           f"{v.clear_reason})")
         substitute = None
+        self._last_failsafe_mode = None
         if reason is not None:
             substitute, sub_action = self._substitute(x0, u_now, tset, mu, slot)
             action = sub_action if substitute else self._failsafe_action(x0, u_now, tset, mu,
@@ -459,6 +462,7 @@ class MPCPolicy(Policy):
         ls.committed = slot.committed
         ls.holding = bool(hold)
         ls.failsafe = reason is not None and substitute is None
+        ls.failsafe_mode = self._last_failsafe_mode if ls.failsafe else None
         ls.failsafe_reason = reason
         ls.substitute = substitute
         ls.verifier_time_s = verifier_time
@@ -518,7 +522,21 @@ class MPCPolicy(Policy):
         pick = choose_failsafe(self.verifier, x0, u_now, tset, mu, slot.committed)
         slot.committed = pick.committed
         slot.clear_verified = bool(pick.verdict.clear_safe)
+        self._last_failsafe_mode = pick.mode
         return pick.action
+
+    def decision_of_last_step(self) -> dict[str, Any] | None:
+        """The decision layer's record of the last step (the episode trace's ``decision``):
+        the chosen gap and its follower, committed, holding, the action applied (``plan``,
+        ``substitute: NAME`` or ``failsafe: stop|clear``) and why the plan's was not; None
+        without the layer."""
+        ls = self.last_solve
+        if not self.config.decision or ls is None:
+            return None
+        applied = ("failsafe: " + str(ls.failsafe_mode) if ls.failsafe else
+                   "substitute: " + ls.substitute if ls.substitute else "plan")
+        return {"gap": ls.gap, "gap_follower": ls.gap_follower, "committed": ls.committed,
+                "holding": ls.holding, "applied": applied, "why": ls.failsafe_reason}
 
     def _initial_guess(self) -> np.ndarray:
         """First solve of an episode: coast (F_lf = 0) with straight wheels."""

@@ -21,9 +21,3 @@ lon_accel_min: -3.5
 lon_accel_max: 2.0
 hold_decel: 3.0
 stop_line_margin: 1.5
-# The solve is capped at 15 Gauss-Newton iterations (40 in paper.yaml): the step's first 0.1 s is
-# all that is applied, and it is verified before it is; the cap bounds the step's p99.
-newton:
-  max_iterations: 15
-  gtol: 1.0e-4
-  max_failed_steps: 10

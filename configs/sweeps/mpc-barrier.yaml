@@ -2,7 +2,7 @@
 # `merge-env sweep configs/sweeps/mpc-barrier.yaml` (docs/scaling.md). 24 draws from the lists
 # below (seeded by sample_seed), each on the same 50 random seeds; every other field is the
 # paper's configuration (configs/mpc/paper.yaml).
-policy: mpc
+policy: mpc:paper
 scenario: random
 episodes: 50
 seed: 0

@@ -1,7 +1,7 @@
 # MPC horizon and move blocking: `merge-env sweep configs/sweeps/mpc-horizon.yaml` (docs/scaling.md).
 # Every point is the paper's configuration (configs/mpc/paper.yaml) with these fields replaced,
 # evaluated on the same 50 seeds of the random scenario.
-policy: mpc
+policy: mpc:paper
 scenario: random
 episodes: 50
 seed: 0

@@ -59,6 +59,9 @@ class Trace:
     plans: list[np.ndarray | None] = field(default_factory=list)  # policy's predicted (K, 2) path
     # The shield's decision per step (ShieldDecision.as_dict; None for an unshielded policy).
     shield: list[dict[str, Any] | None] = field(default_factory=list)
+    # The MPC's decision per step (gap, committed, fail-safe and why; MPCPolicy.decision_of;
+    # None for a policy without the decision layer).
+    decision: list[dict[str, Any] | None] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
 
 
@@ -108,6 +111,11 @@ def shield_fields(policy: Any) -> dict[str, Any]:
         return {"shield_interventions": None, "shield_intervention_fraction": None}
     return {"shield_interventions": int(stats["shield_interventions"]),
             "shield_intervention_fraction": float(stats["shield_intervention_fraction"])}
+
+
+def _decision_of(policy: Any) -> dict[str, Any] | None:
+    fn = getattr(policy, "decision_of_last_step", None)
+    return fn() if callable(fn) else None
 
 
 def _shield_of(policy: Any) -> dict[str, Any] | None:
@@ -299,6 +307,7 @@ def run_episode(env: Any, policy: Any, seed: int, *, trace: bool = False,
         if tr is not None:
             tr.plans.append(_plan_of(policy))
             tr.shield.append(_shield_of(policy))
+            tr.decision.append(_decision_of(policy))
             if frames:
                 # Drawn before the step, so the plan appears on the state it was computed from.
                 base.set_overlay({"plan": tr.plans[-1]} if tr.plans[-1] is not None else None)
