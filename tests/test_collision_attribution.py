@@ -72,3 +72,28 @@ def test_the_episode_record_carries_the_broken_assumption_of_every_contact() -> 
     assert contact["assumption"] == "none" and contact["target"] >= 0 and contact["detail"]
     quiet, _ = EpisodeRunner("idle", "random", env_id=DEFAULT_ENV_ID).run(0)
     assert not quiet["collision"] and quiet["collision_assumptions"] is None
+
+
+def test_the_wet_road_can_start_the_ego_outside_the_verified_set() -> None:
+    """random-wet (mu = 0.5) draws some start states from which neither fail-safe is verified:
+    the guarantee's precondition fails at reset, so a collision there breaks no target's
+    assumption (docs/mpc-design.md, "Measured on v2"). Dry random starts are verified."""
+    import gymnasium as gym
+
+    import merge_env  # noqa: F401
+    from merge_env.registration import DEFAULT_ENV_ID
+    from merge_env.safety.verifier import FailSafeVerifier, TargetSet
+
+    def start_verified(scenario: str, seed: int) -> bool:
+        env = gym.make(DEFAULT_ENV_ID, scenario=scenario)
+        base = env.unwrapped
+        ver = FailSafeVerifier.from_env_config(base.config, base.scenario.traffic)
+        obs, info = env.reset(seed=seed)
+        mu = float(base.scenario.mu or 1.0)
+        v = ver.verify(base.ego_state, np.asarray(info["input"]), TargetSet.from_observation(obs),
+                       mu)
+        env.close()
+        return v.stop_safe or v.clear_safe
+
+    assert not start_verified("random-wet", 1320018)
+    assert start_verified("random", 1320018) and start_verified("random-wet", 1320019)

@@ -356,6 +356,7 @@ def test_the_safety_core_owns_each_safety_concept() -> None:
         "_with_phantom": [],
         "can_stop": ["merge_env/safety/verifier.py"],
         "choose_failsafe": ["merge_env/safety/choice.py"],
+        "broken_assumption": ["merge_env/safety/attribution.py"],
         "_failsafe_action": ["agents/mpc/policy.py"],  # a one-line call of choose_failsafe
         "_min_gap": [],
     }
