@@ -154,7 +154,7 @@ def test_failsafe_substituted_when_the_first_action_fails_the_check():
         z=full.copy(), cost=0.0, iterations=1, success=True, status="forced",
         converged=True, evaluations=1, projected_gradient=0.0)
     # No gentler verified action (tested below): the fail-safe runs.
-    pol._substitute = lambda *args: (None, np.zeros(2))  # noqa: SLF001
+    pol._substitute = lambda *args: None  # noqa: SLF001
     action, _ = pol.predict(obs, episode_start=np.ones(1, dtype=bool))
     ls = pol.last_solve
     assert ls.failsafe and "fails the check" in ls.failsafe_reason
@@ -193,7 +193,9 @@ def test_decision_fields_in_the_solve_log_and_the_record():
     assert len(trace.decision) == len(log)
     for d, r in zip(trace.decision, log, strict=True):
         assert d["gap"] == r.gap and d["committed"] == r.committed
-        assert d["applied"] == ("plan" if not (r.failsafe or r.substitute) else d["applied"])
+        assert d["applied"] == ("failsafe: " + str(r.failsafe_mode) if r.failsafe else
+                                "substitute: " + r.substitute if r.substitute else "plan")
+        assert (r.failsafe_mode in ("stop", "clear")) == r.failsafe
         assert (d["why"] is None) == (not (r.failsafe or r.substitute))
     assert all(r.gap_ranking is not None and r.gap is not None for r in log[1:])
     assert record["failsafe_steps"] == sum(r.failsafe for r in log)
@@ -220,7 +222,8 @@ def test_late_sensed_target_after_commitment_stops_if_stop_is_verified():
     tset = TargetSet.from_observation(obs)
     v = pol.verifier.verify(ego, np.asarray(info["input"]), tset, 1.0)
     assert v.stop_safe and not v.clear_safe
-    action = pol._failsafe_action(ego, np.asarray(info["input"]), tset, 1.0, slot)  # noqa: SLF001
+    action, mode = pol._failsafe_action(ego, np.asarray(info["input"]), tset, 1.0, slot)  # noqa: SLF001
+    assert mode == "stop"
     np.testing.assert_allclose(action, v.stop_action)
     assert not slot.committed
 

@@ -148,7 +148,6 @@ class MPCPolicy(Policy):
             delayed_entry_speed=cfg.decision_delayed_entry_speed)
         self._stop_line = float(stop_line_s(veh.half_length, veh.half_width))
         self.last_solve: LastSolve | None = None
-        self._last_failsafe_mode: str | None = None  # the fail-safe of the current step
         # Set to a list to collect every call's LastSolve (benchmarks, analysis).
         self.solve_log: list[LastSolve] | None = None
         self._warm_up()
@@ -432,12 +431,13 @@ class MPCPolicy(Policy):
             else:
                 reason = (f"first action fails the check (stop {v.stop_reason}, clear "
                           f"{v.clear_reason})")
-        substitute = None
-        self._last_failsafe_mode = None
+        substitute = failsafe_mode = None
         if reason is not None:
-            substitute, sub_action = self._substitute(x0, u_now, tset, mu, slot)
-            action = sub_action if substitute else self._failsafe_action(x0, u_now, tset, mu,
-                                                                         slot)
+            sub = self._substitute(x0, u_now, tset, mu, slot)
+            if sub is not None:
+                substitute, action = sub
+            else:
+                action, failsafe_mode = self._failsafe_action(x0, u_now, tset, mu, slot)
         verifier_time = time.perf_counter() - tv
         if result is not None and reason is None:
             slot.plan, slot.age_steps, slot.failures = result.z.copy(), 0, 0
@@ -462,7 +462,7 @@ class MPCPolicy(Policy):
         ls.committed = slot.committed
         ls.holding = bool(hold)
         ls.failsafe = reason is not None and substitute is None
-        ls.failsafe_mode = self._last_failsafe_mode if ls.failsafe else None
+        ls.failsafe_mode = failsafe_mode
         ls.failsafe_reason = reason
         ls.substitute = substitute
         ls.verifier_time_s = verifier_time
@@ -491,12 +491,12 @@ class MPCPolicy(Policy):
         return self._normalise(u)
 
     def _substitute(self, x0: np.ndarray, u_now: np.ndarray, tset: TargetSet, mu: float,
-                    slot: _Slot) -> tuple[str | None, np.ndarray]:
+                    slot: _Slot) -> tuple[str, np.ndarray] | None:
         """A gentler verified action than the fail-safe, for a step whose plan failed: the
         previous plan's action for this period, then a comfortable brake (the comfort box's
         ``lon_accel_min``, the stop controller's steering). Each is executed only if the
         verifier passes it by the same rule as the plan's (stop or clear verified after the
-        step). (None, _) if neither passes: the fail-safe runs."""
+        step). None if neither passes: the fail-safe runs."""
         cfg = self.config
         candidates = []
         age = slot.age_steps + cfg.steps_per_period
@@ -514,16 +514,16 @@ class MPCPolicy(Policy):
                 slot.clear_verified = bool(v.clear_safe)
                 slot.committed = not v.stop_safe
                 return name, cand
-        return None, candidates[-1][1]
+        return None
 
     def _failsafe_action(self, x0: np.ndarray, u_now: np.ndarray, tset: TargetSet,
-                         mu: float, slot: _Slot) -> np.ndarray:
-        """The safety core's fail-safe choice (merge_env.safety.choice) from here."""
+                         mu: float, slot: _Slot) -> tuple[np.ndarray, str]:
+        """The safety core's fail-safe choice (merge_env.safety.choice) from here: its action
+        and mode ("stop" / "clear")."""
         pick = choose_failsafe(self.verifier, x0, u_now, tset, mu, slot.committed)
         slot.committed = pick.committed
         slot.clear_verified = bool(pick.verdict.clear_safe)
-        self._last_failsafe_mode = pick.mode
-        return pick.action
+        return pick.action, pick.mode
 
     def decision_of_last_step(self) -> dict[str, Any] | None:
         """The decision layer's record of the last step (the episode trace's ``decision``):
